@@ -1,0 +1,111 @@
+"""The ``clickdiff-lite`` command line.
+
+Subcommands (each is a thin wrapper over a library function, so notebooks and the CLI share one code path)::
+
+    clickdiff-lite info                      versions, the hand model in use, the data folders found
+    clickdiff-lite demo [--out DIR]          the main job: clicks on a built-in object -> grasps (HTML + PNG)
+    clickdiff-lite make-data [...]           synthesise the bundled dataset into data_samples/
+    clickdiff-lite train --module semantic|contact --preset quick|paper --data synthetic|grab
+    clickdiff-lite sample [...]              generate grasps for an object and an SCM
+    clickdiff-lite eval --data synthetic|grab --split test [--json FILE]
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from typing import Callable, Sequence
+
+from .errors import ClickDiffError
+
+_COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]] = {}
+
+
+def command(name: str, help: str):
+    """Register ``fn(args) -> exit code`` as a subcommand; the decorated function's ``configure`` adds its flags."""
+
+    def wrap(fn):
+        _COMMANDS[name] = (help, getattr(fn, "configure", lambda p: None), fn)
+        return fn
+
+    return wrap
+
+
+# ----------------------------------------------------------------------------------------------------------- info
+def _configure_info(p: argparse.ArgumentParser) -> None:
+    pass
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    """Print versions, the hand model in use (and why), and which data folders were found."""
+    import platform
+    from importlib import metadata
+
+    import torch
+
+    from . import __version__, paths
+
+    print(f"clickdiff_lite {__version__}  (python {platform.python_version()}, {platform.system()} {platform.machine()})")
+    mods = ["numpy", "scipy", "torch", "trimesh", "smplx", "matplotlib", "meshcat", "ipywidgets", "anywidget", "tqdm"]
+    for m in mods:
+        try:
+            print(f"  {m:<11} {metadata.version(m)}")
+        except metadata.PackageNotFoundError:
+            print(f"  {m:<11} NOT INSTALLED")
+    cuda = torch.cuda.is_available()
+    print(f"  device      {'cuda: ' + torch.cuda.get_device_name(0) if cuda else 'cpu (no CUDA device)'}")
+    try:
+        from .hand import load_hand
+
+        hand = load_hand()
+        kind = "stand-in hand (NOT MANO: results are not MANO results)" if hand.is_standin else "real MANO"
+        why = "" if not hand.is_standin else " - set CLICKDIFF_MANO_DIR to a folder with MANO_RIGHT.pkl/MANO_LEFT.pkl for real MANO"
+        print(f"hand model: {kind} from {hand.model_path}{why}")
+    except ClickDiffError as e:
+        print(f"hand model: ERROR {e}")
+    except ImportError as e:  # pragma: no cover - during development
+        print(f"hand model: unavailable ({e})")
+    print("data folders:")
+    rows = [
+        ("data_samples (bundled)", paths.data_samples_dir(), "built-in synthetic data and checkpoints"),
+        ("CLICKDIFF_MANO_DIR", paths.mano_dir(), "real MANO (licensed, https://mano.is.tue.mpg.de)"),
+        ("CLICKDIFF_GRAB_DIR / shared subset", paths.grab_dir(), "GRAB (licensed, https://grab.is.tue.mpg.de)"),
+        ("CLICKDIFF_ARCTIC_DIR", paths.arctic_dir(), "ARCTIC (licensed, https://arctic.is.tue.mpg.de)"),
+    ]
+    for name, p, what in rows:
+        state = "not set" if p is None else (f"{p} (found)" if p.exists() else f"{p} (MISSING)")
+        print(f"  {name:<36} {state}   [{what}]")
+    return 0
+
+
+cmd_info.configure = _configure_info
+command("info", "print versions, the hand model in use and the data folders found")(cmd_info)
+
+
+# ----------------------------------------------------------------------------------------------------------- main
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="clickdiff-lite", description=__doc__.split("\n\n")[0])
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (help, configure, _) in _COMMANDS.items():
+        configure(sub.add_parser(name, help=help, description=help))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    if not args.command:
+        parser.print_help()
+        return 2
+    _, _, fn = _COMMANDS[args.command]
+    try:
+        return fn(args)
+    except ClickDiffError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
