@@ -1,0 +1,402 @@
+"""One readable training loop for both ClickDiff modules (paper section 5.1, "Implementation Details").
+
+The loop knows nothing about contact maps or hands: it trains any ``torch.nn.Module`` that has a method
+``training_loss(batch: dict[str, Tensor], generator: torch.Generator) -> (loss: Tensor, logs: dict[str, float])``
+on batches drawn from a *batch source* (``len(source)`` samples, ``source.batch(indices, generator, device)``
+-> dict of tensors). The Semantic and Contact Conditional Modules implement ``training_loss``; the data module
+implements the batch source.
+
+What it does, in order, each step ``k``:
+
+1. global batch = ``batch_indices(seed, k, len(source), batch_size)`` (a fixed function of the seed and the step:
+   epochs are seeded permutations), split evenly across data-parallel ranks;
+2. every random draw of the step (augmentation, diffusion time steps and noise) comes from
+   ``step_generator(seed, k, rank)``, so a run that stops and resumes from a checkpoint repeats exactly the same
+   computation as an uninterrupted one;
+3. forward + backward (optionally under CUDA autocast: ``precision="bf16"|"fp16"``), gradient clipping, Adam step,
+   EMA update of the weights;
+4. every ``ckpt_every`` steps and at the end, rank 0 writes ``<out_dir>/last.pt`` atomically (model, EMA,
+   optimiser, step, loss history, config).
+
+Multi-process data parallel: launch with ``torchrun --nproc_per_node=P -m clickdiff_lite.train ...``; the loop
+reads ``WORLD_SIZE``/``RANK``/``LOCAL_RANK``, initialises ``torch.distributed`` (NCCL on CUDA, gloo on CPU) and
+wraps the module in ``DistributedDataParallel``. The global batch is the same as with one process, so P processes
+follow the single-process trajectory up to floating-point reduction order.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Protocol
+
+import torch
+from torch import nn
+
+from ._io import atomic_torch_save, atomic_write_text
+from .errors import CheckpointError, InputError
+
+log = logging.getLogger(__name__)
+
+CKPT_FORMAT = "clickdiff_lite.checkpoint/1"
+
+
+# ----------------------------------------------------------------------------------------------------- config
+@dataclass
+class TrainConfig:
+    """Everything a training run needs. ``TrainConfig.preset("quick"|"paper", **overrides)`` gives the two presets.
+
+    The paper recipe: Adam, lr 1e-5, betas (0.9, 0.999), batch 256, 600k steps, N = 2048 object points
+    (600 for ARCTIC), T = 1000 diffusion steps with x0-prediction, loss weights lambda_alpha = 2 (L_R),
+    lambda_beta = 0.5 (L_C in the semantic module, L_V in the contact module), lambda_theta = 1 (L_TGC).
+    """
+
+    module: str = "semantic"            # "semantic" (SCM -> contact map) | "contact" (contact map -> MANO)
+    data: str = "synthetic"             # "synthetic" (data_samples/) | "grab"
+    condition: str = "scm"              # semantic module condition: "scm" | "bm" | "gm" | "none"
+    preset: str = "quick"
+    n_points: int = 512                 # object points per sample
+    batch_size: int = 64                # global batch (split across ranks)
+    steps: int = 3000
+    lr: float = 1e-3
+    betas: tuple[float, float] = (0.9, 0.999)
+    weight_decay: float = 0.0
+    warmup_steps: int = 100
+    lr_decay: str = "cosine"            # "cosine" (to 10%) | "none"
+    grad_clip: float | None = 1.0
+    ema_decay: float = 0.999
+    seed: int = 0
+    device: str = "auto"                # "auto" | "cpu" | "cuda" | "cuda:1" ...
+    precision: str = "fp32"             # "fp32" | "bf16" | "fp16" (autocast on CUDA)
+    augment: bool = True                # random rotation of object and hand about the vertical axis
+    out_dir: str = "runs/quick"
+    ckpt_every: int = 500
+    log_every: int = 25
+    # diffusion (paper: T = 1000, x0-prediction)
+    timesteps: int = 1000
+    schedule: str = "cosine"
+    # loss weights (paper values)
+    lambda_alpha: float = 2.0           # L_R
+    lambda_beta: float = 0.5            # L_C (semantic) / L_V (contact)
+    lambda_theta: float = 1.0           # L_TGC (contact)
+    # network size: "quick" (CPU minutes) | "paper" (GPU)
+    width: str = "quick"
+    extra: dict[str, Any] = field(default_factory=dict)  # module-specific options
+
+    PRESETS = {
+        "quick": dict(n_points=512, batch_size=64, steps=3000, lr=1e-3, width="quick", ckpt_every=500),
+        "paper": dict(n_points=2048, batch_size=256, steps=600_000, lr=1e-5, warmup_steps=0, lr_decay="none",
+                      width="paper", ckpt_every=10_000, log_every=100),
+    }
+
+    @classmethod
+    def preset(cls, name: str = "quick", **overrides) -> "TrainConfig":
+        if name not in cls.PRESETS:
+            raise InputError(f"preset must be one of {sorted(cls.PRESETS)}, got {name!r}.")
+        values = {**cls.PRESETS[name], "preset": name, **overrides}
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise InputError(f"unknown TrainConfig field(s) {unknown}; valid fields: {sorted(known)}.")
+        return cls(**values)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["betas"] = list(self.betas)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        d = {k: v for k, v in d.items() if k in known}
+        if "betas" in d:
+            d["betas"] = tuple(d["betas"])
+        return cls(**d)
+
+
+# ------------------------------------------------------------------------------------------------- protocols
+class BatchSource(Protocol):
+    def __len__(self) -> int: ...
+
+    def batch(self, indices: torch.Tensor, generator: torch.Generator, device: torch.device) -> dict[str, torch.Tensor]: ...
+
+
+class TensorBatchSource:
+    """The simplest batch source: a dict of tensors with a common first dimension (no augmentation)."""
+
+    def __init__(self, tensors: dict[str, torch.Tensor]):
+        sizes = {k: v.shape[0] for k, v in tensors.items()}
+        if len(set(sizes.values())) != 1:
+            raise InputError(f"all tensors need the same first dimension, got {sizes}.")
+        self.tensors = tensors
+
+    def __len__(self) -> int:
+        return next(iter(self.tensors.values())).shape[0]
+
+    def batch(self, indices, generator, device):
+        return {k: v[indices].to(device) for k, v in self.tensors.items()}
+
+
+# ------------------------------------------------------------------------------------------ pure schedule bits
+def _mix(*ints: int) -> int:
+    """A 63-bit seed from several integers (splitmix-style), so nearby steps get unrelated streams."""
+    x = 0x9E3779B97F4A7C15
+    for i in ints:
+        x = (x ^ (int(i) + 0x9E3779B97F4A7C15 + ((x << 6) & (2**64 - 1)) + (x >> 2))) & (2**64 - 1)
+        x = (x * 0xBF58476D1CE4E5B9) & (2**64 - 1)
+        x ^= x >> 31
+    return x & (2**63 - 1)
+
+
+def step_generator(seed: int, step: int, rank: int = 0) -> torch.Generator:
+    """The CPU generator for every random draw of training step ``step`` on rank ``rank``."""
+    return torch.Generator().manual_seed(_mix(seed, step, rank, 1))
+
+
+def batch_indices(seed: int, step: int, n_samples: int, batch_size: int) -> torch.Tensor:
+    """Sample indices of the global batch at ``step``: consecutive slices of seeded per-epoch permutations.
+
+    A batch that straddles two epochs takes the tail of one permutation and the head of the next, so every
+    sample is seen once per epoch. Returns ``(batch_size,)`` int64.
+    """
+    if n_samples <= 0:
+        raise InputError("the training set is empty: build or point to a dataset with at least one sample.")
+    start = step * batch_size
+    out, pos = [], start
+    while len(out) < batch_size:
+        epoch, offset = divmod(pos, n_samples)
+        perm = torch.randperm(n_samples, generator=torch.Generator().manual_seed(_mix(seed, epoch, 7)))
+        take = perm[offset: offset + batch_size - len(out)]
+        out.extend(take.tolist())
+        pos += len(take)
+    return torch.tensor(out, dtype=torch.long)
+
+
+def learning_rate(cfg: TrainConfig, step: int) -> float:
+    """Linear warm-up, then constant (``lr_decay="none"``, the paper) or cosine decay to 10% of ``cfg.lr``."""
+    if cfg.warmup_steps and step < cfg.warmup_steps:
+        return cfg.lr * (step + 1) / cfg.warmup_steps
+    if cfg.lr_decay == "none":
+        return cfg.lr
+    progress = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
+    return cfg.lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
+
+
+# ------------------------------------------------------------------------------------------------------ EMA
+class EMA:
+    """Exponential moving average of a module's floating-point parameters and buffers (used for sampling)."""
+
+    def __init__(self, model: nn.Module, decay: float):
+        self.decay = decay
+        self.shadow = {k: v.detach().clone() for k, v in model.state_dict().items()}
+
+    @torch.no_grad()
+    def update(self, model: nn.Module) -> None:
+        for k, v in model.state_dict().items():
+            s = self.shadow[k]
+            if v.dtype.is_floating_point:
+                s.mul_(self.decay).add_(v.detach(), alpha=1 - self.decay)
+            else:
+                s.copy_(v)
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return self.shadow
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        for k, v in state.items():
+            self.shadow[k].copy_(v)
+
+    def copy_to(self, model: nn.Module) -> None:
+        model.load_state_dict(self.shadow)
+
+
+# ------------------------------------------------------------------------------------------------ distributed
+@dataclass
+class DistInfo:
+    rank: int = 0
+    world: int = 1
+    device: torch.device = torch.device("cpu")
+    initialised_here: bool = False
+
+
+def _resolve_device(spec: str, local_rank: int = 0) -> torch.device:
+    if spec == "auto":
+        return torch.device(f"cuda:{local_rank}") if torch.cuda.is_available() else torch.device("cpu")
+    dev = torch.device(spec)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise InputError(f"device={spec!r} but CUDA is not available here; use device='cpu' or 'auto'.")
+    return dev
+
+
+def init_distributed(cfg: TrainConfig) -> DistInfo:
+    """Read torchrun's environment; start ``torch.distributed`` when ``WORLD_SIZE > 1``."""
+    import torch.distributed as dist
+
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return DistInfo(device=_resolve_device(cfg.device))
+    rank, local = int(os.environ["RANK"]), int(os.environ.get("LOCAL_RANK", "0"))
+    device = _resolve_device(cfg.device, local)
+    if device.type == "cuda":
+        torch.cuda.set_device(device)
+    here = False
+    if not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
+        here = True
+    if cfg.batch_size % world:
+        raise InputError(f"batch_size={cfg.batch_size} must be divisible by the number of processes ({world}).")
+    return DistInfo(rank=rank, world=world, device=device, initialised_here=here)
+
+
+class _LossForward(nn.Module):
+    """Makes ``training_loss`` the forward pass, so DistributedDataParallel sees (and syncs) it."""
+
+    def __init__(self, model: nn.Module):
+        super().__init__()
+        self.model = model
+
+    def forward(self, batch, generator):
+        return self.model.training_loss(batch, generator)
+
+
+# ------------------------------------------------------------------------------------------------- checkpoints
+def save_checkpoint(path: str | os.PathLike, model: nn.Module, cfg: TrainConfig, *, ema: EMA | None = None,
+                    optimizer: torch.optim.Optimizer | None = None, step: int = 0,
+                    history: list[dict[str, float]] | None = None) -> Path:
+    """Write a checkpoint atomically. ``model.checkpoint_extra()`` (if defined) is stored too (e.g. normaliser
+    statistics and network sizes needed to rebuild the module)."""
+    extra = model.checkpoint_extra() if hasattr(model, "checkpoint_extra") else {}
+    state = {
+        "format": CKPT_FORMAT,
+        "module": cfg.module,
+        "config": cfg.to_dict(),
+        "step": step,
+        "model": model.state_dict(),
+        "ema": ema.state_dict() if ema is not None else None,
+        "optimizer": optimizer.state_dict() if optimizer is not None else None,
+        "history": history or [],
+        "extra": extra,
+    }
+    return atomic_torch_save(state, path)
+
+
+def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Read a checkpoint written by :func:`save_checkpoint`; raise :class:`CheckpointError` on anything else."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist: train one first (clickdiff-lite train ...) or pass "
+                              f"the path of an existing .pt file.")
+    try:
+        state = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as e:  # noqa: BLE001 - any unpickling failure means a bad file
+        raise CheckpointError(f"checkpoint {path} could not be read ({type(e).__name__}: {e}); it is corrupt or "
+                              f"not a clickdiff_lite checkpoint.") from e
+    if not isinstance(state, dict) or state.get("format") != CKPT_FORMAT:
+        raise CheckpointError(f"{path} is not a clickdiff_lite checkpoint (expected format {CKPT_FORMAT!r}).")
+    return state
+
+
+# --------------------------------------------------------------------------------------------------- the loop
+@dataclass
+class TrainResult:
+    model: nn.Module                   # the trained module with EMA weights loaded (ready to sample)
+    history: list[dict[str, float]]    # one row per logged step: step, loss, lr, and the module's own logs
+    checkpoint: Path | None
+    seconds: float
+
+
+def train(cfg: TrainConfig, model: nn.Module, source: BatchSource, *, resume: bool = True, progress: bool = True,
+          stop_after: int | None = None, on_log: Callable[[dict[str, float]], None] | None = None) -> TrainResult:
+    """Train ``model`` on ``source`` as configured; resume from ``<out_dir>/last.pt`` when it exists.
+
+    ``stop_after=k`` interrupts the run after step ``k`` (checkpointed): calling ``train`` again with the same
+    config continues it exactly (the learning-rate schedule still spans ``cfg.steps``).
+    Returns the module with its EMA weights loaded, the loss history and the checkpoint path (rank 0).
+    """
+    from tqdm.auto import tqdm
+
+    if not hasattr(model, "training_loss"):
+        raise InputError(f"{type(model).__name__} has no training_loss(batch, generator) method.")
+    info = init_distributed(cfg)
+    model = model.to(info.device)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas), weight_decay=cfg.weight_decay)
+    ema = EMA(model, cfg.ema_decay)
+    out_dir = Path(cfg.out_dir)
+    ckpt_path = out_dir / "last.pt"
+    start, history = 0, []
+    if resume and ckpt_path.exists():
+        state = load_checkpoint(ckpt_path, map_location=info.device)
+        if state["module"] != cfg.module:
+            raise CheckpointError(f"{ckpt_path} holds a {state['module']!r} module, not {cfg.module!r}: use another "
+                                  f"out_dir or resume=False.")
+        model.load_state_dict(state["model"])
+        ema.load_state_dict(state["ema"])
+        opt.load_state_dict(state["optimizer"])
+        start, history = int(state["step"]), list(state["history"])
+        if info.rank == 0:
+            log.info("resuming %s from step %d (%s)", cfg.module, start, ckpt_path)
+    wrapped: nn.Module = _LossForward(model)
+    if info.world > 1:
+        from torch.nn.parallel import DistributedDataParallel as DDP
+
+        wrapped = DDP(wrapped, device_ids=[info.device.index] if info.device.type == "cuda" else None)
+    use_amp = info.device.type == "cuda" and cfg.precision in ("bf16", "fp16")
+    amp_dtype = torch.bfloat16 if cfg.precision == "bf16" else torch.float16
+    scaler = torch.amp.GradScaler("cuda", enabled=use_amp and cfg.precision == "fp16")
+    per_rank = cfg.batch_size // info.world
+
+    t0 = time.time()
+    bar = tqdm(range(start, cfg.steps), initial=start, total=cfg.steps, disable=not progress or info.rank != 0,
+               desc=f"train {cfg.module}", dynamic_ncols=True)
+    running = None
+    model.train()
+    end = cfg.steps if stop_after is None else min(cfg.steps, stop_after)
+    for step in bar:
+        if step >= end:
+            break
+        for group in opt.param_groups:
+            group["lr"] = learning_rate(cfg, step)
+        idx = batch_indices(cfg.seed, step, len(source), cfg.batch_size)[info.rank * per_rank:(info.rank + 1) * per_rank]
+        gen = step_generator(cfg.seed, step, info.rank)
+        batch = source.batch(idx, gen, info.device)
+        with torch.autocast(device_type=info.device.type, dtype=amp_dtype, enabled=use_amp):
+            loss, logs = wrapped(batch, gen)
+        opt.zero_grad(set_to_none=True)
+        scaler.scale(loss).backward()
+        if cfg.grad_clip:
+            scaler.unscale_(opt)
+            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+        scaler.step(opt)
+        scaler.update()
+        ema.update(model)
+        done = step + 1
+        if done % cfg.log_every == 0 or done == cfg.steps:  # the only host sync of a step
+            value = float(loss.detach())
+            if not math.isfinite(value):
+                raise FloatingPointError(f"loss became {value} at step {done}; lower lr (now {cfg.lr}) or check the data.")
+            running = value if running is None else 0.8 * running + 0.2 * value
+            row = {"step": done, "loss": value, "lr": opt.param_groups[0]["lr"],
+                   **{k: float(v) for k, v in logs.items()}}
+            history.append(row)
+            if on_log and info.rank == 0:
+                on_log(row)
+            bar.set_postfix(loss=f"{running:.4f}")
+        if info.rank == 0 and (done % cfg.ckpt_every == 0 or done == end):
+            save_checkpoint(ckpt_path, model, cfg, ema=ema, optimizer=opt, step=done, history=history)
+    bar.close()
+    if info.rank == 0 and start < cfg.steps:
+        atomic_write_text(out_dir / "config.json", json.dumps(cfg.to_dict(), indent=2))
+    ema.copy_to(model)
+    model.eval()
+    if info.initialised_here:
+        import torch.distributed as dist
+
+        dist.barrier()
+        dist.destroy_process_group()
+    return TrainResult(model=model, history=history, checkpoint=ckpt_path if info.rank == 0 else None,
+                       seconds=time.time() - t0)
