@@ -1,0 +1,595 @@
+"""Contact maps and the Semantic Contact Map (paper section 4.1).
+
+Everything here is batched torch (CPU or CUDA, float32 or float64), chunked so that the full
+``(B, N, V)`` distance tensor is never held in memory, and exact: distances are recomputed from
+coordinate differences, never read off a ``|x|^2 + |y|^2 - 2 x.y`` expansion, so they match a
+brute-force / cKDTree reference to float rounding (tests check 1e-6 m).
+
+=============================  =====================================================================
+``contact_distance``           (B,N) metres from each object point to its nearest hand vertex
+``finger_distance``            (B,N,5) metres to the nearest vertex of each finger's labelled region
+``contact_heatmap``            the paper's contact map C in [0,1]: ``1 - clip(d / tau, 0, 1)``
+``binary_map``                 BM, 1 where ``d < tau`` (the paper's B_o is the inverse, 0 = contact)
+``gaussian_map``               GM, BM smoothed with a Gaussian kernel over the point cloud
+``semantic_contact_map``       SCM = FingertouchAnalysis(O, H), (B,N,5) in {0,1}, 1 = touched
+``scm_from_official`` / ``scm_to_official``   convert to/from the official release (0 = touched)
+``finger_labels_from_joints``  label any posed hand mesh by its nearest bone segment
+``ClickSCM``                   click-to-SCM: geodesic areas around clicked points (see ``ClickSCM``)
+=============================  =====================================================================
+
+SCM convention (design.md section 3): ``scm[b, i, f] = 1`` when object point ``i`` lies within
+``tau`` (default ``TAU_SCM`` = 5 mm) of a hand vertex labelled ``f`` (0 thumb .. 4 pinky); a point
+may carry several fingers. With ``HandModel.scm_labels`` (fingertip = distal-segment regions, the
+default everywhere) this is the paper's SCM; with ``HandModel.finger_labels`` it is the
+whole-finger variant.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+import numpy as np
+import torch
+
+from .constants import FINGERS, FINGER_JOINTS, N_FINGERS, TAU_BINARY, TAU_HEATMAP, TAU_SCM
+from .errors import InputError, check_shape
+
+__all__ = [
+    "contact_distance",
+    "finger_distance",
+    "contact_heatmap",
+    "binary_map",
+    "gaussian_map",
+    "semantic_contact_map",
+    "scm_from_official",
+    "scm_to_official",
+    "finger_labels_from_joints",
+    "finger_index",
+    "Click",
+    "ClickSCM",
+    "DEFAULT_CHUNK_ELEMENTS",
+]
+
+#: Largest intermediate tensor a chunk may hold, in elements (2**24 float32 = 64 MiB).
+DEFAULT_CHUNK_ELEMENTS = 1 << 24
+
+
+# --------------------------------------------------------------------------------------------- helpers
+def _as_points(name: str, x, hint: str = "") -> torch.Tensor:
+    """``x`` as a floating torch tensor of shape (B, M, 3); numpy arrays are converted."""
+    if not isinstance(x, torch.Tensor):
+        x = torch.as_tensor(np.asarray(x))
+    if not torch.is_floating_point(x):
+        x = x.float()
+    check_shape(name, x, (None, None, 3), hint or f"Add a batch dimension if needed: {name}[None].")
+    return x
+
+
+def _pair(obj_points, hand_vertices) -> tuple[torch.Tensor, torch.Tensor]:
+    """Validate and broadcast ``(B,N,3)`` object points and ``(B,V,3)`` hand vertices to a common B."""
+    x = _as_points("obj_points", obj_points)
+    y = _as_points("hand_vertices", hand_vertices)
+    if x.shape[0] != y.shape[0]:
+        if x.shape[0] == 1:
+            x = x.expand(y.shape[0], -1, -1)
+        elif y.shape[0] == 1:
+            y = y.expand(x.shape[0], -1, -1)
+        else:
+            raise InputError(
+                f"obj_points and hand_vertices must have the same batch size B (or one of them B=1), got "
+                f"{tuple(x.shape)} and {tuple(y.shape)}. Repeat the object points per hand: obj_points.expand(B, -1, -1)."
+            )
+    if x.device != y.device:
+        raise InputError(f"obj_points is on {x.device} but hand_vertices on {y.device}: move both to one device.")
+    dtype = torch.promote_types(x.dtype, y.dtype)
+    return x.to(dtype), y.to(dtype)
+
+
+def _chunk(total: int, per_item: int, budget: int) -> int:
+    """How many items of ``per_item`` elements fit in ``budget`` (at least 1)."""
+    return max(1, min(total, budget // max(1, per_item)))
+
+
+def _labels_tensor(labels, n_verts: int, device) -> torch.Tensor:
+    lab = labels if isinstance(labels, torch.Tensor) else torch.as_tensor(np.asarray(labels))
+    if lab.dim() != 1 or lab.shape[0] != n_verts:
+        raise InputError(
+            f"labels must have shape ({n_verts},) (one finger id per hand vertex), got {tuple(lab.shape)}. "
+            "Pass HandModel.scm_labels (fingertip regions) or HandModel.finger_labels."
+        )
+    if torch.is_floating_point(lab):
+        raise InputError(f"labels must be integers (0..4 finger, -1 none), got dtype {lab.dtype}.")
+    lab = lab.long().to(device)
+    if lab.numel() and (int(lab.min()) < -1 or int(lab.max()) >= N_FINGERS):
+        raise InputError(
+            f"labels must lie in -1..4 (-1 = not part of any finger region), got range {int(lab.min())}..{int(lab.max())}."
+        )
+    return lab
+
+
+def _finger_table(lab: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(5, K) vertex ids of each finger, padded by repeating the finger's first id, and a (5,) has-vertex mask.
+
+    Padding with a duplicate keeps any per-finger minimum exact. Fingers without vertices get id 0 and
+    ``present[f] = False`` (their distances are returned as +inf).
+    """
+    counts = [int((lab == f).sum()) for f in range(N_FINGERS)]
+    k = max(1, max(counts))
+    table = torch.zeros(N_FINGERS, k, dtype=torch.long, device=lab.device)
+    for f in range(N_FINGERS):
+        ids = torch.nonzero(lab == f).flatten()
+        if ids.numel():
+            table[f, : ids.numel()] = ids
+            table[f, ids.numel():] = ids[0]
+    present = torch.tensor([c > 0 for c in counts], device=lab.device)
+    return table, present
+
+
+def finger_index(finger) -> int:
+    """Finger id 0..4 from an int or a name in ``constants.FINGERS`` (case-insensitive, e.g. "Index")."""
+    if isinstance(finger, str):
+        name = finger.strip().lower()
+        if name in FINGERS:
+            return FINGERS.index(name)
+        raise InputError(f"finger must be one of {FINGERS} or 0..4, got {finger!r}.")
+    if isinstance(finger, (bool, np.bool_)) or not isinstance(finger, (int, np.integer)):
+        raise InputError(f"finger must be an int 0..4 or a name in {FINGERS}, got {finger!r} ({type(finger).__name__}).")
+    if not 0 <= int(finger) < N_FINGERS:
+        raise InputError(f"finger must be in 0..4 ({', '.join(f'{i} {n}' for i, n in enumerate(FINGERS))}), got {finger}.")
+    return int(finger)
+
+
+# ---------------------------------------------------------------------------------- contact distance
+def contact_distance(obj_points, hand_vertices, *, return_index: bool = False,
+                     chunk_elements: int = DEFAULT_CHUNK_ELEMENTS):
+    """Distance (m) from every object point to its nearest hand vertex (ARCTIC's ``dist.or``).
+
+    Args:
+        obj_points: (B, N, 3) object points, metres (B may be 1 and is then broadcast).
+        hand_vertices: (B, V, 3) hand vertices, metres.
+        return_index: also return the (B, N) index of the nearest vertex.
+        chunk_elements: bound on the elements of one intermediate (b, n, V) block.
+
+    Returns:
+        (B, N) distances (same dtype as the inputs), differentiable w.r.t. both inputs; with
+        ``return_index`` a tuple ``(dist, index)``.
+
+    The nearest vertex is found on a matrix-product score ``|y|^2 - 2 x.y`` (two candidates kept per
+    point) and its distance is then recomputed from the coordinate difference, so the result is exact
+    to float rounding unless three vertices tie within ~1e-9 m^2 of squared distance.
+    """
+    x, y = _pair(obj_points, hand_vertices)
+    B, N, _ = x.shape
+    V = y.shape[1]
+    if V == 0 or N == 0:
+        raise InputError(f"contact_distance needs at least one object point and one hand vertex, got N={N}, V={V}.")
+    # centre both sets on the hand so the score's rounding is relative to hand-sized coordinates
+    c = y.detach().mean(1, keepdim=True)
+    xc, yc = x - c, y - c
+    y2 = (yc.detach() ** 2).sum(-1)  # (B, V)
+    k = min(2, V)
+    bs = _chunk(B, N * V, chunk_elements)
+    ns = _chunk(N, bs * V, chunk_elements)
+    dists, idxs = [], []
+    for b0 in range(0, B, bs):
+        row_d, row_i = [], []
+        for n0 in range(0, N, ns):
+            xb = xc[b0:b0 + bs, n0:n0 + ns]
+            yb = yc[b0:b0 + bs]
+            score = torch.baddbmm(y2[b0:b0 + bs, None, :], xb.detach(), yb.detach().transpose(1, 2), alpha=-2.0)
+            cand = score.topk(k, dim=-1, largest=False).indices  # (b, n, k)
+            del score
+            bi = torch.arange(yb.shape[0], device=y.device)[:, None, None]
+            near = yb[bi, cand]  # (b, n, k, 3)
+            d = (xb[:, :, None, :] - near).norm(dim=-1)  # (b, n, k)
+            dmin, j = d.min(-1)
+            row_d.append(dmin)
+            row_i.append(torch.gather(cand, -1, j[..., None])[..., 0])
+        dists.append(torch.cat(row_d, 1))
+        idxs.append(torch.cat(row_i, 1))
+    dist = torch.cat(dists, 0)
+    return (dist, torch.cat(idxs, 0)) if return_index else dist
+
+
+def finger_distance(obj_points, hand_vertices, labels, *, cutoff: float | None = None,
+                    chunk_elements: int = DEFAULT_CHUNK_ELEMENTS) -> torch.Tensor:
+    """Distance (m) from every object point to the nearest hand vertex labelled with each finger.
+
+    Args:
+        obj_points: (B, N, 3) metres.  hand_vertices: (B, V, 3) metres.
+        labels: (V,) int finger id per vertex (0 thumb .. 4 pinky, -1 = none), e.g. ``HandModel.scm_labels``.
+        cutoff: if given, only pairs that can be closer than ``cutoff`` are evaluated (an axis-aligned
+            box test per finger prunes the rest) and every distance ``>= cutoff`` may come back as +inf.
+            This is what makes the SCM fast: most object points are far from every fingertip.
+        chunk_elements: bound on the elements of one intermediate block.
+
+    Returns:
+        (B, N, 5) distances, exact (coordinate differences), +inf for a finger without labelled vertices.
+        Differentiable w.r.t. both point sets where finite.
+    """
+    x, y = _pair(obj_points, hand_vertices)
+    B, N, _ = x.shape
+    lab = _labels_tensor(labels, y.shape[1], y.device)
+    table, present = _finger_table(lab)
+    K = table.shape[1]
+    fv = y[:, table]  # (B, 5, K, 3) vertices of each finger region (padded with duplicates)
+    inf = torch.tensor(float("inf"), dtype=x.dtype, device=x.device)
+    if cutoff is None:
+        out = []
+        bs = _chunk(B, N * N_FINGERS * K * 3, chunk_elements)
+        ns = _chunk(N, bs * N_FINGERS * K * 3, chunk_elements)
+        for b0 in range(0, B, bs):
+            row = []
+            for n0 in range(0, N, ns):
+                diff = x[b0:b0 + bs, n0:n0 + ns, None, None, :] - fv[b0:b0 + bs, None]  # (b, n, 5, K, 3)
+                row.append(diff.norm(dim=-1).amin(-1))
+            out.append(torch.cat(row, 1))
+        d = torch.cat(out, 0)
+        return torch.where(present, d, inf)
+    cutoff = float(cutoff)
+    if not cutoff > 0:
+        raise InputError(f"cutoff must be a positive distance in metres, got {cutoff}.")
+    # 1) candidate (b, i, f) triples: object point inside finger f's bounding box grown by the cutoff
+    fvd = fv.detach()
+    lo = fvd.amin(2) - cutoff  # (B, 5, 3)
+    hi = fvd.amax(2) + cutoff
+    cand = []
+    bs = _chunk(B, N * N_FINGERS * 3, chunk_elements)
+    xd = x.detach()
+    for b0 in range(0, B, bs):
+        xb = xd[b0:b0 + bs, :, None, :]
+        inside = ((xb >= lo[b0:b0 + bs, None]) & (xb <= hi[b0:b0 + bs, None])).all(-1) & present  # (b, N, 5)
+        bi, ni, fi = torch.nonzero(inside, as_tuple=True)
+        cand.append((bi + b0, ni, fi))
+    bi = torch.cat([c[0] for c in cand])
+    ni = torch.cat([c[1] for c in cand])
+    fi = torch.cat([c[2] for c in cand])
+    # 2) exact distances for the candidates only, in chunks of pairs
+    ps = _chunk(bi.numel(), K * 3, chunk_elements)
+    vals = []
+    for p0 in range(0, bi.numel(), ps):
+        sl = slice(p0, p0 + ps)
+        diff = x[bi[sl], ni[sl]][:, None, :] - fv[bi[sl], fi[sl]]  # (p, K, 3)
+        vals.append(diff.norm(dim=-1).amin(-1))
+    val = torch.cat(vals) if vals else x.new_zeros(0)
+    out = torch.full((B, N, N_FINGERS), float("inf"), dtype=x.dtype, device=x.device)
+    return out.index_put((bi, ni, fi), val)
+
+
+# ------------------------------------------------------------------------------------------------ maps
+def contact_heatmap(dist, tau: float = TAU_HEATMAP) -> torch.Tensor:
+    """The paper's contact map C (section 4.1) from contact distances: ``1 - clip(d / tau, 0, 1)``.
+
+    1 at contact, falling linearly to 0 at ``tau`` metres (default ``TAU_HEATMAP`` = 2 cm). Note the
+    official release feeds the raw distance instead; keep ``contact_distance`` for that.
+    """
+    d = torch.as_tensor(dist)
+    if not tau > 0:
+        raise InputError(f"tau must be a positive distance in metres, got {tau}.")
+    return 1.0 - (d / tau).clamp(0.0, 1.0)
+
+
+def binary_map(dist, tau: float = TAU_BINARY) -> torch.Tensor:
+    """Binary map BM: 1.0 where ``dist < tau`` (contact), else 0.0; same shape and float dtype as ``dist``.
+
+    The paper's B_o (before Eq. L_C) is the inverse (0 = contact): ``B_paper = 1 - binary_map(d, tau)``.
+    """
+    d = torch.as_tensor(dist)
+    if not tau > 0:
+        raise InputError(f"tau must be a positive distance in metres, got {tau}.")
+    dt = d.dtype if torch.is_floating_point(d) else torch.float32
+    return (d < tau).to(dt)
+
+
+def gaussian_map(points, binary, sigma: float = 0.005, *, chunk_elements: int = DEFAULT_CHUNK_ELEMENTS) -> torch.Tensor:
+    """Gaussian map GM: the binary map smoothed with a Gaussian kernel over the point cloud.
+
+    ``gm_i = sum_j K_ij b_j / sum_j K_ij`` with ``K_ij = exp(-|p_i - p_j|^2 / (2 sigma^2))``: a normalised
+    kernel average, so GM lies in [0, 1], is 1 deep inside a contact patch and fades over ~2 sigma at
+    its border. Args: points (B, N, 3) m; binary (B, N) in {0,1} (or any [0,1] values); sigma in m.
+    Returns (B, N).
+    """
+    p = _as_points("points", points)
+    b = torch.as_tensor(binary).to(device=p.device, dtype=p.dtype)
+    check_shape("binary", b, (p.shape[0], p.shape[1]), "Pass binary_map(dist) with the points' (B, N) shape.")
+    if not sigma > 0:
+        raise InputError(f"sigma must be a positive length in metres, got {sigma}.")
+    B, N, _ = p.shape
+    bs = _chunk(B, N * N * 3, chunk_elements)
+    ns = _chunk(N, bs * N * 3, chunk_elements)
+    out = []
+    for b0 in range(0, B, bs):
+        row = []
+        pb, bb = p[b0:b0 + bs], b[b0:b0 + bs]
+        for n0 in range(0, N, ns):
+            d2 = ((pb[:, n0:n0 + ns, None, :] - pb[:, None, :, :]) ** 2).sum(-1)  # (b, n, N)
+            k = torch.exp(-d2 / (2.0 * sigma * sigma))
+            row.append((k * bb[:, None, :]).sum(-1) / k.sum(-1))
+        out.append(torch.cat(row, 1))
+    return torch.cat(out, 0)
+
+
+def semantic_contact_map(obj_points, hand_vertices, labels, tau: float = TAU_SCM, *,
+                         chunk_elements: int = DEFAULT_CHUNK_ELEMENTS) -> torch.Tensor:
+    """Semantic Contact Map, SCM = FingertouchAnalysis(O, H) (paper section 4.1, Eq. 1).
+
+    Args:
+        obj_points: (B, N, 3) object points O, metres (B = 1 broadcasts over the hands).
+        hand_vertices: (B, V, 3) hand vertices H (778 for MANO), metres.
+        labels: (V,) finger id per vertex, 0 thumb .. 4 pinky, -1 = not counted. ``HandModel.scm_labels``
+            (fingertip regions) gives the paper's SCM, ``HandModel.finger_labels`` the whole-finger variant.
+        tau: contact threshold in metres (``TAU_SCM`` = 5 mm).
+
+    Returns:
+        (B, N, 5) float tensor in {0, 1}: 1 where point i lies within ``tau`` (strictly closer) of a vertex
+        labelled f. Several fingers per point are allowed. The official release stores ``1 - scm``
+        (see ``scm_from_official``).
+    """
+    if not tau > 0:
+        raise InputError(f"tau must be a positive distance in metres, got {tau}.")
+    d = finger_distance(obj_points, hand_vertices, labels, cutoff=tau, chunk_elements=chunk_elements)
+    return (d < tau).to(d.dtype)
+
+
+def scm_from_official(scm_official) -> torch.Tensor:
+    """Convert an SCM in the official release's encoding (0 = touched, 1 = not) to ours (1 = touched).
+
+    Accepts (..., N, 5) point-major arrays; for the release's flat 10240-block reshape first:
+    ``block.reshape(2048, 5)``. Returns a float tensor.
+    """
+    s = torch.as_tensor(np.asarray(scm_official) if not isinstance(scm_official, torch.Tensor) else scm_official)
+    if s.shape[-1] != N_FINGERS:
+        raise InputError(f"an SCM must end in 5 finger columns (..., N, 5), got {tuple(s.shape)}. "
+                         "The official flat block is point-major: reshape(N, 5).")
+    s = s.float() if not torch.is_floating_point(s) else s
+    return 1.0 - s
+
+
+def scm_to_official(scm) -> torch.Tensor:
+    """Convert our SCM (1 = touched) to the official release's encoding (0 = touched). Inverse of the above."""
+    return scm_from_official(scm)
+
+
+# ----------------------------------------------------------------------------- labels from a skeleton
+def _point_segment_distance(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """(V, S) distance from points p (V,3) to segments a->b (S,3)."""
+    ab = b - a  # (S, 3)
+    ap = p[:, None, :] - a[None]  # (V, S, 3)
+    t = ((ap * ab).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-12)).clamp(0.0, 1.0)
+    return (ap - t[..., None] * ab).norm(dim=-1)
+
+
+def finger_labels_from_joints(vertices, joints, region: str = "distal") -> torch.Tensor:
+    """Label a posed hand mesh by its nearest bone segment, for meshes without skinning weights.
+
+    Bones (21-joint order, ``constants.JOINT_NAMES``): per finger three segments, proximal
+    (J1->J2), middle (J2->J3), distal (J3->tip), where J1..J3 are ``constants.FINGER_JOINTS`` and the
+    tip is joint 16..20; plus one palm bone wrist->J1 per finger. Each vertex takes the label of its
+    nearest segment (point-to-segment distance).
+
+    Args:
+        vertices: (V, 3) hand mesh vertices, metres (any pose).
+        joints: (21, 3) joints in the same frame (16 MANO joints + 5 tips).
+        region: ``"distal"`` labels only vertices nearest a distal segment (the SCM's fingertip regions,
+            like ``HandModel.scm_labels``); ``"finger"`` labels every vertex nearest any finger segment
+            (like ``HandModel.finger_labels``).
+
+    Returns:
+        (V,) int64 in -1..4 (-1 palm / elsewhere).
+    """
+    v = vertices if isinstance(vertices, torch.Tensor) else torch.as_tensor(np.asarray(vertices))
+    j = joints if isinstance(joints, torch.Tensor) else torch.as_tensor(np.asarray(joints))
+    check_shape("vertices", v, (None, 3), "Pass one hand: vertices[0] of a (B, V, 3) batch.")
+    check_shape("joints", j, (21, 3), "Pass 21 joints (16 MANO joints + 5 tips, constants.JOINT_NAMES order).")
+    if region not in ("distal", "finger"):
+        raise InputError(f"region must be 'distal' or 'finger', got {region!r}.")
+    v = v.double()
+    j = j.double().to(v.device)
+    starts, ends, finger_of, seg_of = [], [], [], []
+    for f, (j1, j2, j3) in enumerate(FINGER_JOINTS):
+        chain = [0, j1, j2, j3, 16 + f]
+        for s in range(4):  # 0 palm bone, 1 proximal, 2 middle, 3 distal
+            starts.append(chain[s])
+            ends.append(chain[s + 1])
+            finger_of.append(f if s > 0 else -1)
+            seg_of.append(s)
+    d = _point_segment_distance(v, j[starts], j[ends])
+    nearest = d.argmin(1)
+    finger_of = torch.tensor(finger_of, device=v.device)
+    seg_of = torch.tensor(seg_of, device=v.device)
+    lab = finger_of[nearest]
+    if region == "distal":
+        lab = torch.where(seg_of[nearest] == 3, lab, torch.full_like(lab, -1))
+    return lab.long()
+
+
+# ------------------------------------------------------------------------------------------- ClickSCM
+def _pca_normals(pts: np.ndarray, nbr: np.ndarray) -> np.ndarray:
+    """(N, 3) unoriented normals: the least-variance direction of each point's kNN neighbourhood."""
+    nb = pts[nbr]  # (N, k, 3)
+    nb = nb - nb.mean(1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nb, nb)
+    _, vec = np.linalg.eigh(cov)
+    return vec[:, :, 0]
+
+
+@dataclass(frozen=True)
+class Click:
+    """One click: the object point it snapped to, the finger, the radius (m) and how far it snapped (m)."""
+
+    index: int
+    finger: int
+    radius: float
+    point: tuple[float, float, float]
+    snap_distance: float = 0.0
+
+    @property
+    def finger_name(self) -> str:
+        return FINGERS[self.finger]
+
+
+class ClickSCM:
+    """Build a Semantic Contact Map from clicks (paper section 4.1, last paragraph; design.md section 3).
+
+    The object point cloud gets a symmetric k-nearest-neighbour graph (edge length = Euclidean distance).
+    Edges that do not follow the surface are cut, so the two faces of a thin wall are not connected:
+    an edge more than 53 degrees off the tangent plane at both ends (normals from ``normals`` or, without
+    them, from a PCA of each neighbourhood), and with ``normals`` also an edge whose end normals differ
+    by more than ``max_normal_angle``. Geodesic distances on that graph
+    (``scipy.sparse.csgraph.dijkstra``) are precomputed up to ``max_radius`` for every point.
+
+    A click ``(point_or_index, finger, radius)`` marks the points whose geodesic distance g to the clicked
+    point is below ``radius`` with a weight that falls with g (``w = (1 - (g/r)^2)^2``: 1 at the click,
+    0 at the radius, smooth); several clicks of one finger combine by maximum. ``scm`` is ``weights > 0``.
+
+    Args:
+        obj_points: (N, 3) object points, metres (e.g. ``objects.sample_points``).
+        normals: optional (N, 3) outward normals (recommended for thin objects).
+        k: neighbours per point in the graph.
+        max_radius: largest click radius, metres (geodesic distances are precomputed up to it).
+        max_normal_angle: degrees; graph edges with a larger normal angle are cut (only with normals).
+        snap_tolerance: a 3D click farther than this (m) from every object point is an error (1 cm).
+        precompute_max: all-pairs geodesics are precomputed up to this N (N^2 float32); above it, per click.
+    """
+
+    def __init__(self, obj_points, normals=None, *, k: int = 10, max_radius: float = 0.03,
+                 max_normal_angle: float = 100.0, snap_tolerance: float = 0.01, precompute_max: int = 4096):
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import dijkstra
+        from scipy.spatial import cKDTree
+
+        pts = np.asarray(obj_points.detach().cpu() if isinstance(obj_points, torch.Tensor) else obj_points, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[-1] != 3:
+            raise InputError(f"obj_points must have shape (N, 3), got {pts.shape}. Pass one object's points, e.g. points[0].")
+        if pts.shape[0] == 0:
+            raise InputError("obj_points is empty (N = 0): sample the object's surface first, e.g. objects.sample_points(mesh, 2048, seed=0).")
+        if not np.isfinite(pts).all():
+            raise InputError("obj_points contains NaN or inf values.")
+        if not max_radius > 0 or not snap_tolerance > 0 or k < 1:
+            raise InputError(f"need k >= 1, max_radius > 0 and snap_tolerance > 0, got k={k}, max_radius={max_radius}, "
+                             f"snap_tolerance={snap_tolerance}.")
+        n = pts.shape[0]
+        self.points = pts
+        self.max_radius = float(max_radius)
+        self.snap_tolerance = float(snap_tolerance)
+        self._tree = cKDTree(pts)
+        kk = min(k + 1, n)
+        dist, nbr = self._tree.query(pts, k=kk)
+        dist, nbr = np.asarray(dist).reshape(n, kk), np.asarray(nbr).reshape(n, kk)
+        rows = np.repeat(np.arange(n), kk)
+        cols, w = nbr.ravel(), dist.ravel()
+        keep = cols != rows
+        if normals is not None:
+            nrm = np.asarray(normals.detach().cpu() if isinstance(normals, torch.Tensor) else normals, dtype=np.float64)
+            if nrm.shape != pts.shape:
+                raise InputError(f"normals must have the points' shape {pts.shape}, got {nrm.shape}.")
+            nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True).clip(1e-12)
+            keep &= (nrm[rows] * nrm[cols]).sum(1) >= math.cos(math.radians(max_normal_angle))
+        else:  # a wider neighbourhood than the graph's keeps PCA normals stable where two faces are close
+            nrm = _pca_normals(pts, np.asarray(self._tree.query(pts, k=min(n, max(3 * k, 30)))[1]).reshape(n, -1))
+        # an edge that leaves the surface along the normal at both ends (|cos| > 0.8, i.e. more than 53 degrees
+        # off the tangent plane) crosses a thin wall or a small gap rather than following the surface: cut it
+        e = pts[cols] - pts[rows]
+        e /= np.linalg.norm(e, axis=1, keepdims=True).clip(1e-12)
+        keep &= ~((np.abs((e * nrm[rows]).sum(1)) > 0.8) & (np.abs((e * nrm[cols]).sum(1)) > 0.8))
+        rows, cols, w = rows[keep], cols[keep], np.maximum(w[keep], 1e-12)  # zero-length edges stay edges
+        g = coo_matrix((w, (rows, cols)), shape=(n, n)).tocsr()
+        g = g.maximum(g.T)  # symmetric kNN graph
+        self.graph = g
+        self._rows: dict[int, np.ndarray] = {}
+        #: (N, N) float32 geodesic distances, +inf beyond ``max_radius`` (precomputed when N <= precompute_max,
+        #: else None and each clicked point's row is computed on its first click and cached)
+        self.geodesic = (dijkstra(g, directed=False, limit=self.max_radius).astype(np.float32)
+                         if n <= precompute_max else None)
+        self._clicks: list[Click] = []
+
+    def geodesic_from(self, index: int) -> np.ndarray:
+        """(N,) float32 geodesic distances (m) from object point ``index``, +inf beyond ``max_radius``."""
+        if self.geodesic is not None:
+            return self.geodesic[index]
+        if index not in self._rows:
+            from scipy.sparse.csgraph import dijkstra
+
+            self._rows[index] = dijkstra(self.graph, directed=False, indices=index, limit=self.max_radius).astype(np.float32)
+        return self._rows[index]
+
+    # -- clicks
+    @property
+    def n_points(self) -> int:
+        return self.points.shape[0]
+
+    @property
+    def clicks(self) -> list[Click]:
+        """The clicks so far, oldest first (a copy)."""
+        return list(self._clicks)
+
+    def snap(self, point) -> tuple[int, float]:
+        """Index of the object point nearest a 3D location, and its distance (m); error beyond ``snap_tolerance``."""
+        p = np.asarray(point.detach().cpu() if isinstance(point, torch.Tensor) else point, dtype=np.float64).reshape(-1)
+        if p.shape != (3,) or not np.isfinite(p).all():
+            raise InputError(f"a 3D click must be 3 finite coordinates in metres, got {point!r}.")
+        d, i = self._tree.query(p)
+        if d > self.snap_tolerance:
+            raise InputError(
+                f"click at {np.round(p, 4).tolist()} is {d * 1000:.1f} mm from the nearest object point, more than "
+                f"{self.snap_tolerance * 1000:.0f} mm: click on the object's surface (coordinates in metres, object frame)."
+            )
+        return int(i), float(d)
+
+    def click(self, point_or_index, finger, radius: float = 0.01) -> Click:
+        """Mark the area around a clicked point as touched by ``finger``.
+
+        Args:
+            point_or_index: an object point index (int) or a 3D location (3 floats, m), snapped to the nearest point.
+            finger: 0..4 or a name in ``constants.FINGERS``.
+            radius: geodesic radius of the touched area in metres (0 < radius <= ``max_radius``; ~1 cm = a finger pad).
+        Returns:
+            the recorded :class:`Click`.
+        """
+        f = finger_index(finger)
+        r = float(radius)
+        if not 0 < r <= self.max_radius:
+            raise InputError(f"radius must be in (0, {self.max_radius}] m (max_radius of this ClickSCM), got {radius}. "
+                             "Build ClickSCM(..., max_radius=...) for larger areas.")
+        if isinstance(point_or_index, (int, np.integer)) and not isinstance(point_or_index, (bool, np.bool_)):
+            i = int(point_or_index)
+            if not 0 <= i < self.n_points:
+                raise InputError(f"point index {i} is out of range 0..{self.n_points - 1}.")
+            snap = 0.0
+        else:
+            i, snap = self.snap(point_or_index)
+        c = Click(index=i, finger=f, radius=r, point=tuple(float(v) for v in self.points[i]), snap_distance=snap)
+        self._clicks.append(c)
+        return c
+
+    def undo(self) -> Click | None:
+        """Remove and return the last click (None if there is none)."""
+        return self._clicks.pop() if self._clicks else None
+
+    def clear(self) -> None:
+        """Remove every click."""
+        self._clicks.clear()
+
+    # -- maps
+    def click_weights(self, c: Click) -> np.ndarray:
+        """(N,) weights of one click: ``(1 - (g/r)^2)^2`` for geodesic distance g < r, else 0."""
+        g = self.geodesic_from(c.index).astype(np.float64)
+        w = np.clip(1.0 - (g / c.radius) ** 2, 0.0, None) ** 2
+        w[~np.isfinite(g)] = 0.0
+        return w
+
+    @property
+    def weights(self) -> torch.Tensor:
+        """(N, 5) float32 in [0, 1]: per finger, the maximum click weight at each point."""
+        w = np.zeros((self.n_points, N_FINGERS))
+        for c in self._clicks:
+            w[:, c.finger] = np.maximum(w[:, c.finger], self.click_weights(c))
+        return torch.from_numpy(w.astype(np.float32))
+
+    @property
+    def scm(self) -> torch.Tensor:
+        """(N, 5) float32 in {0, 1}: 1 where a click of that finger covers the point (1 = touched)."""
+        return (self.weights > 0).float()
+
+    def __repr__(self) -> str:
+        per = {FINGERS[f]: int(s) for f, s in enumerate(self.scm.sum(0).tolist()) if s}
+        return f"ClickSCM(N={self.n_points}, clicks={len(self._clicks)}, touched points per finger={per})"

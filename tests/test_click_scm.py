@@ -1,0 +1,129 @@
+"""Click-to-SCM (ClickSCM): geodesic click areas, undo/clear, errors, and the real-GRAB rebuild check."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.sparse.csgraph import dijkstra
+
+from clickdiff_lite import contact
+from clickdiff_lite.contact import ClickSCM
+from clickdiff_lite.errors import InputError
+
+
+def _sphere(n=1500, r=0.04, seed=0):
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=(n, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    return r * p, p.copy()
+
+
+def _thin_plate(thickness=0.002, side=0.04, spacing=0.0012):
+    """Top and bottom faces of a thin square plate (2 mm thick), with outward normals, plus the rim."""
+    g = np.arange(-side / 2, side / 2 + 1e-9, spacing)
+    xx, yy = np.meshgrid(g, g, indexing="ij")
+    top = np.stack([xx.ravel(), yy.ravel(), np.full(xx.size, thickness / 2)], 1)
+    bot = top * np.array([1, 1, -1])
+    pts = [top, bot]
+    nrm = [np.tile([0, 0, 1.0], (len(top), 1)), np.tile([0, 0, -1.0], (len(bot), 1))]
+    zs = np.arange(-thickness / 2, thickness / 2 + 1e-9, spacing / 2)
+    for axis, sign in [(0, 1), (0, -1), (1, 1), (1, -1)]:
+        a, z = np.meshgrid(g, zs, indexing="ij")
+        rim = np.zeros((a.size, 3))
+        rim[:, axis] = sign * side / 2
+        rim[:, 1 - axis] = a.ravel()
+        rim[:, 2] = z.ravel()
+        pts.append(rim)
+        n = np.zeros((a.size, 3))
+        n[:, axis] = sign
+        nrm.append(n)
+    return np.concatenate(pts), np.concatenate(nrm), len(top)
+
+
+def test_click_marks_geodesic_disc_with_falling_weights():
+    pts, nrm = _sphere()
+    c = ClickSCM(pts, nrm, max_radius=0.03)
+    assert c.scm.shape == (1500, 5) and c.scm.sum() == 0
+    rec = c.click(0, "index", radius=0.012)
+    assert rec.finger == 1 and rec.index == 0 and rec.snap_distance == 0.0
+    w = c.weights.numpy()
+    assert w.shape == (1500, 5) and w.min() >= 0 and w.max() <= 1 and w[0, 1] == pytest.approx(1.0)
+    assert (w[:, [0, 2, 3, 4]] == 0).all()
+    # weights fall with geodesic distance: reference geodesics on the same graph
+    g = dijkstra(c.graph, directed=False, indices=0)
+    marked = w[:, 1] > 0
+    assert np.array_equal(marked, g < 0.012)
+    order = np.argsort(g[marked])
+    assert np.all(np.diff(w[marked, 1][order]) <= 1e-6)
+    # on a 4 cm sphere, geodesic 12 mm ~ chord 11.8 mm: the marked area is a cap, not the whole sphere
+    chord = np.linalg.norm(pts - pts[0], axis=1)
+    assert chord[marked].max() < 0.012 + 1e-9 and 20 < marked.sum() < 200
+    assert torch.equal(c.scm, (c.weights > 0).float())
+
+
+def test_click_snaps_accepts_names_and_undo_clear():
+    pts, nrm = _sphere()
+    c = ClickSCM(pts)
+    target = pts[10] * 1.05  # 2 mm outside the surface
+    rec = c.click(target, 0)
+    assert rec.index == 10 and rec.snap_distance == pytest.approx(0.002, abs=1e-6)
+    c.click(torch.tensor(pts[20]), "Thumb")
+    c.click(30, 4, radius=0.008)
+    assert [k.finger_name for k in c.clicks] == ["thumb", "thumb", "pinky"]
+    s3 = c.scm.clone()
+    assert s3[:, 0].sum() > 0 and s3[:, 4].sum() > 0
+    assert c.undo().finger == 4 and c.scm[:, 4].sum() == 0
+    assert torch.equal(c.scm[:, 0], s3[:, 0])
+    c.clear()
+    assert c.clicks == [] and c.scm.sum() == 0 and c.undo() is None
+    # one point can carry several fingers
+    c.click(5, 1)
+    c.click(5, 2)
+    assert c.scm[5, 1] == 1 and c.scm[5, 2] == 1
+
+
+def test_click_errors():
+    pts, _ = _sphere()
+    c = ClickSCM(pts)
+    with pytest.raises(InputError, match="mm from the nearest object point"):
+        c.click(pts[0] * 1.5, 1)  # 2 cm away
+    with pytest.raises(InputError, match="finger must be in 0..4"):
+        c.click(0, 5)
+    with pytest.raises(InputError, match="finger must be one of"):
+        c.click(0, "palm")
+    with pytest.raises(InputError, match="radius"):
+        c.click(0, 1, radius=0.5)
+    with pytest.raises(InputError, match="out of range"):
+        c.click(99999, 1)
+    with pytest.raises(InputError, match="empty"):
+        ClickSCM(np.zeros((0, 3)))
+    with pytest.raises(InputError, match=r"shape \(N, 3\)"):
+        ClickSCM(np.zeros((1, 10, 3)))
+
+
+def test_thin_wall_click_does_not_mark_other_side():
+    pts, nrm, n_top = _thin_plate()
+    top_centre = int(np.argmin(np.linalg.norm(pts[:n_top] - [0, 0, 0.001], axis=1)))
+    for normals in (nrm, None):
+        c = ClickSCM(pts, normals)
+        c.click(top_centre, "index", radius=0.01)
+        marked = c.scm[:, 1].numpy() > 0
+        assert marked[:n_top].sum() > 100  # a ~1 cm disc of the top face
+        # Euclidean ball of 1 cm would take ~200 bottom points; the geodesic area takes none
+        eucl = np.linalg.norm(pts - pts[top_centre], axis=1) < 0.01
+        assert eucl[n_top:2 * n_top].sum() > 100
+        assert marked[n_top:2 * n_top].sum() == 0, f"normals={'yes' if normals is not None else 'no'}"
+
+
+# ------------------------------------------------------------------------------ real GRAB frames
+def test_grab_click_rebuild_iou(grab_subset):
+    """Rebuild each GRAB train frame's SCM from one click per touching finger; median per-finger IoU >= 0.5."""
+    pytest.importorskip("clickdiff_lite.hand", reason="needs the hand model")
+    grab = pytest.importorskip("clickdiff_lite.data.grab", reason="needs the GRAB reader")
+    from clickdiff_lite.contact import grab_click_rebuild_iou
+
+    res = grab_click_rebuild_iou(grab_subset, split="train", seed=0)
+    print(f"GRAB train click-rebuild: median per-finger IoU {res['median_iou']:.3f} over {res['n_pairs']} "
+          f"(frame, finger) pairs from {res['n_frames']} frames; radius rule: {res['radius_rule']}")
+    assert res["n_frames"] >= 800 and res["n_pairs"] > 1000
+    assert res["median_iou"] >= 0.5
