@@ -183,6 +183,8 @@ def test_finger_labels_from_joints_toy_skeleton():
 
 def _standin_hand():
     hand_mod = pytest.importorskip("clickdiff_lite.hand", reason="clickdiff_lite.hand not built yet")
+    if not hasattr(hand_mod, "load_hand"):
+        pytest.skip("clickdiff_lite.hand.load_hand not built yet")
     return hand_mod.load_hand()
 
 
