@@ -1,0 +1,21 @@
+"""Visualisation: meshcat scenes (HTML, live viewer, widget), matplotlib figures (PNG), the click widget.
+
+* :mod:`.scene` -- :class:`Scene` (meshcat commands as msgpack bytes), :func:`show_grasp`, ``Scene.to_html``.
+* :mod:`.figures` -- :func:`plot_grasp`, :func:`grasp_figure`, :func:`save_png` (matplotlib, no browser needed).
+* :mod:`.widget` -- :class:`ClickWidget` (click-to-SCM in a notebook; imported lazily: needs anywidget).
+
+Convention everywhere: object-frame metres drawn as they are, +Z up; views are (elevation, azimuth) degrees.
+"""
+from __future__ import annotations
+
+from .colors import FINGER_RGB, heat_colors, hand_colors, scm_colors  # noqa: F401
+from .figures import grasp_figure, plot_grasp, save_png  # noqa: F401
+from .scene import DEFAULT_VIEW, Scene, show_grasp  # noqa: F401
+
+
+def __getattr__(name):  # the widget pulls in anywidget/ipywidgets: load it only when asked for
+    if name in ("ClickWidget", "MeshcatView", "placeholder_generate_fn"):
+        from . import widget
+
+        return getattr(widget, name)
+    raise AttributeError(name)

@@ -1,0 +1,568 @@
+"""The click widget: click points on an object in meshcat's viewer, pick a finger per click, generate grasps.
+
+Two layers:
+
+* :class:`MeshcatView` (an anywidget): meshcat's bundled viewer (inlined from the installed meshcat package,
+  evaluated once per page, no CDN, works offline) replaying a :class:`~clickdiff_lite.viz.scene.Scene`'s
+  command bytes (a synced trait, so every view of the widget shows the same scene). A click on the object mesh
+  (press and release within 4 px; more is an orbit drag) is raycast in three.js against the object mesh only
+  and comes back to Python in ``last_click`` as the picked surface point in the object's frame (metres).
+* :class:`ClickWidget` (an ipywidgets VBox): the view plus controls (finger selector in the finger colours,
+  contact radius, undo, clear, number of samples, Generate, previous/next grasp, a status line).
+
+Everything a click does goes through :meth:`ClickWidget.click`, so notebooks, tests and users without a
+JavaScript front end get the same behaviour. Mistakes (a click off the object, a click before an object is
+shown, Generate with no clicks, a failing generator) put a message in the status line and raise nothing.
+
+``generate_fn(obj_points (N,3), scm (N,5), n_samples, seed) -> dict(vertices=(S,778,3), ...)`` is pluggable;
+optional keys: ``faces`` (1538,3), ``finger_labels`` (778,), ``label`` (str shown in the status line). Until a
+trained ClickDiff is wired, :func:`placeholder_generate_fn` gives clearly labelled placeholder hands.
+"""
+from __future__ import annotations
+
+import html
+import json
+import logging
+from functools import lru_cache
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..constants import FINGER_HEX, FINGERS, N_FINGERS
+from ..errors import ClickDiffError, InputError
+from . import colors as C
+from .scene import Scene, display_mesh
+
+log = logging.getLogger(__name__)
+
+try:
+    import anywidget
+    import ipywidgets as W
+    import traitlets as T
+except ImportError as e:  # pragma: no cover - both are runtime dependencies
+    raise ImportError("clickdiff_lite.viz.widget needs anywidget and ipywidgets: pip install anywidget ipywidgets") from e
+
+STATIC = Path(__file__).parent / "static"
+#: Meshcat path of the object mesh clicks are raycast against (relative to the scene root).
+OBJECT_NAME = "object"
+PLACEHOLDER_LABEL = "PLACEHOLDER, no trained model loaded"
+
+
+# ---------------------------------------------------------------------------------------------- front end
+@lru_cache(maxsize=1)
+def esm_source() -> str:
+    """The widget's ES module: a loader that evaluates meshcat's bundled viewer once per page (cached on
+    ``globalThis`` under a key with the meshcat version), followed by ``static/clickview.js``."""
+    import meshcat
+
+    from .scene import meshcat_bundle
+
+    try:
+        from importlib.metadata import version
+
+        mver = version("meshcat")
+    except Exception:  # pragma: no cover
+        mver = getattr(meshcat, "__version__", "unknown")
+    key = json.dumps("__clickdiff_meshcat_" + mver)
+    loader = (
+        "// meshcat's bundled viewer (the installed meshcat package's viewer/dist/main.min.js), inlined:\n"
+        "// evaluated once per page with local module/exports stand-ins, so it touches no globals.\n"
+        "function loadMeshCat() {\n"
+        f"  const key = {key};\n"
+        "  if (globalThis[key]) return globalThis[key];\n"
+        "  const module = { exports: {} };\n"
+        "  (function (module, exports, define) {\n"
+        + meshcat_bundle() +
+        "\n  }).call(globalThis, module, module.exports, undefined);\n"
+        "  globalThis[key] = module.exports;\n"
+        "  return module.exports;\n"
+        "}\n"
+    )
+    return loader + (STATIC / "clickview.js").read_text(encoding="utf-8")
+
+
+def _scene_state(scene: Scene | None) -> dict:
+    if scene is None:
+        return {}
+    return {"uid": scene.uid, "root": scene.root, "ids": scene.ids, "cmds": scene.commands}
+
+
+class MeshcatView(anywidget.AnyWidget):
+    """Meshcat's viewer replaying a :class:`Scene`; reports clicks on the mesh at ``pick_path``.
+
+    ``last_click`` (set by the front end): ``{seq, hit, point: [x, y, z] m (object frame) or None, face,
+    distance (m, camera to hit), pixel: [x, y], size: [w, h], shift}``.
+    """
+
+    _scene = T.Dict().tag(sync=True)
+    pick_path = T.Unicode("/clickdiff/object").tag(sync=True)
+    height = T.Int(480).tag(sync=True)
+    last_click = T.Dict().tag(sync=True)
+
+    def __init__(self, scene: Scene | None = None, **kwargs):
+        if "_esm" not in type(self).__dict__:
+            type(self)._esm = esm_source()  # read the bundle at first use, not at import
+        super().__init__(**kwargs)
+        self.scene = scene
+        self.refresh()
+
+    def show(self, scene: Scene) -> None:
+        """Display another scene (every view starts over)."""
+        self.scene = scene
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Send the scene's current commands; views apply those they have not applied yet."""
+        self._scene = _scene_state(self.scene)
+
+
+# ---------------------------------------------------------------------------------------------- placeholder
+def placeholder_generate_fn(hand=None, n_rotations: int = 512) -> Callable:
+    """A stand-in for ClickDiff.generate until a trained model is wired: **not a model output**.
+
+    Each sample is the hand at rest pose, rigidly rotated (the best of ``n_rotations`` seeded random rotations)
+    and translated so that the fingertips of the clicked fingers lie, in least squares, on the SCM's
+    per-finger centroids. Returns a ``generate_fn(obj_points, scm, n_samples, seed)`` whose result has
+    ``label = PLACEHOLDER_LABEL``. ``hand`` defaults to ``clickdiff_lite.hand.load_hand()``.
+    """
+    state = {"hand": hand}
+
+    def generate(obj_points, scm, n_samples: int = 4, seed: int = 0) -> dict:
+        from scipy.spatial.transform import Rotation
+
+        if state["hand"] is None:
+            from ..hand import load_hand
+
+            state["hand"] = load_hand()
+        h = state["hand"]
+        pts = np.asarray(obj_points, dtype=np.float64)
+        s = np.asarray(scm, dtype=np.float64)
+        fingers = [f for f in range(N_FINGERS) if s[:, f].sum() > 0]
+        if not fingers:
+            raise InputError("the SCM touches no point: click on the object first.")
+        target = np.stack([pts[s[:, f] > 0].mean(0) for f in fingers])  # (K, 3)
+        rest = np.asarray(getattr(h, "rest_vertices"), dtype=np.float64)
+        tips = rest[list(np.asarray(getattr(h, "tip_ids")))][fingers]  # (K, 3)
+        rng = np.random.default_rng(seed)
+        R = Rotation.random(n_rotations, random_state=rng).as_matrix()  # (M, 3, 3)
+        rt = np.einsum("mij,kj->mki", R, tips)
+        t = (target[None] - rt).mean(1)  # (M, 3)
+        res = np.linalg.norm(rt + t[:, None] - target[None], axis=-1).mean(1)
+        best = np.argsort(res)[:n_samples]
+        verts = np.einsum("mij,vj->mvi", R[best], rest) + t[best][:, None]
+        return {"vertices": verts.astype(np.float32), "faces": np.asarray(h.faces),
+                "finger_labels": np.asarray(h.finger_labels), "label": PLACEHOLDER_LABEL,
+                "tip_residual_m": res[best]}
+
+    generate.label = PLACEHOLDER_LABEL
+    return generate
+
+
+# ---------------------------------------------------------------------------------------------- the widget
+class ClickWidget(W.VBox):
+    """Click-to-SCM widget (see the module docstring).
+
+    Args:
+        obj: the object, a trimesh mesh (metres, object frame: centroid at the origin), or None to set later.
+        obj_points: (N, 3) object points the SCM is defined on; default ``objects.sample_points(obj, n_points, seed)``.
+        normals: (N, 3) normals of ``obj_points`` (given to ClickSCM; sampled with the default points).
+        generate_fn: ``(obj_points (N,3), scm (N,5), n_samples, seed) -> dict(vertices (S,778,3), ...)``;
+            None: Generate says that no model is loaded.
+        hand_faces, finger_labels: for drawing generated hands, when the result has no ``faces``/``finger_labels``
+            (default: from ``clickdiff_lite.hand.load_hand()``).
+        scm_factory: ``(obj_points, normals) -> ClickSCM``-like object (default ``contact.ClickSCM``).
+        radius: default contact radius (m); n_samples: default number of grasps; height: viewer height (px).
+    """
+
+    def __init__(self, obj=None, obj_points=None, normals=None, *, generate_fn: Callable | None = None,
+                 hand_faces=None, finger_labels=None, scm_factory: Callable | None = None, n_points: int = 2048,
+                 seed: int = 0, radius: float = 0.01, n_samples: int = 4, height: int = 480):
+        self.generate_fn = generate_fn
+        self.hand_faces = hand_faces
+        self.finger_labels = finger_labels
+        self.scm_factory = scm_factory
+        self.n_points = int(n_points)
+        self.seed = int(seed)
+        self.obj = None
+        self.obj_points = None
+        self.clicker = None
+        self.samples: dict | None = None
+        self.current = 0
+        self.messages: list[tuple[str, str]] = []
+        self._finger = 0
+        self._n_generated = 0
+        self.scene = Scene()
+        self.view = MeshcatView(self.scene, height=height, pick_path=self.scene.path(OBJECT_NAME))
+        self.view.observe(self._on_last_click, names="last_click")
+        self._build_controls(radius, n_samples)
+        super().__init__(children=[self._top, self.view, self._bottom, self._status_html],
+                         layout=W.Layout(width="100%"))
+        self._update_browser()
+        if obj is not None:
+            self.set_object(obj, obj_points, normals)
+        else:
+            self._say("No object shown yet: call widget.set_object(mesh).", "info")
+
+    # ------------------------------------------------------------------ controls
+    def _build_controls(self, radius, n_samples):
+        self._finger_buttons = []
+        for f, name in enumerate(FINGERS):
+            b = W.Button(description=name, tooltip=f"clicks touch the object with the {name}",
+                         layout=W.Layout(width="78px"))
+            b.style.button_color = FINGER_HEX[f]
+            b.style.text_color = "white"
+            b.on_click(lambda _b, f=f: self._set_finger(f))
+            self._finger_buttons.append(b)
+        self._radius = W.FloatSlider(value=radius * 1000, min=3.0, max=30.0, step=1.0, description="radius mm",
+                                     readout_format=".0f", layout=W.Layout(width="260px"))
+        self._undo = W.Button(description="Undo", icon="undo", layout=W.Layout(width="80px"))
+        self._clear = W.Button(description="Clear", icon="trash", layout=W.Layout(width="80px"))
+        self._undo.on_click(lambda _b: self.undo())
+        self._clear.on_click(lambda _b: self.clear())
+        self._top = W.HBox([*self._finger_buttons, self._radius, self._undo, self._clear],
+                           layout=W.Layout(flex_flow="row wrap", align_items="center"))
+        self._n = W.IntSlider(value=n_samples, min=1, max=16, description="samples", layout=W.Layout(width="230px"))
+        self._gen = W.Button(description="Generate", icon="hand-paper-o", button_style="success",
+                             layout=W.Layout(width="110px"))
+        self._gen.on_click(lambda _b: self.generate())
+        self._prev = W.Button(description="", icon="chevron-left", tooltip="previous grasp", layout=W.Layout(width="40px"))
+        self._next = W.Button(description="", icon="chevron-right", tooltip="next grasp", layout=W.Layout(width="40px"))
+        self._prev.on_click(lambda _b: self.prev_sample())
+        self._next.on_click(lambda _b: self.next_sample())
+        self._which = W.HTML(value="", layout=W.Layout(width="160px"))
+        self._all = W.Checkbox(value=False, description="show all", indent=False, layout=W.Layout(width="90px"))
+        self._all.observe(lambda _c: self._show_current(), names="value")
+        self._bottom = W.HBox([self._n, self._gen, self._prev, self._which, self._next, self._all],
+                              layout=W.Layout(flex_flow="row wrap", align_items="center"))
+        self._status_html = W.HTML(value="")
+        self._set_finger(0)
+
+    def _set_finger(self, f: int) -> None:
+        self._finger = int(f)
+        for i, b in enumerate(self._finger_buttons):
+            sel = i == self._finger
+            b.icon = "check" if sel else ""
+            b.style.font_weight = "bold" if sel else "normal"
+            b.layout.border = "3px solid #222" if sel else "3px solid transparent"
+
+    @property
+    def finger(self) -> int:
+        """The selected finger (0..4 = thumb..pinky); set it with an int or a name."""
+        return self._finger
+
+    @finger.setter
+    def finger(self, value) -> None:
+        self._set_finger(self._finger_id(value))
+
+    @property
+    def radius(self) -> float:
+        """Contact radius of the next click, metres."""
+        return float(self._radius.value) / 1000.0
+
+    @radius.setter
+    def radius(self, value: float) -> None:
+        self._radius.value = float(value) * 1000.0
+
+    @property
+    def n_samples(self) -> int:
+        return int(self._n.value)
+
+    @n_samples.setter
+    def n_samples(self, value: int) -> None:
+        self._n.value = int(value)
+
+    @staticmethod
+    def _finger_id(finger) -> int:
+        if isinstance(finger, str) and finger in FINGERS:
+            return FINGERS.index(finger)
+        if isinstance(finger, (int, np.integer)) and not isinstance(finger, bool) and 0 <= int(finger) < N_FINGERS:
+            return int(finger)
+        raise InputError(f"finger must be 0..4 or one of {FINGERS}, got {finger!r}.")
+
+    # ------------------------------------------------------------------ status line
+    def _say(self, text: str, level: str = "info") -> None:
+        self.messages.append((level, text))
+        color = {"info": "#333", "ok": "#1a7f37", "warn": "#9a6700", "error": "#cf222e"}[level]
+        icon = {"info": "", "ok": "", "warn": "&#9888; ", "error": "&#10006; "}[level]
+        self._status_html.value = (f'<div class="clickdiff-status" data-level="{level}" '
+                                   f'style="color:{color};font-family:sans-serif;font-size:13px">'
+                                   f"{icon}{html.escape(text)}</div>")
+        (log.warning if level in ("warn", "error") else log.info)(text)
+
+    @property
+    def status(self) -> str:
+        """The status line's current message (plain text)."""
+        return self.messages[-1][1] if self.messages else ""
+
+    @property
+    def status_level(self) -> str:
+        """"info", "ok", "warn" or "error"."""
+        return self.messages[-1][0] if self.messages else "info"
+
+    # ------------------------------------------------------------------ object
+    def set_object(self, obj, obj_points=None, normals=None) -> None:
+        """Show ``obj`` (trimesh mesh, metres, centred) and start a new, empty SCM on ``obj_points`` (N, 3)."""
+        if not (hasattr(obj, "vertices") and hasattr(obj, "faces")):
+            raise InputError(f"set_object needs a triangle mesh (trimesh.Trimesh), got {type(obj).__name__}.")
+        if obj_points is None:
+            obj_points, normals = _sample(obj, self.n_points, self.seed)
+        pts = np.asarray(obj_points, dtype=np.float32)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise InputError(f"obj_points must have shape (N, 3), got {pts.shape}.")
+        factory = self.scm_factory
+        if factory is None:
+            from ..contact import ClickSCM
+
+            factory = lambda p, n: ClickSCM(p, normals=n)  # noqa: E731
+        self.obj, self.obj_points = obj, pts
+        self.clicker = factory(pts, normals)
+        self._display_v, self._display_f = display_mesh(obj.vertices, obj.faces, max_faces=20000)
+        self.samples = None
+        self.current = 0
+        radius = float(np.linalg.norm(self._display_v, axis=1).max())
+        self.scene = Scene(radius=2.0 * radius)
+        self._paint()
+        self.view.show(self.scene)
+        self._update_browser()
+        self._say(f"Object shown ({len(pts)} points). Pick a finger, then click on the object.", "info")
+
+    def _paint(self) -> None:
+        """Repaint the object with the current SCM and redraw the click markers."""
+        scm, w = self.scm, self.weights
+        vc = C.transfer_colors(self.obj_points, C.scm_colors(scm, w), self._display_v)
+        self.scene.add_mesh(OBJECT_NAME, self._display_v, self._display_f, vertex_colors=vc, material="phong")
+        self.scene.delete("clicks")
+        for k, c in enumerate(self.clicks):
+            self.scene.add_sphere(f"clicks/{k}", c["point"], 0.0025, color=C.marker_rgb(c["finger"]))
+
+    # ------------------------------------------------------------------ SCM state
+    @property
+    def scm(self) -> np.ndarray:
+        """(N, 5) float32 in {0, 1} (1 = touched), or zeros (0, 5) before an object is shown."""
+        if self.clicker is None:
+            return np.zeros((0, N_FINGERS), np.float32)
+        return _np(self.clicker.scm)
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(N, 5) float32 in [0, 1]: each click's fall-off."""
+        if self.clicker is None:
+            return np.zeros((0, N_FINGERS), np.float32)
+        return _np(self.clicker.weights)
+
+    @property
+    def clicks(self) -> list[dict]:
+        """The clicks so far: dicts with ``point`` (3,) m, ``finger`` (0..4), ``radius`` m, ``index``."""
+        if self.clicker is None:
+            return []
+        out = []
+        for c in getattr(self.clicker, "clicks", []):
+            if isinstance(c, dict):
+                out.append(c)
+            else:
+                out.append({"point": np.asarray(c.point, float), "finger": int(c.finger),
+                            "radius": float(c.radius), "index": int(c.index)})
+        return out
+
+    def vertex_colors(self) -> np.ndarray:
+        """(V, 3) colours currently painted on the displayed object mesh."""
+        return C.transfer_colors(self.obj_points, C.scm_colors(self.scm, self.weights), self._display_v)
+
+    # ------------------------------------------------------------------ actions
+    def click(self, point, finger=None, radius: float | None = None) -> bool:
+        """Add a click: ``point`` (3,) metres in the object frame, or an object point index; ``finger`` 0..4 or
+        a name (default: the selected finger); ``radius`` m (default: the slider). Returns True if it was added;
+        otherwise the status line says why."""
+        if self.clicker is None:
+            self._say("No object is shown yet: call widget.set_object(mesh) before clicking.", "warn")
+            return False
+        try:
+            f = self._finger if finger is None else self._finger_id(finger)
+            r = self.radius if radius is None else float(radius)
+            self.clicker.click(point if np.ndim(point) == 0 else np.asarray(point, dtype=np.float64), f, radius=r)
+        except ClickDiffError as e:
+            self._say(f"Click ignored: {e}", "warn")
+            return False
+        self._scm_changed()
+        c = self.clicks[-1]
+        n = int(self.scm[:, c["finger"]].sum())
+        p = np.asarray(c["point"]) * 1000
+        self._say(f"{FINGERS[c['finger']]} click at ({p[0]:.0f}, {p[1]:.0f}, {p[2]:.0f}) mm, radius "
+                  f"{c['radius'] * 1000:.0f} mm: {n} points touched by the {FINGERS[c['finger']]}. "
+                  f"{self._scm_summary()}", "ok")
+        return True
+
+    def undo(self) -> bool:
+        """Remove the last click. Returns False (and says so) when there is none."""
+        if self.clicker is None or not self.clicks:
+            self._say("Nothing to undo.", "info")
+            return False
+        self.clicker.undo()
+        self._scm_changed()
+        self._say(f"Last click undone. {self._scm_summary()}", "info")
+        return True
+
+    def clear(self) -> None:
+        """Remove every click (and the generated grasps)."""
+        if self.clicker is None:
+            self._say("Nothing to clear: no object is shown.", "info")
+            return
+        self.clicker.clear()
+        self._scm_changed()
+        self._say("All clicks cleared.", "info")
+
+    def _scm_summary(self) -> str:
+        per = self.scm.sum(0).astype(int)
+        parts = [f"{FINGERS[f]} {per[f]}" for f in range(N_FINGERS) if per[f]]
+        return f"SCM: {len(self.clicks)} clicks, points per finger: " + (", ".join(parts) if parts else "none") + "."
+
+    def _scm_changed(self) -> None:
+        self._drop_samples()
+        self._paint()
+        self.view.refresh()
+
+    def _on_last_click(self, change) -> None:
+        msg = change["new"] or {}
+        if not msg:
+            return
+        if not msg.get("hit"):
+            if msg.get("reason") == "no object" or self.clicker is None:
+                self._say("No object is shown yet: call widget.set_object(mesh) before clicking.", "warn")
+            else:
+                self._say("That click missed the object: click on its surface (drag to orbit the view).", "warn")
+            return
+        self.click(msg.get("point"))
+
+    # ------------------------------------------------------------------ generation and browsing
+    def generate(self, n_samples: int | None = None, seed: int | None = None) -> dict | None:
+        """Run ``generate_fn`` on the current SCM and draw the grasps. Returns the result dict, or None with a
+        status message (no object, no clicks, no model, or the generator failed)."""
+        if self.clicker is None:
+            self._say("No object is shown yet: call widget.set_object(mesh), click on it, then Generate.", "warn")
+            return None
+        if not self.clicks:
+            self._say("No clicks yet: click on the object (one or more fingers) before Generate.", "warn")
+            return None
+        if self.generate_fn is None:
+            self._say("No model loaded: pass generate_fn=... (a trained ClickDiff's generate, or "
+                      "placeholder_generate_fn() for an untrained placeholder).", "warn")
+            return None
+        n = self.n_samples if n_samples is None else int(n_samples)
+        s = self.seed + self._n_generated if seed is None else int(seed)
+        try:
+            out = self.generate_fn(self.obj_points, self.scm, n, s)
+            verts = _np(out["vertices"]).astype(np.float32)
+            if verts.ndim == 2:
+                verts = verts[None]
+            if verts.ndim != 3 or verts.shape[-1] != 3:
+                raise InputError(f"generate_fn returned vertices of shape {verts.shape}, expected (S, 778, 3).")
+            faces = out.get("faces", self.hand_faces)
+            labels = out.get("finger_labels", self.finger_labels)
+            if faces is None or labels is None:
+                from ..hand import load_hand
+
+                h = load_hand()
+                faces = h.faces if faces is None else faces
+                labels = h.finger_labels if labels is None else labels
+        except Exception as e:  # noqa: BLE001 - the widget must stay usable; the message says what failed
+            log.exception("generate_fn failed")
+            self._say(f"Generate failed: {type(e).__name__}: {e}", "error")
+            return None
+        self._n_generated += 1
+        self._drop_samples()
+        self.samples = dict(out, vertices=verts, faces=np.asarray(faces), finger_labels=np.asarray(labels), seed=s)
+        for i, v in enumerate(verts):
+            self.scene.add_hand(f"hands/{i}", v, self.samples["faces"], finger_labels=self.samples["finger_labels"])
+        self.current = 0
+        self._show_current(refresh=False)
+        hand_r = float(np.linalg.norm(verts.reshape(-1, 3), axis=1).max())
+        if hand_r > 0.5 * self.scene.radius:
+            self.scene.set_camera(radius=max(self.scene.radius, 1.1 * hand_r))
+        self.view.refresh()
+        self._update_browser()
+        label = out.get("label") or getattr(self.generate_fn, "label", "")
+        dist = self.click_distances(0)
+        self._say(f"{len(verts)} grasps generated (seed {s})" + (f" [{label}]" if label else "")
+                  + f". Grasp 1: clicked fingers are {np.mean(dist) * 1000:.1f} mm from their clicks on average.",
+                  "warn" if label == PLACEHOLDER_LABEL else "ok")
+        return self.samples
+
+    def click_distances(self, sample: int | None = None) -> np.ndarray:
+        """(K,) metres: for each click, the distance from the clicked point to the nearest vertex of the
+        clicked finger (``finger_labels == finger``) of grasp ``sample`` (default: the one shown)."""
+        if self.samples is None:
+            raise InputError("no grasps yet: call generate() first.")
+        i = self.current if sample is None else int(sample)
+        v = self.samples["vertices"][i]
+        lab = np.asarray(self.samples["finger_labels"])
+        out = []
+        for c in self.clicks:
+            fv = v[lab == c["finger"]] if (lab == c["finger"]).any() else v
+            out.append(float(np.linalg.norm(fv - np.asarray(c["point"])[None], axis=1).min()))
+        return np.asarray(out)
+
+    @property
+    def n_grasps(self) -> int:
+        return 0 if self.samples is None else len(self.samples["vertices"])
+
+    def show_sample(self, i: int) -> None:
+        """Show grasp ``i`` (wraps around)."""
+        if self.n_grasps == 0:
+            self._say("No grasps to browse: press Generate first.", "info")
+            return
+        self.current = int(i) % self.n_grasps
+        self._show_current()
+        self._say(f"Grasp {self.current + 1} / {self.n_grasps}: clicked fingers are "
+                  f"{np.mean(self.click_distances()) * 1000:.1f} mm from their clicks on average.", "info")
+
+    def next_sample(self) -> None:
+        self.show_sample(self.current + 1)
+
+    def prev_sample(self) -> None:
+        self.show_sample(self.current - 1)
+
+    def _show_current(self, refresh: bool = True) -> None:
+        for i in range(self.n_grasps):
+            self.scene.set_visible(f"hands/{i}", bool(self._all.value) or i == self.current)
+        self._update_browser()
+        if refresh:
+            self.view.refresh()
+
+    def _drop_samples(self) -> None:
+        if self.samples is not None:
+            self.scene.delete("hands")
+        self.samples = None
+        self.current = 0
+        self._update_browser()
+
+    def _update_browser(self) -> None:
+        n = self.n_grasps
+        self._which.value = (f"<b>grasp {self.current + 1} / {n}</b>" if n else "<i>no grasps yet</i>")
+        self._prev.disabled = self._next.disabled = n < 2
+
+    # ------------------------------------------------------------------ misc
+    def to_html(self, path=None, **kw):
+        """Static HTML of what the viewer shows now (see :meth:`Scene.to_html`)."""
+        return self.scene.to_html(path, **kw)
+
+
+def _np(x) -> np.ndarray:
+    if hasattr(x, "detach"):
+        x = x.detach().cpu().numpy()
+    return np.asarray(x)
+
+
+def _sample(mesh, n: int, seed: int):
+    """Object points and normals: ``objects.sample_points`` when available, else trimesh's area sampling."""
+    try:
+        from ..objects import sample_points
+    except ImportError:
+        sample_points = None
+    if sample_points is not None:
+        p, nrm = sample_points(mesh, n, seed=seed)
+        return _np(p).astype(np.float32), _np(nrm).astype(np.float32)
+    import trimesh
+
+    p, fi = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    return np.asarray(p, np.float32), np.asarray(mesh.face_normals[fi], np.float32)

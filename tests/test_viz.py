@@ -1,0 +1,211 @@
+"""clickdiff_lite.viz: meshcat command bytes, static HTML export, matplotlib PNGs (no browser needed)."""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+import trimesh
+import umsgpack
+
+from clickdiff_lite.constants import FINGER_COLORS
+from clickdiff_lite.errors import InputError
+from clickdiff_lite.viz import colors as C
+from clickdiff_lite.viz.figures import grasp_figure, plot_grasp, save_png, view_basis
+from clickdiff_lite.viz.scene import (CAMERA_PATH, Scene, camera_position, meshcat_bundle, object_to_three,
+                                      show_grasp)
+
+
+def _array(packed):
+    """Decode one of meshcat's packed arrays (itemSize, type, Ext data) -> (count, itemSize) numpy."""
+    dtype = {"Float32Array": np.float32, "Uint32Array": np.uint32, "Uint8Array": np.uint8}[packed["type"]]
+    a = np.frombuffer(packed["array"].data, dtype=dtype)
+    return a.reshape(-1, packed["itemSize"])
+
+
+@pytest.fixture(scope="module")
+def box():
+    return trimesh.creation.box(extents=(0.08, 0.06, 0.04))
+
+
+@pytest.fixture(scope="module")
+def fake_hand():
+    """A 778-vertex stand-in for a hand: a sphere-ish blob beside the box, labels cycling -1..4."""
+    rng = np.random.default_rng(0)
+    sph = trimesh.creation.icosphere(subdivisions=3, radius=0.02)  # 642 vertices
+    v = np.concatenate([sph.vertices, rng.normal(0, 0.005, (136, 3)) + [0, 0, 0.02]]) + [0.07, 0, 0]
+    return v.astype(np.float32), np.asarray(sph.faces), (np.arange(778) % 6) - 1
+
+
+def test_commands_decode_to_meshcat_commands(box, fake_hand):
+    hv, hf, lab = fake_hand
+    pts = trimesh.sample.sample_surface(box, 500, seed=0)[0]
+    scm = np.zeros((500, 5))
+    scm[pts[:, 0] > 0.03, 1] = 1  # index finger on the +x face
+    s = show_grasp(box, np.stack([hv, hv + 0.01]), hf, scm=scm, obj_points=pts, finger_labels=lab,
+                   click_points=[[0.04, 0, 0]], click_fingers=[1])
+    cmds = [umsgpack.unpackb(b) for b in s.commands]
+    assert cmds == s.decoded()
+    for c in cmds:
+        assert c["type"] in {"set_object", "set_transform", "set_property", "delete"}
+        assert c["path"].startswith("/")
+    objs = {c["path"]: c for c in cmds if c["type"] == "set_object"}
+    assert set(objs) == {"/clickdiff/object", "/clickdiff/hands/0", "/clickdiff/hands/1", "/clickdiff/clicks/0"}
+
+    # the object: a BufferGeometry with positions, per-vertex colours and an index, vertexColors on
+    o = objs["/clickdiff/object"]["object"]
+    assert o["object"]["type"] == "Mesh"
+    geo = o["geometries"][0]["data"]
+    pos, col, idx = _array(geo["attributes"]["position"]), _array(geo["attributes"]["color"]), _array(geo["index"])
+    assert pos.shape[1] == 3 and col.shape == pos.shape and idx.shape[1] == 3
+    assert idx.max() == len(pos) - 1
+    assert np.abs(pos).max(0) == pytest.approx([0.04, 0.03, 0.02], abs=1e-6)  # metres, object frame as given
+    assert o["materials"][0]["vertexColors"] and o["materials"][0]["color"] == 0xFFFFFF
+    # the painted SCM: +x face vertices are index-finger blue, the -x face untouched grey
+    blue = np.asarray(FINGER_COLORS[1])
+    assert np.abs(col[pos[:, 0] > 0.0399] - blue).max() < 0.02
+    assert np.abs(col[pos[:, 0] < -0.0399] - np.asarray(C.OBJECT_RGB)).max() < 0.02
+
+    # each hand: all 778 vertices with finger colours
+    h = objs["/clickdiff/hands/1"]["object"]["geometries"][0]["data"]
+    hpos = _array(h["attributes"]["position"])
+    assert hpos.shape == (778, 3) and np.allclose(hpos, hv + 0.01, atol=1e-6)
+    hcol = _array(h["attributes"]["color"])
+    assert np.allclose(hcol, C.hand_colors(lab, 778), atol=1e-6)
+    # the click marker: a sphere moved to the click
+    tr = [c for c in cmds if c["type"] == "set_transform" and c["path"] == "/clickdiff/clicks/0"]
+    assert len(tr) == 1 and np.allclose(np.asarray(tr[0]["matrix"]).reshape(4, 4).T[:3, 3], [0.04, 0, 0])
+    assert objs["/clickdiff/clicks/0"]["object"]["geometries"][0]["type"] == "SphereGeometry"
+
+
+def test_camera_follows_the_documented_view_convention():
+    s = Scene(view=(30, 45), radius=0.1)
+    props = {(c["path"], c["property"]): c["value"] for c in s.decoded() if c["type"] == "set_property"}
+    pos = np.asarray(props[(CAMERA_PATH, "position")])
+    # meshcat's camera lives in three.js' Y-up world: object (x, y, z) -> (x, z, -y)
+    want = object_to_three(camera_position((30, 45), 1.0))
+    assert np.allclose(pos / np.linalg.norm(pos), want, atol=1e-6)
+    assert np.allclose(object_to_three([1, 2, 3]), [1, 3, -2])
+    elev = np.degrees(np.arcsin(pos[1] / np.linalg.norm(pos)))  # height above the ground = object +Z
+    assert elev == pytest.approx(30, abs=1e-4)
+    assert props[("/Grid", "visible")] is False and props[("/Background", "visible")] is False
+    # the PNG's view of the same name looks from the same direction
+    _, _, d = view_basis((30, 45))
+    assert np.allclose(d, camera_position((30, 45), 1.0), atol=1e-9)
+
+
+def test_superseded_commands_are_dropped_and_ids_increase(box):
+    s = Scene()
+    n0 = len(s)
+    s.add_mesh("object", box.vertices, box.faces)
+    s.add_mesh("object", box.vertices, box.faces, color=(1, 0, 0))  # replaces the first
+    s.add_sphere("clicks/0", [0, 0, 0.02])
+    s.add_sphere("clicks/1", [0, 0, -0.02])
+    s.set_visible("clicks/1", False)
+    s.set_visible("clicks/1", True)
+    assert len(s) == n0 + 1 + 2 * 2 + 1
+    assert s.ids == sorted(s.ids) and len(set(s.ids)) == len(s.ids)
+    s.delete("clicks")
+    paths = s.paths()
+    assert not any(p.startswith("/clickdiff/clicks/") for p in paths)
+    assert "/clickdiff/clicks" in s.paths("delete")  # kept, so a viewer that drew them deletes them too
+    mats = [c["object"]["materials"][0]["color"] for c in s.decoded() if c["type"] == "set_object"]
+    assert mats == [0xFF0000]
+    with pytest.raises(InputError, match="faces index vertices"):
+        s.add_mesh("bad", box.vertices, np.asarray(box.faces) + 100)
+    with pytest.raises(InputError, match=r"shape \(\*, 3\)"):
+        s.add_points("bad", np.zeros((4, 2)))
+
+
+def test_send_replays_the_same_bytes_on_a_visualizer():
+    sent = []
+
+    class Socket:
+        def send_multipart(self, frames):
+            sent.append(frames)
+
+        def recv(self):
+            return b"ok"
+
+    class Window:
+        zmq_socket = Socket()
+
+    class Vis:
+        window = Window()
+
+    s = Scene()
+    s.add_points("pts", np.random.default_rng(0).normal(size=(10, 3)) * 0.01)
+    s.send(Vis())
+    assert sent[0][:2] == [b"delete", b"/clickdiff"]
+    assert [f[2] for f in sent[1:]] == s.commands
+    assert [f[0].decode() for f in sent[1:]] == [c["type"] for c in s.decoded()]
+    assert [f[1].decode() for f in sent[1:]] == [c["path"] for c in s.decoded()]
+    with pytest.raises(InputError, match="meshcat.Visualizer"):
+        s.send(object())
+
+
+def test_html_export_inlines_the_viewer_and_loads_nothing_from_the_network(tmp_path, box):
+    s = show_grasp(box)
+    out = s.to_html(tmp_path / "sub" / "scene.html", caption="stand-in hand (not MANO)")
+    text = out.read_text(encoding="utf-8")
+    bundle = meshcat_bundle()
+    assert len(bundle) > 500_000 and bundle in text  # meshcat's viewer, inlined verbatim
+    assert not re.search(r"<script[^>]*\bsrc\s*=", text, re.I)  # no external script at all
+    assert not re.search(r"""src\s*=\s*["']https?://""", text, re.I)
+    assert not re.search(r"""<link[^>]+href\s*=\s*["']https?://""", text, re.I)
+    assert "stand-in hand (not MANO)" in text
+    # the commands are embedded as base64 of exactly the scene's bytes
+    import base64
+    import json
+
+    blob = re.search(r"var commands = (\[.*?\]);", text, re.S).group(1)
+    assert [base64.b64decode(c) for c in json.loads(blob)] == s.commands
+    assert not list(tmp_path.joinpath("sub").glob(".*.tmp"))  # atomic write left no temp file
+
+
+def _nonwhite_fraction(path):
+    from matplotlib.image import imread
+
+    img = imread(str(path))[..., :3]
+    return float((img.min(-1) < 0.9).mean()), img
+
+
+def test_png_is_written_and_shows_the_scene(tmp_path, box, fake_hand):
+    hv, hf, lab = fake_hand
+    pts = trimesh.sample.sample_surface(box, 400, seed=1)[0]
+    scm = np.zeros((400, 5))
+    scm[pts[:, 0] > 0.03, 0] = 1
+    fig = grasp_figure(box, hv, hf, scm=scm, obj_points=pts, finger_labels=lab, title="test scene",
+                       views=("front", "side", (10, 200)))
+    assert len(fig.axes) == 3
+    p = save_png(fig, tmp_path / "g.png")
+    frac, img = _nonwhite_fraction(p)
+    assert img.shape[1] > img.shape[0] > 200
+    assert 0.05 < frac < 0.9  # not blank, not a solid block
+    # thumb red is visible (the painted SCM) and so is untouched grey
+    red = np.asarray(FINGER_COLORS[0])
+    assert (np.abs(img - red).max(-1) < 0.12).sum() > 200
+    # points instead of a mesh, one view, on a caller's axes
+    from matplotlib.figure import Figure
+
+    f2 = Figure()
+    ax = f2.subplots()
+    plot_grasp(ax, pts, scm=scm, view=(0, 0))
+    assert len(ax.collections) == 1 and len(ax.collections[0].get_paths()) == 400
+    with pytest.raises(InputError, match="10 rows but obj_points has 400"):
+        plot_grasp(ax, box, scm=scm[:10], obj_points=pts)
+
+
+def test_scm_colors():
+    scm = np.zeros((4, 5))
+    scm[1, 2] = 1
+    scm[2, [0, 4]] = 1
+    w = scm * np.array([[0], [1], [0.2], [0]])
+    w[2, 4] = 0.9
+    c = C.scm_colors(scm, w)
+    assert np.allclose(c[0], C.OBJECT_RGB) and np.allclose(c[3], C.OBJECT_RGB)
+    assert np.allclose(c[1], FINGER_COLORS[2], atol=1e-6)  # weight 1: full finger colour
+    assert np.abs(c[2] - np.asarray(FINGER_COLORS[4])).max() < np.abs(c[2] - np.asarray(FINGER_COLORS[0])).max()
+    with pytest.raises(InputError):
+        C.scm_colors(np.zeros((3, 4)))
+    assert np.allclose(C.to_rgb("#ff0000"), [1, 0, 0]) and np.allclose(C.to_rgb("index"), FINGER_COLORS[1])

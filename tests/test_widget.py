@@ -1,0 +1,236 @@
+"""The click widget, driven from Python (no browser): clicks, SCM painting, undo/clear, messages, Generate."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+import umsgpack
+
+from clickdiff_lite.constants import FINGER_COLORS, FINGERS
+from clickdiff_lite.errors import InputError
+from clickdiff_lite.viz import colors as C
+from clickdiff_lite.viz.widget import ClickWidget, MeshcatView, esm_source
+
+
+class FakeClickSCM:
+    """The contract of contact.ClickSCM, small: Euclidean disc of ``radius``, linear fall-off, 1 cm snap."""
+
+    def __init__(self, points, normals=None):
+        self.points = np.asarray(points, np.float64)
+        self._clicks = []
+
+    def click(self, point_or_index, finger, radius=0.01):
+        if not (isinstance(finger, (int, np.integer)) and 0 <= finger < 5) and finger not in FINGERS:
+            raise InputError(f"finger must be 0..4 or a name, got {finger!r}")
+        f = FINGERS.index(finger) if isinstance(finger, str) else int(finger)
+        if np.ndim(point_or_index) == 0:
+            i = int(point_or_index)
+        else:
+            d = np.linalg.norm(self.points - np.asarray(point_or_index)[None], axis=1)
+            i = int(d.argmin())
+            if d[i] > 0.01:
+                raise InputError(f"click at {np.round(point_or_index, 3).tolist()} is {d[i] * 1000:.1f} mm from the "
+                                 "object, more than 10 mm")
+        self._clicks.append({"index": i, "finger": f, "radius": radius, "point": self.points[i].copy()})
+
+    def undo(self):
+        return self._clicks.pop() if self._clicks else None
+
+    def clear(self):
+        self._clicks.clear()
+
+    @property
+    def clicks(self):
+        return list(self._clicks)
+
+    @property
+    def weights(self):
+        w = np.zeros((len(self.points), 5), np.float32)
+        for c in self._clicks:
+            d = np.linalg.norm(self.points - c["point"][None], axis=1)
+            w[:, c["finger"]] = np.maximum(w[:, c["finger"]], np.clip(1 - d / c["radius"], 0, 1))
+        return w
+
+    @property
+    def scm(self):
+        return (self.weights > 0).astype(np.float32)
+
+
+@pytest.fixture
+def box():
+    return trimesh.creation.box(extents=(0.08, 0.06, 0.04))
+
+
+@pytest.fixture
+def pts(box):
+    return trimesh.sample.sample_surface(box, 800, seed=0)[0].astype(np.float32)
+
+
+def fake_generate(calls):
+    tri = trimesh.creation.icosphere(subdivisions=1, radius=0.01)
+
+    def gen(obj_points, scm, n_samples, seed):
+        calls.append((obj_points.shape, scm.shape, n_samples, seed, scm.sum()))
+        v = np.stack([np.asarray(tri.vertices) + [0.05 + 0.01 * s, 0, 0] for s in range(n_samples)])
+        return {"vertices": v, "faces": np.asarray(tri.faces), "finger_labels": np.arange(len(tri.vertices)) % 5,
+                "label": "fake generator"}
+
+    return gen
+
+
+def make(box, pts, **kw):
+    return ClickWidget(box, obj_points=pts, scm_factory=lambda p, n: FakeClickSCM(p), **kw)
+
+
+def object_colors(w):
+    """Vertex colours of the object mesh as the front end receives them (decoded from the synced bytes)."""
+    state = w.view._scene
+    cmds = [umsgpack.unpackb(b) for b in state["cmds"]]
+    obj = [c for c in cmds if c["type"] == "set_object" and c["path"] == "/clickdiff/object"]
+    assert len(obj) == 1
+    attrs = obj[0]["object"]["geometries"][0]["data"]["attributes"]
+    pos = np.frombuffer(attrs["position"]["array"].data, np.float32).reshape(-1, 3)
+    col = np.frombuffer(attrs["color"]["array"].data, np.float32).reshape(-1, 3)
+    return pos, col
+
+
+def test_clicks_update_scm_and_paint(box, pts):
+    w = make(box, pts)
+    assert w.scm.shape == (800, 5) and w.scm.sum() == 0
+    _, col0 = object_colors(w)
+    assert np.allclose(col0, C.OBJECT_RGB, atol=1e-6)
+
+    assert w.click([0.04, 0.0, 0.0], "index") is True  # centre of the +x face
+    scm = w.scm
+    snapped = w.clicks[0]["point"]
+    assert np.linalg.norm(snapped - [0.04, 0, 0]) < 0.005
+    near = np.linalg.norm(pts - snapped, axis=1) < 0.01
+    assert scm[:, 1].astype(bool).tolist() == near.tolist() and scm[:, [0, 2, 3, 4]].sum() == 0
+    assert w.status_level == "ok" and "index" in w.status
+    pos, col = object_colors(w)
+    painted = np.abs(col - np.asarray(C.OBJECT_RGB)).max(1) > 0.05
+    # paint sits around the click (radius 10 mm + about one point spacing), on the +x face only, in index blue
+    assert painted.any() and np.linalg.norm(pos[painted] - snapped, axis=1).max() < 0.017
+    assert pos[painted, 0].min() > 0.039
+    blue = np.asarray(FINGER_COLORS[1])
+    closest = np.linalg.norm(pos - [0.04, 0, 0], axis=1).argmin()
+    assert np.abs(col[closest] - blue).max() < 0.1
+    assert np.allclose(w.vertex_colors(), col, atol=1e-6)
+
+    w.finger = "pinky"
+    w.radius = 0.015
+    assert w.click(int(np.argmax(pts[:, 2])))  # a point index works too, with the selected finger
+    assert w.scm[:, 4].sum() > 0 and w.clicks[-1]["radius"] == pytest.approx(0.015)
+    markers = [c for c in w.scene.decoded() if c["type"] == "set_object" and "/clicks/" in c["path"]]
+    assert len(markers) == 2
+
+
+def test_undo_and_clear(box, pts):
+    w = make(box, pts)
+    w.click([0.04, 0, 0], 0)
+    s1 = w.scm.copy()
+    w.click([-0.04, 0, 0], 2)
+    assert w.scm[:, 2].sum() > 0
+    assert w.undo() is True
+    assert np.array_equal(w.scm, s1)
+    assert len([p for p in w.scene.paths("set_object") if "/clicks/" in p]) == 1
+    w.clear()
+    assert w.scm.sum() == 0 and w.clicks == []
+    _, col = object_colors(w)
+    assert np.allclose(col, C.OBJECT_RGB, atol=1e-6)
+    assert w.undo() is False and "Nothing to undo" in w.status
+
+
+def test_error_cases_give_messages_not_exceptions(box, pts):
+    # 1. a click before any object is shown
+    w = ClickWidget(scm_factory=lambda p, n: FakeClickSCM(p), generate_fn=fake_generate([]))
+    assert w.click([0, 0, 0], 0) is False
+    assert w.status_level == "warn" and "No object is shown" in w.status
+    assert w.generate() is None and "No object is shown" in w.status
+    w.view.last_click = {"seq": 1, "hit": False, "reason": "no object", "pixel": [3, 4]}
+    assert "No object is shown" in w.status
+    # 2. a click off the object (the SCM's InputError becomes a message)
+    w.set_object(box, obj_points=pts)
+    assert w.click([0.2, 0.2, 0.2], 0) is False
+    assert w.status_level == "warn" and "mm from the object" in w.status and w.scm.sum() == 0
+    w.view.last_click = {"seq": 2, "hit": False, "reason": "missed", "pixel": [3, 4]}
+    assert "missed the object" in w.status
+    assert w.click([0.04, 0, 0], "wrist") is False and "finger must be" in w.status
+    # 3. Generate with no clicks
+    assert w.generate() is None
+    assert w.status_level == "warn" and "No clicks yet" in w.status
+    # and no model at all
+    w2 = make(box, pts)
+    w2.click([0.04, 0, 0], 0)
+    assert w2.generate() is None and "No model loaded" in w2.status
+    # a generator that fails is reported, not raised
+    w2.generate_fn = lambda *a: (_ for _ in ()).throw(RuntimeError("boom"))
+    assert w2.generate() is None and w2.status_level == "error" and "boom" in w2.status
+    # the message is in the widget's status line (what the user sees)
+    assert "boom" in w2._status_html.value and 'data-level="error"' in w2._status_html.value
+
+
+def test_click_from_the_front_end_goes_through_click(box, pts):
+    w = make(box, pts)
+    w.finger = 3
+    w.view.last_click = {"seq": 1, "hit": True, "point": [0.0, 0.03, 0.0], "face": 5, "distance": 0.3,
+                         "pixel": [100, 120], "size": [640, 480]}
+    assert len(w.clicks) == 1 and w.clicks[0]["finger"] == 3 and w.scm[:, 3].sum() > 0
+
+
+def test_generate_draws_hands_and_browser_steps(box, pts):
+    calls = []
+    w = make(box, pts, generate_fn=fake_generate(calls), n_samples=3, seed=7)
+    w.click([0.04, 0, 0], 1)
+    out = w.generate()
+    assert out is not None and calls[-1][:4] == ((800, 3), (800, 5), 3, 7) and calls[-1][4] > 0
+    assert w.n_grasps == 3 and "fake generator" in w.status
+    hands = [c for c in w.scene.decoded() if c["type"] == "set_object" and "/hands/" in c["path"]]
+    assert sorted(c["path"] for c in hands) == [f"/clickdiff/hands/{i}" for i in range(3)]
+
+    def visible():
+        props = {c["path"]: c["value"] for c in w.scene.decoded()
+                 if c["type"] == "set_property" and c["property"] == "visible" and "/hands/" in c["path"]}
+        return [props[f"/clickdiff/hands/{i}"] for i in range(3)]
+
+    assert visible() == [True, False, False] and "1 / 3" in w._which.value
+    w.next_sample()
+    assert w.current == 1 and visible() == [False, True, False] and "2 / 3" in w._which.value
+    w.next_sample()
+    w.next_sample()
+    assert w.current == 0  # wraps
+    w.prev_sample()
+    assert w.current == 2 and visible() == [False, False, True]
+    w._all.value = True
+    assert visible() == [True, True, True]
+    d = w.click_distances(0)
+    assert d.shape == (1,) and d[0] == pytest.approx(0.0, abs=0.02)
+    # a new seed each press; an explicit one wins
+    w.generate()
+    assert calls[-1][3] == 8
+    w.generate(n_samples=2, seed=3)
+    assert calls[-1][2:4] == (2, 3) and w.n_grasps == 2
+    # a new click makes the grasps stale: they are removed
+    w.click([-0.04, 0, 0], 0)
+    assert w.n_grasps == 0 and not [p for p in w.scene.paths("set_object") if "/hands/" in p]
+
+
+def test_views_replay_incrementally(box, pts):
+    """What the front end relies on: a view that applied ids <= k needs only the listed ids > k."""
+    w = make(box, pts)
+    st0 = dict(w.view._scene)
+    w.click([0.04, 0, 0], 1)
+    st1 = w.view._scene
+    assert st1["uid"] == st0["uid"] and st1["root"] == "/clickdiff"
+    new = [i for i in st1["ids"] if i > max(st0["ids"])]
+    types = [umsgpack.unpackb(b)["type"] for i, b in zip(st1["ids"], st1["cmds"]) if i in new]
+    assert "set_object" in types  # the repainted object (and the marker) are new commands
+    w.set_object(box, obj_points=pts)
+    assert w.view._scene["uid"] != st0["uid"]  # a new scene: views start over
+
+
+def test_esm_inlines_the_bundle_once_per_page():
+    src = esm_source()
+    assert "loadMeshCat" in src and "globalThis[key]" in src and "export default" in src
+    assert "http://" not in src.split("function loadMeshCat")[0] and "import " not in src.split("\n")[0]
+    assert MeshcatView()._esm == src
