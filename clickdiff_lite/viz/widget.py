@@ -321,7 +321,7 @@ class ClickWidget(W.VBox):
         self.samples = None
         self.current = 0
         radius = float(np.linalg.norm(self._display_v, axis=1).max())
-        self.scene = Scene(radius=2.0 * radius)
+        self.scene = Scene(radius=1.3 * radius)
         self._paint()
         self.view.show(self.scene)
         self._update_browser()
