@@ -1,0 +1,539 @@
+"""Signed distance grids of object meshes, queried differentiably in torch.
+
+Sign convention: **negative inside, positive outside** (metres). Note that trimesh's own
+``trimesh.proximity.signed_distance`` uses the opposite sign (positive inside); compare with ``-that``.
+
+How a grid is built (``sdf_grid``), all in numpy/scipy, no per-point ray casting:
+
+1. A deterministic dense surface sample: every triangle is split into ``m x m`` sub-triangles
+   (``m = ceil(longest edge / spacing)``, spacing = half the grid pitch) and the sub-triangles' centroids
+   are kept with their face id; a KD-tree over them.
+2. Narrow band: grid points within ``band`` (3 pitches) of a sample. For each, the ``k`` nearest samples
+   give candidate triangles; the exact point-triangle closest point over these candidates gives the
+   exact unsigned distance and the closest feature (face interior, edge or vertex). The sign is that of
+   ``(p - closest) . pseudo_normal(feature)`` with angle-weighted pseudo-normals (Baerentzen & Aanaes
+   2005), which is exact for closed, consistently oriented meshes.
+3. Far field: every other grid point takes the closest surface point and the sign of its nearest band
+   point (an exact Euclidean distance transform over the grid gives that neighbour), i.e. closest-point
+   propagation. Distances there are exact up to a tiny over-estimate; signs follow the band.
+
+Open meshes (some GRAB meshes have small holes or non-manifold edges): step 2 needs only locally
+consistent face orientation, and step 3 propagates the sign from the nearest band point, so a hole flips
+signs only in its immediate neighbourhood instead of leaking "outside" into the whole interior (as a flood
+fill or a ray-parity test would). ``SDFGrid.meta["watertight"]`` records whether the mesh was closed.
+
+Queries (``SDFGrid.query``) interpolate trilinearly inside the grid box; a point outside the box gets the
+value at its clamped position plus its distance to the box (an upper bound of the true distance that is
+exact straight out from a box face, continuous, with gradient pointing away from the box).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .._io import atomic_save_npz, cache_dir
+from ..errors import DataError, InputError
+
+log = logging.getLogger(__name__)
+
+#: Grid points along the longest side of the (padded) bounding box.
+DEFAULT_RESOLUTION = 128
+#: Margin (m) added around the mesh's bounding box on every side.
+DEFAULT_PADDING = 0.025
+#: Bumped whenever the construction changes, so stale disk caches are not reused.
+_SDF_VERSION = 1
+
+_MEMORY_CACHE: dict[str, "SDFGrid"] = {}
+_MEMORY_CACHE_MAX = 64
+
+
+# --------------------------------------------------------------------------------------------------
+# exact point-triangle closest points with the closest feature
+# --------------------------------------------------------------------------------------------------
+# feature codes returned by closest_point_triangles
+FACE, VERT0, VERT1, VERT2, EDGE01, EDGE12, EDGE20 = range(7)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.einsum("ij,ij->i", a, b)
+
+
+def closest_point_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray, snap: float = 1e-6):
+    """Closest point on triangle ``(a, b, c)`` to ``p``, row by row (Ericson, Real-Time Collision
+    Detection, 5.1.5), vectorised, with the closest feature.
+
+    Args: ``p, a, b, c`` (M, 3) float64; ``snap``: a barycentric weight below this counts as 0, so that a
+        closest point that lies (up to rounding) on a vertex or an edge is reported as that vertex or edge
+        (this matters for the pseudo-normal sign test).
+    Returns: ``closest`` (M, 3) and ``feature`` (M,) int8: FACE (interior), VERT0/1/2, or
+    EDGE01/EDGE12/EDGE20 (the triangle's local edges ``(v0,v1)``, ``(v1,v2)``, ``(v2,v0)``).
+    """
+    ab = b - a
+    ac = c - a
+    ap = p - a
+    d1 = _dot(ab, ap)
+    d2 = _dot(ac, ap)
+    bp = p - b
+    d3 = _dot(ab, bp)
+    d4 = _dot(ac, bp)
+    cp = p - c
+    d5 = _dot(ab, cp)
+    d6 = _dot(ac, cp)
+    vc = d1 * d4 - d3 * d2
+    vb = d5 * d2 - d1 * d6
+    va = d3 * d6 - d5 * d4
+
+    m = len(p)
+    w = np.zeros((m, 3))                                     # barycentric weights of a, b, c
+    todo = np.ones(m, dtype=bool)
+
+    def assign(mask, weights):
+        sel = todo & mask
+        if sel.any():
+            w[sel] = weights(sel)
+            todo[sel] = False
+
+    def edge(i, j, t):
+        out = np.zeros((len(t), 3))
+        out[:, i] = 1 - t
+        out[:, j] = t
+        return out
+
+    unit = np.eye(3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        assign((d1 <= 0) & (d2 <= 0), lambda s: np.broadcast_to(unit[0], (s.sum(), 3)))
+        assign((d3 >= 0) & (d4 <= d3), lambda s: np.broadcast_to(unit[1], (s.sum(), 3)))
+        assign((d6 >= 0) & (d5 <= d6), lambda s: np.broadcast_to(unit[2], (s.sum(), 3)))
+        assign((vc <= 0) & (d1 >= 0) & (d3 <= 0), lambda s: edge(0, 1, d1[s] / (d1[s] - d3[s])))
+        assign((vb <= 0) & (d2 >= 0) & (d6 <= 0), lambda s: edge(0, 2, d2[s] / (d2[s] - d6[s])))
+        assign((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0),
+               lambda s: edge(1, 2, (d4[s] - d3[s]) / ((d4[s] - d3[s]) + (d5[s] - d6[s]))))
+        denom = va + vb + vc
+
+        def face(s):
+            v_ = vb[s] / denom[s]
+            w_ = vc[s] / denom[s]
+            return np.stack([1 - v_ - w_, v_, w_], axis=1)
+
+        assign(np.ones(m, dtype=bool), face)
+    # degenerate triangles can give NaN: fall back to the nearest vertex
+    bad = ~np.isfinite(w).all(axis=1)
+    if bad.any():
+        cand = np.stack([a[bad], b[bad], c[bad]], axis=1)
+        k = np.argmin(((cand - p[bad][:, None]) ** 2).sum(-1), axis=1)
+        w[bad] = unit[k]
+    out = w[:, :1] * a + w[:, 1:2] * b + w[:, 2:] * c
+    nz = w > snap
+    code = nz[:, 0] * 1 + nz[:, 1] * 2 + nz[:, 2] * 4           # bit mask of the non-zero weights
+    # bit mask -> feature: 1 v0, 2 v1, 4 v2, 3 e01, 6 e12, 5 e20, 7 face (0 cannot happen: weights sum to 1)
+    table = np.array([FACE, VERT0, VERT1, EDGE01, VERT2, EDGE20, EDGE12, FACE], dtype=np.int8)
+    return out, table[code]
+
+
+def _pseudo_normals(vertices: np.ndarray, faces: np.ndarray):
+    """Angle-weighted vertex pseudo-normals, edge pseudo-normals (sum of the adjacent faces' normals),
+    face normals, and the (F, 3) map from a face's local edge to its unique edge id."""
+    tri = vertices[faces]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(fn, axis=1, keepdims=True)
+    fn = np.divide(fn, norm, out=np.zeros_like(fn), where=norm > 0)
+    # interior angles
+    angles = np.zeros((len(faces), 3))
+    for i in range(3):
+        u = tri[:, (i + 1) % 3] - tri[:, i]
+        v = tri[:, (i + 2) % 3] - tri[:, i]
+        nu = np.linalg.norm(u, axis=1)
+        nv = np.linalg.norm(v, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cos = np.clip(_dot(u, v) / (nu * nv), -1.0, 1.0)
+        angles[:, i] = np.nan_to_num(np.arccos(cos))
+    vn = np.zeros_like(vertices)
+    for i in range(3):
+        np.add.at(vn, faces[:, i], angles[:, i, None] * fn)
+    # unique edges: local edge i of a face is (v_i, v_{i+1})
+    edges = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)
+    edges_sorted = np.sort(edges, axis=1)
+    _, edge_id = np.unique(edges_sorted, axis=0, return_inverse=True)
+    edge_id = edge_id.reshape(-1, 3)
+    en = np.zeros((edge_id.max() + 1, 3))
+    np.add.at(en, edge_id.ravel(), np.repeat(fn, 3, axis=0))
+    return vn, en, fn, edge_id
+
+
+def _surface_samples(tri: np.ndarray, spacing: float):
+    """A deterministic, gap-free surface sample: ``max(area / spacing^2, longest edge / spacing, 1)``
+    points on every triangle from a per-triangle R2 low-discrepancy sequence (folded into the triangle).
+
+    Args: ``tri`` (F, 3, 3) triangle corners, ``spacing`` (m).
+    Returns: ``points (S, 3)`` and ``face (S,)`` (the triangle each point lies on).
+    """
+    e1 = tri[:, 1] - tri[:, 0]
+    e2 = tri[:, 2] - tri[:, 0]
+    area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
+    longest = np.stack([np.linalg.norm(e1, axis=1), np.linalg.norm(e2, axis=1),
+                        np.linalg.norm(tri[:, 2] - tri[:, 1], axis=1)], 1).max(1)
+    count = np.maximum.reduce([np.ceil(area / spacing ** 2), np.ceil(longest / spacing),
+                               np.ones(len(tri))]).astype(np.int64)
+    face = np.repeat(np.arange(len(tri)), count)
+    start = np.cumsum(count) - count
+    k = np.arange(len(face)) - start[face]                        # index of the point within its face
+    g = 1.32471795724474602596                                    # plastic number: the R2 sequence
+    u = np.mod(0.5 + k / g, 1.0)
+    v = np.mod(0.5 + k / g ** 2, 1.0)
+    fold = u + v > 1
+    u[fold], v[fold] = 1 - u[fold], 1 - v[fold]
+    points = tri[face, 0] + u[:, None] * e1[face] + v[:, None] * e2[face]
+    return points, face
+
+
+def _clean(mesh, rel_height: float = 1e-4):
+    """Vertices (float64) and faces of ``mesh`` without degenerate triangles.
+
+    A triangle whose height (2 * area / longest edge) is below ``rel_height`` times its longest edge is a
+    sliver: it covers no area, but its normal is rounding noise that would corrupt the pseudo-normals of
+    its edges and vertices (seen on GRAB meshes). Dropping it leaves at most a zero-width crack.
+    """
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    tri = v[f]
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    longest = np.stack([np.linalg.norm(tri[:, (i + 1) % 3] - tri[:, i], axis=1) for i in range(3)], 1).max(1)
+    keep = (area2 > 0) & (area2 > rel_height * longest ** 2)
+    return v, f[keep]
+
+
+def signed_distance_exact_band(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, k: int = 8,
+                               spacing: float | None = None, _prep=None):
+    """Signed distance (negative inside) of ``points`` (M, 3) via k-nearest-sample candidate triangles.
+
+    Exact whenever the closest triangle is among the candidates (always, in practice, for points within a
+    few sample spacings of the surface). Returns ``(sdf (M,), closest (M, 3))``.
+    """
+    from scipy.spatial import cKDTree
+
+    if _prep is None:
+        tri = vertices[faces]
+        if spacing is None:
+            spacing = float(np.median(np.linalg.norm(tri[:, 1] - tri[:, 0], axis=1)))
+        samples, sample_face = _surface_samples(tri, spacing)
+        _prep = (cKDTree(samples), sample_face, _pseudo_normals(vertices, faces))
+    tree, sample_face, (vn, en, fn, edge_id) = _prep
+    _, nn = tree.query(points, k=k, workers=-1)
+    return _closest_over_candidates(points, vertices, faces, sample_face[nn], vn, en, fn, edge_id)
+
+
+def _closest_over_candidates(points, vertices, faces, cand, vn, en, fn, edge_id, chunk=200_000):
+    """Exact closest point of each of ``points`` (M, 3) over its candidate faces ``cand`` (M, K)."""
+    m, k = cand.shape
+    sdf = np.empty(m)
+    closest = np.empty((m, 3))
+    for s in range(0, m, max(1, chunk // k)):
+        e = min(m, s + max(1, chunk // k))
+        p = points[s:e]
+        c = cand[s:e]
+        # drop duplicate candidates cheaply: sort per row, mark repeats as the row's first
+        c = np.sort(c, axis=1)
+        flat_f = c.ravel()
+        flat_p = np.repeat(p, k, axis=0)
+        tri = vertices[faces[flat_f]]
+        cp, feat = closest_point_triangles(flat_p, tri[:, 0], tri[:, 1], tri[:, 2])
+        d2 = ((flat_p - cp) ** 2).sum(1).reshape(-1, k)
+        best = np.argmin(d2, axis=1)
+        rows = np.arange(e - s)
+        flat_best = rows * k + best
+        bf = flat_f[flat_best]
+        bfeat = feat[flat_best]
+        bcp = cp[flat_best]
+        # pseudo-normal of the closest feature
+        pn = fn[bf].copy()
+        for code, i in ((VERT0, 0), (VERT1, 1), (VERT2, 2)):
+            sel = bfeat == code
+            pn[sel] = vn[faces[bf[sel], i]]
+        for code, i in ((EDGE01, 0), (EDGE12, 1), (EDGE20, 2)):
+            sel = bfeat == code
+            pn[sel] = en[edge_id[bf[sel], i]]
+        diff = p - bcp
+        dist = np.sqrt(d2[rows, best])
+        sign = np.where(_dot(diff, pn) < 0, -1.0, 1.0)
+        sdf[s:e] = sign * dist
+        closest[s:e] = bcp
+    return sdf, closest
+
+
+# --------------------------------------------------------------------------------------------------
+# the grid
+# --------------------------------------------------------------------------------------------------
+@dataclass
+class SDFGrid:
+    """A signed distance grid (metres, negative inside), queried with trilinear interpolation.
+
+    Attributes:
+        values: (X, Y, Z) float32 tensor, ``values[i, j, k]`` = SDF at ``origin + pitch * (i, j, k)``.
+        origin: (3,) float32 tensor, position (m) of grid point ``(0, 0, 0)``.
+        pitch: grid spacing (m).
+        meta: build information (resolution, padding, build time, watertight, ...).
+    """
+
+    values: torch.Tensor
+    origin: torch.Tensor
+    pitch: float
+    meta: dict = field(default_factory=dict)
+
+    # ---- basic properties --------------------------------------------------------------------
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(self.values.shape)
+
+    @property
+    def device(self) -> torch.device:
+        return self.values.device
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) array: the grid box's min and max corner (m)."""
+        lo = self.origin.detach().cpu().double().numpy()
+        hi = lo + self.pitch * (np.asarray(self.shape) - 1)
+        return np.stack([lo, hi])
+
+    def to(self, device=None, dtype=None) -> "SDFGrid":
+        """A copy on ``device`` (and/or with float ``dtype``); ``meta`` is shared."""
+        return SDFGrid(self.values.to(device=device, dtype=dtype), self.origin.to(device=device, dtype=dtype),
+                       self.pitch, self.meta)
+
+    # ---- queries -----------------------------------------------------------------------------
+    def query(self, points):
+        """Signed distance (m, negative inside) at ``points``.
+
+        Args:
+            points: (..., 3) torch tensor (differentiable: gradients flow to ``points``) or numpy array
+                (then a numpy array is returned, no autograd). Metres, in the mesh's frame.
+        Returns: (...,) values, same dtype as ``points`` (float) on the grid's device.
+
+        Inside the grid box: trilinear interpolation. Outside: value at the clamped point plus the
+        distance to the box.
+        """
+        if isinstance(points, np.ndarray):
+            with torch.no_grad():
+                return self.query(torch.as_tensor(points, device=self.device)).cpu().numpy()
+        if not torch.is_tensor(points) or points.shape[-1:] != (3,):
+            raise InputError(f"points must be a (..., 3) tensor, got {type(points).__name__} with shape "
+                             f"{tuple(getattr(points, 'shape', ()))}.")
+        if not points.is_floating_point():
+            points = points.double()
+        vals = self.values
+        if vals.dtype != points.dtype or vals.device != points.device:
+            vals = vals.to(device=points.device, dtype=points.dtype)
+        origin = self.origin.to(device=points.device, dtype=points.dtype)
+        dims = torch.tensor(self.shape, device=points.device)
+        g = (points - origin) / self.pitch                      # continuous grid index
+        hi = (dims - 1).to(points.dtype)
+        gc = torch.minimum(torch.clamp(g, min=0.0), hi)
+        out2 = ((g - gc) ** 2).sum(-1) * self.pitch ** 2
+        safe = torch.where(out2 > 0, out2, torch.ones_like(out2))
+        d_out = torch.where(out2 > 0, torch.sqrt(safe), torch.zeros_like(out2))
+        i0 = torch.minimum(gc.detach().floor().long(), dims - 2)
+        t = gc - i0.to(points.dtype)
+        nx, ny, nz = self.shape
+        flat = vals.reshape(-1)
+        base = (i0[..., 0] * ny + i0[..., 1]) * nz + i0[..., 2]
+        tx, ty, tz = t[..., 0], t[..., 1], t[..., 2]
+        res = 0.0
+        for dx in (0, 1):
+            wx = tx if dx else 1 - tx
+            for dy in (0, 1):
+                wy = ty if dy else 1 - ty
+                for dz in (0, 1):
+                    wz = tz if dz else 1 - tz
+                    v = flat[base + (dx * ny + dy) * nz + dz]
+                    res = res + wx * wy * wz * v
+        return res + d_out
+
+    __call__ = query
+
+    # ---- persistence -------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        """Plain CPU tensors and numbers: ``values``, ``origin``, ``pitch``, ``meta``."""
+        return {"values": self.values.detach().cpu(), "origin": self.origin.detach().cpu(),
+                "pitch": float(self.pitch), "meta": dict(self.meta)}
+
+    def save(self, path) -> Path:
+        """Write the grid to ``path`` (npz, atomically)."""
+        return atomic_save_npz(path, values=self.values.detach().cpu().numpy().astype(np.float32),
+                               origin=self.origin.detach().cpu().numpy().astype(np.float64),
+                               pitch=np.float64(self.pitch), meta=np.array(json.dumps(self.meta)))
+
+    @classmethod
+    def load(cls, path, device="cpu") -> "SDFGrid":
+        """Read a grid written by :meth:`save`. Raises :class:`DataError` naming ``path`` if it is missing
+        or not such a file."""
+        path = Path(path)
+        if not path.is_file():
+            raise DataError(f"SDF grid file {path} does not exist. Build one with sdf_grid(mesh) and .save(path).")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                values = torch.from_numpy(np.ascontiguousarray(z["values"], dtype=np.float32))
+                origin = torch.from_numpy(z["origin"].astype(np.float32))
+                pitch = float(z["pitch"])
+                meta = json.loads(str(z["meta"]))
+        except Exception as e:  # noqa: BLE001 - any unreadable file is a data error
+            raise DataError(f"SDF grid file {path} is unreadable or not an SDFGrid npz ({e}). "
+                            f"Delete it and rebuild with sdf_grid(mesh).save(path).") from e
+        if values.ndim != 3 or origin.shape != (3,):
+            raise DataError(f"SDF grid file {path} holds values {tuple(values.shape)} / origin "
+                            f"{tuple(origin.shape)}; expected (X, Y, Z) and (3,). Rebuild it.")
+        return cls(values, origin, pitch, meta).to(device)
+
+
+def _mesh_key(vertices: np.ndarray, faces: np.ndarray, resolution: int, padding: float) -> str:
+    h = hashlib.sha1()
+    h.update(np.ascontiguousarray(vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
+    h.update(f"{resolution}|{padding:.6g}|v{_SDF_VERSION}".encode())
+    return h.hexdigest()[:24]
+
+
+def sdf_grid(mesh, resolution: int = DEFAULT_RESOLUTION, padding: float = DEFAULT_PADDING,
+             cache: bool = True, device="cpu") -> SDFGrid:
+    """Signed distance grid of ``mesh`` (negative inside, metres).
+
+    Args:
+        mesh: a ``trimesh.Trimesh`` (closed and outward-oriented for exact signs; see the module notes for
+            open meshes).
+        resolution: grid points along the longest side of the padded bounding box (>= 8). The pitch is
+            ``(longest extent + 2 * padding) / (resolution - 1)``; other sides get as many points as that
+            pitch needs. Default 128: a 10 cm object gets a 1.18 mm pitch.
+        padding: margin (m) around the bounding box (>= 0).
+        cache: reuse a grid built for the same mesh/resolution/padding, in memory and on disk under
+            ``cache_dir()/sdf`` (written atomically).
+        device: device of the returned grid.
+    Returns: :class:`SDFGrid`.
+    """
+    if not isinstance(resolution, (int, np.integer)) or resolution < 8:
+        raise InputError(f"resolution must be an int >= 8 (grid points along the longest side), got {resolution!r}.")
+    if not np.isfinite(padding) or padding < 0:
+        raise InputError(f"padding must be a finite distance >= 0 in metres, got {padding!r}.")
+    if getattr(mesh, "faces", None) is None or len(mesh.faces) == 0:
+        raise InputError("mesh has no faces: sdf_grid needs a triangle mesh (trimesh.Trimesh with faces).")
+    vertices, faces = _clean(mesh)
+    if len(faces) == 0:
+        raise InputError("mesh has only zero-area faces: sdf_grid needs a mesh with surface area.")
+    key = _mesh_key(vertices, faces, int(resolution), float(padding))
+    if cache:
+        if key in _MEMORY_CACHE:
+            return _MEMORY_CACHE[key].to(device)
+        path = cache_dir() / "sdf" / f"{key}.npz"
+        if path.is_file():
+            try:
+                grid = SDFGrid.load(path)
+                _remember(key, grid)
+                return grid.to(device)
+            except DataError:
+                log.warning("ignoring unreadable SDF cache file %s", path)
+    grid = _build(vertices, faces, int(resolution), float(padding), watertight=bool(mesh.is_watertight))
+    if cache:
+        _remember(key, grid)
+        try:
+            grid.save(cache_dir() / "sdf" / f"{key}.npz")
+        except OSError as e:  # a read-only cache folder must not break the build
+            log.warning("could not write SDF cache: %s", e)
+    return grid.to(device)
+
+
+def _remember(key: str, grid: SDFGrid) -> None:
+    if len(_MEMORY_CACHE) >= _MEMORY_CACHE_MAX:
+        _MEMORY_CACHE.pop(next(iter(_MEMORY_CACHE)))
+    _MEMORY_CACHE[key] = grid
+
+
+def _regularise_signs(values: np.ndarray, pitch: float, max_minority: float = 1e-3) -> int:
+    """Fix isolated sign errors in place; returns how many grid points were flipped.
+
+    Two 6-neighbours that are both farther than ``1.75 * pitch`` from the surface cannot lie on opposite
+    sides of it (the SDF is 1-Lipschitz), so each 6-connected component of such points must have one
+    sign. A component whose minority sign holds fewer than ``max_minority`` of its points (defects of an
+    open or folded mesh: a few dozen points) takes its majority sign. A larger minority means the
+    component really spans both sides (a hole wider than the band joins inside and outside): it is
+    left as computed.
+    """
+    from scipy import ndimage
+
+    far = np.abs(values) > 1.75 * pitch
+    labels, n = ndimage.label(far)
+    if n == 0:
+        return 0
+    flat = labels.ravel()
+    neg = (values.ravel() < 0) & (flat > 0)
+    total = np.bincount(flat, minlength=n + 1)
+    n_neg = np.bincount(flat, weights=neg, minlength=n + 1)
+    minority = np.minimum(n_neg, total - n_neg)
+    fix = (minority > 0) & (minority < max_minority * total)
+    fix[0] = False
+    if not fix.any():
+        return 0
+    want_neg = n_neg > total / 2
+    sel = fix[flat]
+    v = values.reshape(-1)
+    wrong = sel & ((v < 0) != want_neg[flat])
+    v[wrong] = -v[wrong]
+    return int(wrong.sum())
+
+
+def _build(vertices, faces, resolution, padding, watertight, k=8, band_voxels=2.0) -> SDFGrid:
+    from scipy import ndimage
+    from scipy.spatial import cKDTree
+
+    t0 = time.perf_counter()
+    lo = vertices.min(0) - padding
+    hi = vertices.max(0) + padding
+    pitch = float((hi - lo).max() / (resolution - 1))
+    dims = np.ceil((hi - lo) / pitch - 1e-9).astype(int) + 1
+    origin = (lo + hi) / 2 - pitch * (dims - 1) / 2             # centre the grid on the box
+    shape = tuple(int(d) for d in dims)
+
+    def coords(flat_idx):
+        return origin + pitch * np.stack(np.unravel_index(flat_idx, shape), axis=1)
+
+    tri = vertices[faces]
+    samples, sample_face = _surface_samples(tri, pitch / 2)
+    # 1. narrow band = grid points within band_voxels of a voxel that holds a surface sample
+    occupied = np.zeros(shape, dtype=bool)
+    cell = np.clip(np.rint((samples - origin) / pitch).astype(np.int64), 0, dims - 1)
+    occupied[cell[:, 0], cell[:, 1], cell[:, 2]] = True
+    vox_dist = ndimage.distance_transform_edt(~occupied)
+    band = vox_dist <= band_voxels + 0.5
+    band_idx = np.flatnonzero(band)
+    band_pts = coords(band_idx)
+    # 2. exact closest point over the triangles of the k nearest samples; pseudo-normal sign
+    tree = cKDTree(samples)
+    _, nn = tree.query(band_pts, k=k, workers=-1)
+    sdf_band, closest_band = _closest_over_candidates(band_pts, vertices, faces, sample_face[nn],
+                                                      *_pseudo_normals(vertices, faces))
+    values = np.empty(int(np.prod(dims)))
+    values[band_idx] = sdf_band
+    # 3. far field: closest point and sign of the nearest band point (exact EDT over the grid)
+    if len(band_idx) < values.size:
+        ind = ndimage.distance_transform_edt(~band, return_distances=False, return_indices=True)
+        far_idx = np.flatnonzero(~band)
+        nearest = np.ravel_multi_index(tuple(i.ravel()[far_idx] for i in ind), shape)
+        del ind
+        lookup = np.full(values.size, -1, dtype=np.int64)
+        lookup[band_idx] = np.arange(len(band_idx))
+        j = lookup[nearest]
+        dist = np.linalg.norm(coords(far_idx) - closest_band[j], axis=1)
+        values[far_idx] = np.where(sdf_band[j] < 0, -dist, dist)
+    n_flipped = _regularise_signs(values.reshape(shape), pitch)
+    elapsed = time.perf_counter() - t0
+    meta = {"resolution": resolution, "padding": padding, "pitch": pitch, "dims": dims.tolist(),
+            "build_seconds": round(elapsed, 3), "watertight": watertight, "n_faces": int(len(faces)),
+            "n_band_points": int(len(band_idx)), "n_sign_flipped": n_flipped, "n_samples": int(len(samples)), "version": _SDF_VERSION,
+            "sign": "negative inside"}
+    log.info("built SDF grid %s (pitch %.2f mm) in %.2f s", dims.tolist(), pitch * 1e3, elapsed)
+    return SDFGrid(torch.from_numpy(values.reshape(shape).astype(np.float32)),
+                   torch.from_numpy(origin.astype(np.float32)), pitch, meta)
