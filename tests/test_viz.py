@@ -209,3 +209,29 @@ def test_scm_colors():
     with pytest.raises(InputError):
         C.scm_colors(np.zeros((3, 4)))
     assert np.allclose(C.to_rgb("#ff0000"), [1, 0, 0]) and np.allclose(C.to_rgb("index"), FINGER_COLORS[1])
+
+
+def test_send_to_a_live_meshcat_server():
+    """A real meshcat server (its own subprocess, localhost) stores exactly our bytes: its static page has them."""
+    import base64
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import meshcat
+    try:
+        vis = meshcat.Visualizer()
+    except Exception as e:  # noqa: BLE001
+        pytest.skip(f"could not start a local meshcat server: {e}")
+    proc = getattr(vis.window, "server_proc", None)
+    try:
+        s = Scene()
+        s.add_points("pts", np.random.default_rng(0).normal(size=(10, 3)) * 0.01, color="index")
+        s.add_sphere("clicks/0", [0.01, 0, 0])
+        s.send(vis)
+        page = vis.static_html()
+        assert all(base64.b64encode(c).decode() in page for c in s.commands)
+    finally:
+        if proc is not None:
+            proc.kill()
+            proc.wait()

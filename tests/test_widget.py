@@ -112,9 +112,10 @@ def test_clicks_update_scm_and_paint(box, pts):
     # paint sits around the click (radius 10 mm + about one point spacing), on the +x face only, in index blue
     assert painted.any() and np.linalg.norm(pos[painted] - snapped, axis=1).max() < 0.017
     assert pos[painted, 0].min() > 0.039
-    blue = np.asarray(FINGER_COLORS[1])
-    closest = np.linalg.norm(pos - [0.04, 0, 0], axis=1).argmin()
-    assert np.abs(col[closest] - blue).max() < 0.1
+    closest = np.linalg.norm(pos - snapped, axis=1).argmin()
+    to_fingers = np.linalg.norm(np.asarray(FINGER_COLORS) - col[closest], axis=1)
+    assert to_fingers.argmin() == 1 and to_fingers[1] < 0.2  # index blue, a little smoothed
+    assert np.linalg.norm(col[closest] - np.asarray(C.OBJECT_RGB)) > 0.3
     assert np.allclose(w.vertex_colors(), col, atol=1e-6)
 
     w.finger = "pinky"
@@ -234,3 +235,19 @@ def test_esm_inlines_the_bundle_once_per_page():
     assert "loadMeshCat" in src and "globalThis[key]" in src and "export default" in src
     assert "http://" not in src.split("function loadMeshCat")[0] and "import " not in src.split("\n")[0]
     assert MeshcatView()._esm == src
+
+
+def test_with_the_real_click_scm(box, pts):
+    """The same flow on contact.ClickSCM (geodesic kNN areas), the widget's default SCM builder."""
+    contact = pytest.importorskip("clickdiff_lite.contact")
+    w = ClickWidget(box, obj_points=pts)
+    assert isinstance(w.clicker, contact.ClickSCM)
+    assert w.click([0.04, 0.0, 0.0], "thumb", radius=0.012)
+    assert w.click([-0.04, 0.0, 0.0], "index")
+    scm = w.scm
+    assert scm.dtype == np.float32 and set(np.unique(scm)) <= {0.0, 1.0}
+    touched0 = pts[scm[:, 0] > 0]
+    assert len(touched0) > 3 and touched0[:, 0].min() > 0.02  # the thumb area stays on the +x side
+    assert np.linalg.norm(touched0 - w.clicks[0]["point"], axis=1).max() <= 0.012 + 1e-6
+    assert w.click([0.2, 0, 0], "thumb") is False and "mm from the nearest object point" in w.status
+    assert w.undo() and len(w.clicks) == 1 and w.scm[:, 1].sum() == 0

@@ -55,7 +55,7 @@ def marker_rgb(finger: int) -> np.ndarray:
     return (0.55 * FINGER_RGB[int(finger)]).astype(np.float32)
 
 
-def scm_colors(scm, weights=None, base=OBJECT_RGB, floor: float = 0.45) -> np.ndarray:
+def scm_colors(scm, weights=None, base=OBJECT_RGB, floor: float = 0.6) -> np.ndarray:
     """Paint a Semantic Contact Map: object points (N,) -> RGB (N, 3).
 
     scm: (N, 5) in {0, 1} (1 = touched by that finger). weights: optional (N, 5) in [0, 1] (a click's
@@ -104,16 +104,20 @@ def hand_colors(finger_labels=None, n_vertices: int | None = None, color=None) -
     return out.astype(np.float32)
 
 
-def transfer_colors(src_points, src_colors, dst_points, k: int = 3) -> np.ndarray:
-    """Carry per-point colours (N, 3) at ``src_points`` (N, 3) to ``dst_points`` (M, 3) by inverse-distance
-    weighting of the ``k`` nearest source points (e.g. an SCM on sampled object points -> mesh vertices)."""
+def transfer_colors(src_points, src_colors, dst_points, k: int = 8, sigma: float | None = None) -> np.ndarray:
+    """Carry per-point colours (N, 3) at ``src_points`` (N, 3) to ``dst_points`` (M, 3) (e.g. an SCM on sampled
+    object points -> the displayed mesh's vertices): Gaussian-weighted mean of the ``k`` nearest source points,
+    ``sigma`` (m) defaulting to the source's median nearest-neighbour spacing (smooth, no bull's-eyes)."""
     from scipy.spatial import cKDTree
 
     src = np.asarray(src_points, dtype=np.float64)
+    tree = cKDTree(src)
     k = max(1, min(k, len(src)))
-    d, i = cKDTree(src).query(np.asarray(dst_points, dtype=np.float64), k=k)
+    if sigma is None:
+        sigma = float(np.median(tree.query(src, k=2)[0][:, 1])) if len(src) > 1 else 1e-3
+    d, i = tree.query(np.asarray(dst_points, dtype=np.float64), k=k)
     if k == 1:
         d, i = d[:, None], i[:, None]
-    w = 1.0 / np.maximum(d, 1e-6) ** 2
+    w = np.exp(-0.5 * (d - d[:, :1]) ** 2 / max(sigma, 1e-6) ** 2)  # relative to the nearest: never all zero
     w /= w.sum(1, keepdims=True)
     return (np.asarray(src_colors, dtype=np.float32)[i] * w[..., None]).sum(1).astype(np.float32)

@@ -153,6 +153,7 @@ def placeholder_generate_fn(hand=None, n_rotations: int = 512) -> Callable:
         verts = np.einsum("mij,vj->mvi", R[best], rest) + t[best][:, None]
         return {"vertices": verts.astype(np.float32), "faces": np.asarray(h.faces),
                 "finger_labels": np.asarray(h.finger_labels), "label": PLACEHOLDER_LABEL,
+                "scm_labels": np.asarray(getattr(h, "scm_labels", h.finger_labels)),
                 "tip_residual_m": res[best]}
 
     generate.label = PLACEHOLDER_LABEL
@@ -209,7 +210,7 @@ class ClickWidget(W.VBox):
         self._finger_buttons = []
         for f, name in enumerate(FINGERS):
             b = W.Button(description=name, tooltip=f"clicks touch the object with the {name}",
-                         layout=W.Layout(width="78px"))
+                         layout=W.Layout(width="84px"))
             b.style.button_color = FINGER_HEX[f]
             b.style.text_color = "white"
             b.on_click(lambda _b, f=f: self._set_finger(f))
@@ -242,7 +243,7 @@ class ClickWidget(W.VBox):
         self._finger = int(f)
         for i, b in enumerate(self._finger_buttons):
             sel = i == self._finger
-            b.icon = "check" if sel else ""
+            b.description = ("\u2713 " if sel else "") + FINGERS[i]
             b.style.font_weight = "bold" if sel else "normal"
             b.layout.border = "3px solid #222" if sel else "3px solid transparent"
 
@@ -288,7 +289,7 @@ class ClickWidget(W.VBox):
         self._status_html.value = (f'<div class="clickdiff-status" data-level="{level}" '
                                    f'style="color:{color};font-family:sans-serif;font-size:13px">'
                                    f"{icon}{html.escape(text)}</div>")
-        (log.warning if level in ("warn", "error") else log.info)(text)
+        log.info("status (%s): %s", level, text)  # shown in the widget; not repeated on stderr
 
     @property
     def status(self) -> str:
@@ -490,12 +491,14 @@ class ClickWidget(W.VBox):
 
     def click_distances(self, sample: int | None = None) -> np.ndarray:
         """(K,) metres: for each click, the distance from the clicked point to the nearest vertex of the
-        clicked finger (``finger_labels == finger``) of grasp ``sample`` (default: the one shown)."""
+        clicked finger's fingertip region (``scm_labels == finger`` when the generator's result has
+        ``scm_labels``, else ``finger_labels == finger``) of grasp ``sample`` (default: the one shown)."""
         if self.samples is None:
             raise InputError("no grasps yet: call generate() first.")
         i = self.current if sample is None else int(sample)
         v = self.samples["vertices"][i]
-        lab = np.asarray(self.samples["finger_labels"])
+        lab = self.samples.get("scm_labels")
+        lab = np.asarray(self.samples["finger_labels"] if lab is None else lab)
         out = []
         for c in self.clicks:
             fv = v[lab == c["finger"]] if (lab == c["finger"]).any() else v

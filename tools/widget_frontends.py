@@ -1,0 +1,201 @@
+"""Check the click widget in real Jupyter front ends (JupyterLab 4, Notebook 7) and take the README screenshot.
+
+Not part of the tests or CI (it needs a Jupyter server, which is not a runtime dependency). Recipe::
+
+    python3 -m venv /tmp/jlab && /tmp/jlab/bin/pip install "jupyterlab>=4,<5" "notebook>=7,<8" \\
+        anywidget==<the kernel's version> ipywidgets==<the kernel's version>
+    .venv/bin/python tools/widget_frontends.py --jupyter /tmp/jlab/bin/jupyter --screenshot docs/img/click_widget.png
+
+For each front end it starts a server (localhost, a token, a temp notebook folder, the kernel = this Python),
+opens a notebook that shows a ClickWidget (two programmatic clicks) in headless Chromium, runs it, then:
+clicks the object in the viewer (a real pointer event) and waits for the status line to report the click
+(front end -> Python -> front end), presses Generate and waits for the grasps, presses "next grasp", and
+saves a screenshot of the whole widget. Prints one line per check; exits non-zero on a failure.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import secrets
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+CELL = r'''
+import numpy as np
+from clickdiff_lite.viz.widget import ClickWidget, placeholder_generate_fn
+try:
+    from clickdiff_lite.objects import load_object
+    mesh = load_object("mug")
+except Exception as e:  # the object library not there yet: a cylinder
+    import trimesh
+    print("no object library:", e)
+    mesh = trimesh.creation.cylinder(radius=0.04, height=0.1, sections=64)
+try:
+    from clickdiff_lite.hand import load_hand
+    hand = load_hand()
+    gen = placeholder_generate_fn(hand)
+except Exception as e:
+    print("no hand model:", e)
+    gen = None
+w = ClickWidget(mesh, generate_fn=gen, height=420, n_samples=3)
+b = mesh.bounds
+w.click([b[1][0] * 0.98, 0.0, 0.0], "thumb")
+w.click([b[0][0] * 0.98, 0.0, 0.0], "index")
+w
+'''
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def write_notebook(folder: Path) -> Path:
+    nb = {"cells": [{"cell_type": "code", "metadata": {}, "source": CELL.strip(), "outputs": [],
+                     "execution_count": None}],
+          "metadata": {"kernelspec": {"name": "clickdiff-check", "display_name": "clickdiff (check)",
+                                      "language": "python"}},
+          "nbformat": 4, "nbformat_minor": 5}
+    p = folder / "check.ipynb"
+    p.write_text(json.dumps(nb), encoding="utf-8")
+    return p
+
+
+def kernelspec(share: Path) -> None:
+    k = share / "kernels" / "clickdiff-check"
+    k.mkdir(parents=True, exist_ok=True)
+    (k / "kernel.json").write_text(json.dumps({
+        "argv": [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
+        "display_name": "clickdiff (check)", "language": "python",
+        "env": {"PYTHONPATH": str(REPO)}}), encoding="utf-8")
+
+
+def wait(cond, timeout, what):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        try:
+            v = cond()
+        except Exception:  # noqa: BLE001
+            v = None
+        if v:
+            return v
+        time.sleep(0.25)
+    raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
+
+
+def check(frontend: str, jupyter: str, screenshot: Path | None) -> None:
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+
+    from clickdiff_lite.viz.testpage import headless_chromium
+
+    work = Path(tempfile.mkdtemp(prefix=f"clickdiff-{frontend}-"))
+    share = work / "share"
+    kernelspec(share)
+    write_notebook(work)
+    port, token = free_port(), secrets.token_hex(16)
+    env = dict(os.environ, JUPYTER_PATH=str(share), JUPYTER_CONFIG_DIR=str(work / "config"),
+               JUPYTER_RUNTIME_DIR=str(work / "runtime"), JUPYTER_DATA_DIR=str(work / "data"))
+    app = "lab" if frontend == "lab" else "notebook"
+    server = subprocess.Popen(
+        [jupyter, app, "--no-browser", f"--port={port}", "--ip=127.0.0.1", f"--IdentityProvider.token={token}",
+         f"--ServerApp.root_dir={work}"] + (["--allow-root"] if hasattr(os, "geteuid") and os.geteuid() == 0 else []),
+        env=env, stdout=open(work / "server.log", "wb"), stderr=subprocess.STDOUT)
+    try:
+        base = f"http://127.0.0.1:{port}"
+        wait(lambda: socket.create_connection(("127.0.0.1", port), 1), 60, "the Jupyter server")
+        path = "lab/tree/check.ipynb" if frontend == "lab" else "notebooks/check.ipynb"
+        with headless_chromium(1280, 1100) as d:
+            d.get(f"{base}/{path}?token={token}")
+            wait(lambda: d.find_elements(By.CSS_SELECTOR, ".jp-Notebook .jp-Cell"), 90, "the notebook")
+            wait(lambda: "Idle" in d.page_source or d.find_elements(By.CSS_SELECTOR, ".jp-Notebook-ExecutionIndicator"),
+                 60, "the kernel")
+            time.sleep(3)
+            menu = wait(lambda: [e for e in d.find_elements(By.CSS_SELECTOR, ".lm-MenuBar-itemLabel")
+                                 if e.text == "Run"], 30, "the Run menu")[0]
+            menu.click()
+            item = wait(lambda: [e for e in d.find_elements(By.CSS_SELECTOR, ".lm-Menu-itemLabel")
+                                 if e.text == "Run All Cells"], 10, "Run All Cells")[0]
+            item.click()
+            canvas = wait(lambda: d.find_elements(By.CSS_SELECTOR, ".clickdiff-view canvas"), 120,
+                          "the widget's viewer canvas")[0]
+            status = lambda: d.find_element(By.CSS_SELECTOR, ".clickdiff-status").text  # noqa: E731
+            wait(lambda: "index click" in status(), 60, "the programmatic clicks in the status line")
+            print(f"[{frontend}] widget rendered; status: {status()}")
+            time.sleep(2)
+            ActionChains(d).move_to_element_with_offset(canvas, 0, 0).click().perform()
+            wait(lambda: "thumb click" in status() and "3 clicks" in status(), 30,
+                 "the browser click to reach Python and come back")
+            print(f"[{frontend}] real click on the viewer -> Python -> status: {status()}")
+            buttons = {b.text.strip(): b for b in d.find_elements(By.CSS_SELECTOR, ".widget-button")}
+            buttons["Generate"].click()
+            wait(lambda: "grasps generated" in status() or "No model" in status() or "failed" in status(), 120,
+                 "Generate")
+            print(f"[{frontend}] Generate -> status: {status()}")
+            if "grasps generated" in status():
+                nxt = [b for b in d.find_elements(By.CSS_SELECTOR, ".widget-button")
+                       if "chevron-right" in (b.get_attribute("innerHTML") or "")][0]
+                nxt.click()
+                wait(lambda: "Grasp 2 / 3" in status(), 30, "next grasp")
+                print(f"[{frontend}] next grasp -> status: {status()}")
+                d.find_elements(By.CSS_SELECTOR, ".widget-button")  # noqa: B018
+                [b for b in d.find_elements(By.CSS_SELECTOR, ".widget-button")
+                 if "chevron-left" in (b.get_attribute("innerHTML") or "")][0].click()
+                wait(lambda: "Grasp 1 / 3" in status(), 30, "previous grasp")
+            time.sleep(2.5)
+            if screenshot is not None:
+                box = d.find_element(By.CSS_SELECTOR, ".clickdiff-view").find_element(
+                    By.XPATH, "ancestor::div[contains(@class, 'widget-vbox')][1]")
+                d.execute_script("arguments[0].scrollIntoView()", box)
+                time.sleep(1.0)
+                from clickdiff_lite._io import atomic_write_bytes
+
+                atomic_write_bytes(screenshot, box.screenshot_as_png)
+                print(f"[{frontend}] screenshot: {screenshot}")
+            errors = [e["message"] for e in d.get_log("browser") if e["level"] == "SEVERE"
+                      and "favicon" not in e["message"]]
+            if errors:
+                print(f"[{frontend}] browser console errors:\n  " + "\n  ".join(errors[:10]))
+        print(f"[{frontend}] OK")
+    except Exception:
+        log = (work / "server.log").read_text(errors="replace").splitlines()[-15:]
+        print(f"[{frontend}] server log (last lines):\n  " + "\n  ".join(log))
+        raise
+    finally:
+        server.terminate()
+        try:
+            server.wait(15)
+        except subprocess.TimeoutExpired:
+            server.kill()
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--jupyter", default=shutil.which("jupyter") or "jupyter",
+                    help="the jupyter executable of an environment with jupyterlab + notebook + anywidget")
+    ap.add_argument("--frontends", default="lab,notebook", help="comma list: lab, notebook")
+    ap.add_argument("--screenshot", type=Path, default=None, help="PNG of the widget (taken in JupyterLab)")
+    a = ap.parse_args()
+    failed = False
+    for fe in a.frontends.split(","):
+        try:
+            check(fe, a.jupyter, a.screenshot if fe == "lab" else None)
+        except Exception as e:  # noqa: BLE001
+            failed = True
+            print(f"[{fe}] FAILED: {type(e).__name__}: {e}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
