@@ -46,6 +46,10 @@ __all__ = [
     "finger_index",
     "Click",
     "ClickSCM",
+    "clicks_from_scm",
+    "per_finger_iou",
+    "click_radius_from_area",
+    "grab_click_rebuild_iou",
     "DEFAULT_CHUNK_ELEMENTS",
 ]
 
@@ -434,7 +438,8 @@ class ClickSCM:
     Edges that do not follow the surface are cut, so the two faces of a thin wall are not connected:
     an edge more than 53 degrees off the tangent plane at both ends (normals from ``normals`` or, without
     them, from a PCA of each neighbourhood), and with ``normals`` also an edge whose end normals differ
-    by more than ``max_normal_angle``. Geodesic distances on that graph
+    by more than ``max_normal_angle``. Pass the sampled normals for real objects: without them a wall thinner
+    than the point spacing (a mug's wall at 2048 points) cannot be told apart from a surface. Geodesic distances on that graph
     (``scipy.sparse.csgraph.dijkstra``) are precomputed up to ``max_radius`` for every point.
 
     A click ``(point_or_index, finger, radius)`` marks the points whose geodesic distance g to the clicked
@@ -472,7 +477,8 @@ class ClickSCM:
         self.max_radius = float(max_radius)
         self.snap_tolerance = float(snap_tolerance)
         self._tree = cKDTree(pts)
-        kk = min(k + 1, n)
+        # candidates: 3k nearest; after cutting the edges that do not follow the surface, keep the k nearest left
+        kk = min(3 * k + 1, n)
         dist, nbr = self._tree.query(pts, k=kk)
         dist, nbr = np.asarray(dist).reshape(n, kk), np.asarray(nbr).reshape(n, kk)
         rows = np.repeat(np.arange(n), kk)
@@ -484,13 +490,16 @@ class ClickSCM:
                 raise InputError(f"normals must have the points' shape {pts.shape}, got {nrm.shape}.")
             nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True).clip(1e-12)
             keep &= (nrm[rows] * nrm[cols]).sum(1) >= math.cos(math.radians(max_normal_angle))
-        else:  # a wider neighbourhood than the graph's keeps PCA normals stable where two faces are close
-            nrm = _pca_normals(pts, np.asarray(self._tree.query(pts, k=min(n, max(3 * k, 30)))[1]).reshape(n, -1))
+        else:  # the 3k-neighbourhood (wider than the graph's) keeps PCA normals stable where two faces are close
+            nrm = _pca_normals(pts, nbr if kk >= 30 else np.asarray(self._tree.query(pts, k=min(n, 30))[1]).reshape(n, -1))
         # an edge that leaves the surface along the normal at both ends (|cos| > 0.8, i.e. more than 53 degrees
         # off the tangent plane) crosses a thin wall or a small gap rather than following the surface: cut it
         e = pts[cols] - pts[rows]
         e /= np.linalg.norm(e, axis=1, keepdims=True).clip(1e-12)
         keep &= ~((np.abs((e * nrm[rows]).sum(1)) > 0.8) & (np.abs((e * nrm[cols]).sum(1)) > 0.8))
+        keep = keep.reshape(n, kk)
+        keep &= np.cumsum(keep, axis=1) <= k  # the k nearest surviving neighbours of each point
+        keep = keep.ravel()
         rows, cols, w = rows[keep], cols[keep], np.maximum(w[keep], 1e-12)  # zero-length edges stay edges
         g = coo_matrix((w, (rows, cols)), shape=(n, n)).tocsr()
         g = g.maximum(g.T)  # symmetric kNN graph
@@ -501,6 +510,14 @@ class ClickSCM:
         self.geodesic = (dijkstra(g, directed=False, limit=self.max_radius).astype(np.float32)
                          if n <= precompute_max else None)
         self._clicks: list[Click] = []
+
+    @classmethod
+    def from_mesh(cls, mesh, n: int = 2048, seed: int = 0, **kwargs) -> "ClickSCM":
+        """Sample ``n`` surface points with their normals (``objects.sample_points``, seeded) and build on them."""
+        from .objects import sample_points
+
+        pts, nrm = sample_points(mesh, n, seed=seed)
+        return cls(pts, nrm, **kwargs)
 
     def geodesic_from(self, index: int) -> np.ndarray:
         """(N,) float32 geodesic distances (m) from object point ``index``, +inf beyond ``max_radius``."""
@@ -593,3 +610,120 @@ class ClickSCM:
     def __repr__(self) -> str:
         per = {FINGERS[f]: int(s) for f, s in enumerate(self.scm.sum(0).tolist()) if s}
         return f"ClickSCM(N={self.n_points}, clicks={len(self._clicks)}, touched points per finger={per})"
+
+
+# ------------------------------------------------------------------------- SCM <-> clicks, real-grasp check
+def clicks_from_scm(scm, obj_points) -> list[tuple[np.ndarray, int]]:
+    """One click per touching finger: ``(location (3,), finger)`` at the centroid of the finger's touched points.
+
+    The centroid can lie off the surface (curved patches); ``ClickSCM.click`` snaps it to the nearest point.
+    Args: scm (N, 5) in {0,1}; obj_points (N, 3). Fingers without touched points give no click.
+    """
+    s = np.asarray(scm.detach().cpu() if isinstance(scm, torch.Tensor) else scm)
+    p = np.asarray(obj_points.detach().cpu() if isinstance(obj_points, torch.Tensor) else obj_points, dtype=np.float64)
+    if s.ndim != 2 or s.shape[1] != N_FINGERS or p.shape != (s.shape[0], 3):
+        raise InputError(f"need scm (N, 5) and obj_points (N, 3) for one object, got {s.shape} and {p.shape}.")
+    return [(p[s[:, f] > 0].mean(0), f) for f in range(N_FINGERS) if (s[:, f] > 0).any()]
+
+
+def per_finger_iou(scm_a, scm_b) -> np.ndarray:
+    """(5,) IoU of the touched sets of each finger column; NaN where both columns are empty."""
+    a = np.asarray(scm_a.detach().cpu() if isinstance(scm_a, torch.Tensor) else scm_a) > 0
+    b = np.asarray(scm_b.detach().cpu() if isinstance(scm_b, torch.Tensor) else scm_b) > 0
+    if a.shape != b.shape or a.shape[-1] != N_FINGERS:
+        raise InputError(f"both SCMs must be (N, 5) with the same N, got {a.shape} and {b.shape}.")
+    inter, union = (a & b).sum(0), (a | b).sum(0)
+    return np.where(union > 0, inter / np.maximum(union, 1), np.nan)
+
+
+def click_radius_from_area(n_touched: int, area_per_point: float, scale: float = 1.0) -> float:
+    """Radius (m) of a disc holding ``n_touched`` points at ``area_per_point`` m^2 each: ``sqrt(n a / pi)``."""
+    return scale * math.sqrt(max(n_touched, 1) * area_per_point / math.pi)
+
+
+def grab_click_rebuild_iou(root=None, split: str = "train", *, n_points: int = 2048, seed: int = 0,
+                           radius="area", k: int = 10, max_frames: int | None = None, progress: bool | None = None,
+                           hand=None) -> dict:
+    """Real-grasp check of click-to-SCM: rebuild each GRAB frame's SCM from one click per touching finger.
+
+    For every frame: pose the default hand with the frame's MANO parameters; sample the frame's GRAB object
+    mesh (``n_points``, seeded, template frame) and pose the points like the object (``v @ R + t``); the target
+    is ``semantic_contact_map(points, hand vertices, hand.scm_labels)``. Then for each touching finger one
+    click at the centroid of its touched points (snapped to the nearest point) on a ``ClickSCM`` of the object
+    (built once per object on the template-frame points: geodesics do not change with the pose), and the
+    per-finger IoU of the click SCM against the target.
+
+    ``radius``: the click radius rule --
+      * ``"area"`` (default): the radius of a geodesic disc with the finger's contact area, i.e.
+        ``sqrt(n_f * A / (N pi))`` with ``n_f`` touched points, mesh area ``A`` and ``N`` points (a user sizes
+        the click to the fingertip's contact patch; the location still comes from one click);
+      * a float: one fixed radius (m) for every click;
+      * 5 floats: a fixed radius per finger.
+
+    Returns a dict: ``median_iou``, ``mean_iou``, ``per_finger_median`` (5,), ``ious`` (pairs,), ``fingers``
+    (pairs,), ``n_frames``, ``n_pairs``, ``radius_rule``.
+    """
+    from tqdm.auto import tqdm
+
+    from .data import grab
+    from .objects import sample_points
+
+    if hand is None:
+        from .hand import load_hand
+
+        hand = load_hand()
+    frames = grab.load_grab_split(root, split)
+    S = len(frames) if max_frames is None else min(len(frames), int(max_frames))
+    labels = torch.as_tensor(np.asarray(hand.scm_labels))
+    if isinstance(radius, str):
+        if radius != "area":
+            raise InputError(f"radius must be 'area', a float or 5 floats, got {radius!r}.")
+        rule = "area: r = sqrt(n_f * mesh_area / (N pi)) per click (disc of the finger's contact area)"
+    elif np.ndim(radius) == 0:
+        rule = f"fixed {float(radius) * 1000:.1f} mm"
+    else:
+        if len(radius) != N_FINGERS:
+            raise InputError(f"per-finger radius needs 5 values, got {len(radius)}.")
+        rule = "per finger " + ", ".join(f"{FINGERS[f]} {r * 1000:.1f} mm" for f, r in enumerate(radius))
+    params = torch.as_tensor(frames.params[:S])
+    with torch.no_grad():
+        verts = torch.cat([hand(params[i:i + 256]).vertices for i in range(0, S, 256)])
+    objects: dict[str, tuple] = {}
+    ious, fingers = [], []
+    for i in tqdm(range(S), desc=f"GRAB {split} click rebuild", disable=None if progress is None else not progress):
+        name = frames.obj_names[i]
+        if name not in objects:
+            mesh = grab.load_object_mesh(frames.root, name)
+            pts, nrm = sample_points(mesh, n_points, seed=seed)
+            objects[name] = (pts, ClickSCM(pts, nrm, k=k, max_radius=0.05, precompute_max=0), float(mesh.area) / n_points)
+        pts, clicker, apt = objects[name]
+        posed = torch.as_tensor(grab.pose_object(pts, frames.obj_rotmat[i], frames.obj_transl[i]), dtype=torch.float32)
+        target = semantic_contact_map(posed[None], verts[i:i + 1], labels)[0]
+        clicker.clear()
+        for loc, f in clicks_from_scm(target, posed.numpy()):
+            # snap in the posed frame; the index is the same point in the template frame
+            j = int(np.argmin(np.linalg.norm(posed.numpy() - loc, axis=1)))
+            if isinstance(radius, str):
+                r = click_radius_from_area(int(target[:, f].sum()), apt)
+            elif np.ndim(radius) == 0:
+                r = float(radius)
+            else:
+                r = float(radius[f])
+            clicker.click(j, f, radius=min(max(r, 1e-4), clicker.max_radius))
+        iou = per_finger_iou(clicker.scm, target)
+        for f in range(N_FINGERS):
+            if target[:, f].sum() > 0:
+                ious.append(iou[f])
+                fingers.append(f)
+    ious_a, fingers_a = np.asarray(ious), np.asarray(fingers)
+    per = np.array([np.median(ious_a[fingers_a == f]) if (fingers_a == f).any() else np.nan for f in range(N_FINGERS)])
+    return {
+        "median_iou": float(np.median(ious_a)) if len(ious_a) else float("nan"),
+        "mean_iou": float(np.mean(ious_a)) if len(ious_a) else float("nan"),
+        "per_finger_median": per,
+        "ious": ious_a,
+        "fingers": fingers_a,
+        "n_frames": S,
+        "n_pairs": int(len(ious_a)),
+        "radius_rule": rule,
+    }

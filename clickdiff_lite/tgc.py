@@ -103,26 +103,20 @@ def _perp(v: torch.Tensor, axis: torch.Tensor) -> torch.Tensor:
 
 
 def _prior_mean_pose(hand) -> tuple[torch.Tensor | None, str]:
-    """The hand package's mean grasp finger pose (45,) if it ships one, else None."""
+    """The mean grasp finger pose (45,) of the hand package's pose prior for the hand's side, else None."""
     try:
-        from .hand import prior as prior_mod  # type: ignore
-    except Exception:  # pragma: no cover - depends on the hand package
-        return None, "no hand.prior module"
-    for name in ("load_prior", "load_grasp_prior", "grasp_prior"):
-        fn = getattr(prior_mod, name, None)
-        if callable(fn):
-            try:
-                pr = fn()
-            except Exception as e:  # pragma: no cover
-                return None, f"hand.prior.{name}() failed: {e}"
-            mean = getattr(pr, "mean", None)
-            if mean is None and isinstance(pr, dict):
-                mean = pr.get("mean")
-            if mean is not None:
-                m = torch.as_tensor(np.asarray(mean), dtype=torch.float32).reshape(-1)
-                if m.numel() == 45:
-                    return m, f"hand.prior.{name}().mean"
-    return None, "hand.prior has no 45-d mean"
+        from .hand.prior import load_grasp_prior
+    except Exception as e:  # pragma: no cover - depends on the hand package
+        return None, f"no grasp prior ({type(e).__name__})"
+    side = getattr(hand, "side", "right")
+    try:
+        prior = load_grasp_prior(side=side)
+    except Exception as e:  # pragma: no cover
+        return None, f"grasp prior unavailable: {e}"
+    mean = torch.as_tensor(np.asarray(prior.mean), dtype=torch.float32).reshape(-1)
+    if mean.numel() != 45:  # pragma: no cover
+        return None, "grasp prior mean is not 45-d"
+    return mean, f"mean grasp pose of hand.prior ({side})"
 
 
 def _flexion_pose(hand, angle: float) -> torch.Tensor:

@@ -105,7 +105,7 @@ def test_thin_wall_click_does_not_mark_other_side():
     pts, nrm, n_top = _thin_plate()
     top_centre = int(np.argmin(np.linalg.norm(pts[:n_top] - [0, 0, 0.001], axis=1)))
     for normals in (nrm, None):
-        c = ClickSCM(pts, normals)
+        c = ClickSCM(pts, normals, max_radius=0.012)
         c.click(top_centre, "index", radius=0.01)
         marked = c.scm[:, 1].numpy() > 0
         assert marked[:n_top].sum() > 100  # a ~1 cm disc of the top face
@@ -115,11 +115,31 @@ def test_thin_wall_click_does_not_mark_other_side():
         assert marked[n_top:2 * n_top].sum() == 0, f"normals={'yes' if normals is not None else 'no'}"
 
 
+def test_mug_wall_click_stays_on_the_outer_surface():
+    """A real thin wall: the library mug (4.5 mm wall, thinner than the ~5 mm spacing of 2048 points)."""
+    objects = pytest.importorskip("clickdiff_lite.objects")
+    mesh = objects.load_object("mug")
+    for seed in range(3):
+        c = ClickSCM.from_mesh(mesh, 2048, seed=seed)
+        pts, nrm = objects.sample_points(mesh, 2048, seed=seed)
+        mid = np.nonzero(np.abs(pts[:, 2] - np.median(pts[:, 2])) < 0.01)[0]
+        i = int(mid[np.argmin(pts[mid, 0])])  # outer wall, opposite the handle (normal ~ -x)
+        c.click(i, "index", radius=0.015)
+        marked = c.scm[:, 1].numpy() > 0
+        inner = nrm[:, 0] > 0.5  # the inner face of that wall looks toward +x
+        near = np.linalg.norm(pts - pts[i], axis=1) < 0.015
+        assert (near & inner).sum() >= 10  # a Euclidean ball would take these
+        assert (marked & inner).sum() == 0
+        assert marked.sum() >= 0.6 * (near & ~inner).sum()  # the outer patch itself is reached
+
+
 # ------------------------------------------------------------------------------ real GRAB frames
 def test_grab_click_rebuild_iou(grab_subset):
     """Rebuild each GRAB train frame's SCM from one click per touching finger; median per-finger IoU >= 0.5."""
-    pytest.importorskip("clickdiff_lite.hand", reason="needs the hand model")
-    grab = pytest.importorskip("clickdiff_lite.data.grab", reason="needs the GRAB reader")
+    hand_mod = pytest.importorskip("clickdiff_lite.hand", reason="needs the hand model")
+    if not hasattr(hand_mod, "load_hand"):
+        pytest.skip("clickdiff_lite.hand.load_hand not built yet")
+    pytest.importorskip("clickdiff_lite.data.grab", reason="needs the GRAB reader")
     from clickdiff_lite.contact import grab_click_rebuild_iou
 
     res = grab_click_rebuild_iou(grab_subset, split="train", seed=0)
