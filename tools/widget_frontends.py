@@ -47,9 +47,13 @@ except Exception as e:
     print("no hand model:", e)
     gen = None
 w = ClickWidget(mesh, generate_fn=gen, height=420, n_samples=3)
-b = mesh.bounds
-w.click([b[1][0] * 0.98, 0.0, 0.0], "thumb")
-w.click([b[0][0] * 0.98, 0.0, 0.0], "index")
+pts = w.obj_points
+def surface_point(direction, height):
+    idx = np.flatnonzero(np.abs(pts[:, 2] - height) < 0.006)
+    return pts[idx[np.argmax(pts[idx, :2] @ np.asarray(direction, float))]]
+w.click(surface_point([0, 1], 0.012), "index", radius=0.015)
+w.click(surface_point([0, 1], -0.012), "middle", radius=0.015)
+w.click(surface_point([0, -1], 0.0), "thumb", radius=0.015)
 w
 '''
 
@@ -130,27 +134,27 @@ def check(frontend: str, jupyter: str, screenshot: Path | None) -> None:
             canvas = wait(lambda: d.find_elements(By.CSS_SELECTOR, ".clickdiff-view canvas"), 120,
                           "the widget's viewer canvas")[0]
             status = lambda: d.find_element(By.CSS_SELECTOR, ".clickdiff-status").text  # noqa: E731
-            wait(lambda: "index click" in status(), 60, "the programmatic clicks in the status line")
+            wait(lambda: "3 clicks" in status(), 60, "the programmatic clicks in the status line")
             print(f"[{frontend}] widget rendered; status: {status()}")
             time.sleep(2)
             ActionChains(d).move_to_element_with_offset(canvas, 0, 0).click().perform()
-            wait(lambda: "thumb click" in status() and "3 clicks" in status(), 30,
+            wait(lambda: "thumb click" in status() and "4 clicks" in status(), 30,
                  "the browser click to reach Python and come back")
             print(f"[{frontend}] real click on the viewer -> Python -> status: {status()}")
             buttons = {b.text.strip(): b for b in d.find_elements(By.CSS_SELECTOR, ".widget-button")}
-            buttons["Generate"].click()
+            press = lambda el: d.execute_script("arguments[0].click()", el)  # noqa: E731  (toasts may cover it)
+            press(buttons["Generate"])
             wait(lambda: "grasps generated" in status() or "No model" in status() or "failed" in status(), 120,
                  "Generate")
             print(f"[{frontend}] Generate -> status: {status()}")
             if "grasps generated" in status():
                 nxt = [b for b in d.find_elements(By.CSS_SELECTOR, ".widget-button")
                        if "chevron-right" in (b.get_attribute("innerHTML") or "")][0]
-                nxt.click()
+                press(nxt)
                 wait(lambda: "Grasp 2 / 3" in status(), 30, "next grasp")
                 print(f"[{frontend}] next grasp -> status: {status()}")
-                d.find_elements(By.CSS_SELECTOR, ".widget-button")  # noqa: B018
-                [b for b in d.find_elements(By.CSS_SELECTOR, ".widget-button")
-                 if "chevron-left" in (b.get_attribute("innerHTML") or "")][0].click()
+                press([b for b in d.find_elements(By.CSS_SELECTOR, ".widget-button")
+                       if "chevron-left" in (b.get_attribute("innerHTML") or "")][0])
                 wait(lambda: "Grasp 1 / 3" in status(), 30, "previous grasp")
             time.sleep(2.5)
             if screenshot is not None:

@@ -55,7 +55,7 @@ def marker_rgb(finger: int) -> np.ndarray:
     return (0.55 * FINGER_RGB[int(finger)]).astype(np.float32)
 
 
-def scm_colors(scm, weights=None, base=OBJECT_RGB, floor: float = 0.6) -> np.ndarray:
+def scm_colors(scm, weights=None, base=OBJECT_RGB, floor: float = 0.75) -> np.ndarray:
     """Paint a Semantic Contact Map: object points (N,) -> RGB (N, 3).
 
     scm: (N, 5) in {0, 1} (1 = touched by that finger). weights: optional (N, 5) in [0, 1] (a click's

@@ -210,13 +210,13 @@ class ClickWidget(W.VBox):
         self._finger_buttons = []
         for f, name in enumerate(FINGERS):
             b = W.Button(description=name, tooltip=f"clicks touch the object with the {name}",
-                         layout=W.Layout(width="84px"))
+                         layout=W.Layout(width="80px"))
             b.style.button_color = FINGER_HEX[f]
             b.style.text_color = "white"
             b.on_click(lambda _b, f=f: self._set_finger(f))
             self._finger_buttons.append(b)
         self._radius = W.FloatSlider(value=radius * 1000, min=3.0, max=30.0, step=1.0, description="radius mm",
-                                     readout_format=".0f", layout=W.Layout(width="260px"))
+                                     readout_format=".0f", layout=W.Layout(width="230px"))
         self._undo = W.Button(description="Undo", icon="undo", layout=W.Layout(width="80px"))
         self._clear = W.Button(description="Clear", icon="trash", layout=W.Layout(width="80px"))
         self._undo.on_click(lambda _b: self.undo())
@@ -231,7 +231,7 @@ class ClickWidget(W.VBox):
         self._next = W.Button(description="", icon="chevron-right", tooltip="next grasp", layout=W.Layout(width="40px"))
         self._prev.on_click(lambda _b: self.prev_sample())
         self._next.on_click(lambda _b: self.next_sample())
-        self._which = W.HTML(value="", layout=W.Layout(width="160px"))
+        self._which = W.HTML(value="", layout=W.Layout(width="230px"))
         self._all = W.Checkbox(value=False, description="show all", indent=False, layout=W.Layout(width="90px"))
         self._all.observe(lambda _c: self._show_current(), names="value")
         self._bottom = W.HBox([self._n, self._gen, self._prev, self._which, self._next, self._all],
@@ -243,7 +243,6 @@ class ClickWidget(W.VBox):
         self._finger = int(f)
         for i, b in enumerate(self._finger_buttons):
             sel = i == self._finger
-            b.description = ("\u2713 " if sel else "") + FINGERS[i]
             b.style.font_weight = "bold" if sel else "normal"
             b.layout.border = "3px solid #222" if sel else "3px solid transparent"
 
@@ -477,9 +476,10 @@ class ClickWidget(W.VBox):
             self.scene.add_hand(f"hands/{i}", v, self.samples["faces"], finger_labels=self.samples["finger_labels"])
         self.current = 0
         self._show_current(refresh=False)
+        # zoom out enough to see most of the hands; the object (the camera's target) stays the focus
         hand_r = float(np.linalg.norm(verts.reshape(-1, 3), axis=1).max())
-        if hand_r > 0.5 * self.scene.radius:
-            self.scene.set_camera(radius=max(self.scene.radius, 1.1 * hand_r))
+        if 0.8 * hand_r > self.scene.radius:
+            self.scene.set_camera(radius=0.8 * hand_r)
         self.view.refresh()
         self._update_browser()
         label = out.get("label") or getattr(self.generate_fn, "label", "")
@@ -516,8 +516,10 @@ class ClickWidget(W.VBox):
             return
         self.current = int(i) % self.n_grasps
         self._show_current()
-        self._say(f"Grasp {self.current + 1} / {self.n_grasps}: clicked fingers are "
-                  f"{np.mean(self.click_distances()) * 1000:.1f} mm from their clicks on average.", "info")
+        label = self._label()
+        self._say(f"Grasp {self.current + 1} / {self.n_grasps}" + (f" [{label}]" if label else "")
+                  + f": clicked fingers are {np.mean(self.click_distances()) * 1000:.1f} mm from their clicks "
+                  "on average.", "info")
 
     def next_sample(self) -> None:
         self.show_sample(self.current + 1)
@@ -532,6 +534,12 @@ class ClickWidget(W.VBox):
         if refresh:
             self.view.refresh()
 
+    def _label(self) -> str:
+        if self.samples is None:
+            return ""
+        label = self.samples.get("label") or getattr(self.generate_fn, "label", "") or ""
+        return "placeholder" if label == PLACEHOLDER_LABEL else str(label)
+
     def _drop_samples(self) -> None:
         if self.samples is not None:
             self.scene.delete("hands")
@@ -541,7 +549,9 @@ class ClickWidget(W.VBox):
 
     def _update_browser(self) -> None:
         n = self.n_grasps
-        self._which.value = (f"<b>grasp {self.current + 1} / {n}</b>" if n else "<i>no grasps yet</i>")
+        label = self._label()
+        tag = (f' <span style="color:#9a6700;font-size:11px">{html.escape(label)}</span>' if label else "")
+        self._which.value = (f"<b>grasp {self.current + 1} / {n}</b>{tag}" if n else "<i>no grasps yet</i>")
         self._prev.disabled = self._next.disabled = n < 2
 
     # ------------------------------------------------------------------ misc
