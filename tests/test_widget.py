@@ -251,3 +251,36 @@ def test_with_the_real_click_scm(box, pts):
     assert np.linalg.norm(touched0 - w.clicks[0]["point"], axis=1).max() <= 0.012 + 1e-6
     assert w.click([0.2, 0, 0], "thumb") is False and "mm from the nearest object point" in w.status
     assert w.undo() and len(w.clicks) == 1 and w.scm[:, 1].sum() == 0
+
+
+def test_placeholder_generate_fn_is_labelled_and_fits_the_tips():
+    from clickdiff_lite.viz.widget import PLACEHOLDER_LABEL, placeholder_generate_fn
+
+    rng = np.random.default_rng(0)
+
+    class Hand:  # the HandModel attributes the placeholder reads
+        rest_vertices = rng.normal(0, 0.03, (778, 3))
+        tip_ids = np.array([744, 320, 443, 554, 671])
+        faces = rng.integers(0, 778, (1538, 3))
+        finger_labels = np.arange(778) % 5
+        scm_labels = np.where(np.arange(778) % 2 == 0, np.arange(778) % 5, -1)
+
+    pts = rng.normal(0, 0.03, (300, 3))
+    scm = np.zeros((300, 5), np.float32)
+    scm[:20, 0] = 1
+    scm[50:70, 1] = 1
+    gen = placeholder_generate_fn(Hand())
+    out = gen(pts, scm, 3, 5)
+    assert out["label"] == PLACEHOLDER_LABEL == gen.label and "PLACEHOLDER" in PLACEHOLDER_LABEL
+    assert out["vertices"].shape == (3, 778, 3) and out["vertices"].dtype == np.float32
+    cent = np.stack([pts[:20].mean(0), pts[50:70].mean(0)])
+    tips = out["vertices"][:, Hand.tip_ids[:2]]
+    res = np.linalg.norm(tips - cent[None], axis=-1).mean(1)
+    assert np.allclose(res, out["tip_residual_m"], atol=1e-5) and np.all(np.diff(res) >= -1e-9)
+    # rigid: every sample keeps the rest shape's pairwise distances
+    d0 = np.linalg.norm(Hand.rest_vertices[:50, None] - Hand.rest_vertices[None, :50], axis=-1)
+    d1 = np.linalg.norm(out["vertices"][1, :50, None] - out["vertices"][1, None, :50], axis=-1)
+    assert np.allclose(d0, d1, atol=1e-5)
+    assert np.array_equal(gen(pts, scm, 3, 5)["vertices"], out["vertices"])  # seeded
+    with pytest.raises(InputError, match="touches no point"):
+        gen(pts, np.zeros_like(scm), 2, 0)
