@@ -156,6 +156,8 @@ def test_error_cases_give_messages_not_exceptions(box, pts):
     assert w.status_level == "warn" and "mm from the object" in w.status and w.scm.sum() == 0
     w.view.last_click = {"seq": 2, "hit": False, "reason": "missed", "pixel": [3, 4]}
     assert "missed the object" in w.status
+    w.view.last_click = {"seq": 3, "hit": True, "point": None}  # a malformed message: a message, no exception
+    assert w.status_level == "warn" and w.scm.sum() == 0
     assert w.click([0.04, 0, 0], "wrist") is False and "finger must be" in w.status
     # 3. Generate with no clicks
     assert w.generate() is None

@@ -381,7 +381,7 @@ class ClickWidget(W.VBox):
             f = self._finger if finger is None else self._finger_id(finger)
             r = self.radius if radius is None else float(radius)
             self.clicker.click(point if np.ndim(point) == 0 else np.asarray(point, dtype=np.float64), f, radius=r)
-        except ClickDiffError as e:
+        except (ClickDiffError, ValueError, TypeError) as e:  # bad point / finger / radius: say so, never raise
             self._say(f"Click ignored: {e}", "warn")
             return False
         self._scm_changed()
