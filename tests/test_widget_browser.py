@@ -237,6 +237,25 @@ def test_scene_updates_replay_in_the_page(page, widget):
     assert n[0] == max(widget.scene.ids) and n[1] == len(widget.clicks)
 
 
+def test_bundle_is_evaluated_once_per_page(page):
+    """A second view (another output of the same widget) reuses the cached viewer bundle and shows the scene."""
+    n = page.execute_script("""
+        const el = document.createElement('div'); el.id = 'second'; el.style.width = '300px';
+        document.body.appendChild(el);
+        const m2 = new window.FakeModel(Object.assign({}, window.model.state));
+        const cleanup = window.widgetModule.render({model: m2, el});
+        const views = globalThis.__clickdiffViews.length;
+        const styles = [...document.querySelectorAll('style')].filter(
+            s => (s.sheet ? [...s.sheet.cssRules].map(r => r.cssText).join(' ') : '').includes('meshcat-visibility-checkbox')).length;
+        const keys = Object.keys(globalThis).filter(k => k.startsWith('__clickdiff_meshcat_')).length;
+        const second = globalThis.__clickdiffViews[1].state.lastId;
+        cleanup();
+        return [views, styles, keys, second, globalThis.__clickdiffViews.length];""")
+    assert n[0] == 2 and n[1] == 1 and n[2] == 1  # two views, one evaluation of meshcat's bundle
+    assert n[3] == page.execute_script("return globalThis.__clickdiffViews[0].state.lastId")  # same scene
+    assert n[4] == 1  # the cleanup anywidget calls removes the view
+
+
 def test_static_html_export_renders(tmp_path, browser, widget):
     p = widget.to_html(tmp_path / "scene.html", caption="test export")
     browser.get(p.as_uri())

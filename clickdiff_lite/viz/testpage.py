@@ -46,6 +46,8 @@ class FakeModel {{
   off(e, f) {{ this.handlers[e] = (this.handlers[e] || []).filter((g) => g !== f); }}
 }}
 window.model = new FakeModel(raw);
+window.widgetModule = widget;
+window.FakeModel = FakeModel;
 try {{
   window.cleanup = widget.render({{ model: window.model, el: document.getElementById("root") }});
   window.clickdiffReady = true;
