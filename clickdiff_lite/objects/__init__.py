@@ -8,6 +8,7 @@ TRAIN_OBJECTS, TEST_OBJECTS, FAMILIES              the split (test families neve
 sample_points(mesh, n, seed) -> (points (n,3) float32, normals (n,3) float32)   area-weighted
 sdf_grid(mesh, resolution=128, padding=0.025) -> SDFGrid     signed distance, NEGATIVE inside (m)
 SDFGrid.query(points (...,3) torch) -> (...,)      trilinear, differentiable; .to(device); .save/.load
+signed_distance(mesh, points (M,3)) -> (M,)        exact-near-surface signed distance without a grid
 render_gallery(names, path) -> Path                matplotlib PNG of library objects
 ```
 Library frame: metres, Z up, origin at the area-weighted surface centroid (``mesh.centroid``).
@@ -17,7 +18,7 @@ from __future__ import annotations
 from .io import MESH_SUFFIXES, load_object
 from .library import FAMILIES, TEST_OBJECTS, TRAIN_OBJECTS, ObjectInfo, list_objects, object_info
 from .sampling import sample_points
-from .sdf import DEFAULT_PADDING, DEFAULT_RESOLUTION, SDFGrid, sdf_grid
+from .sdf import DEFAULT_PADDING, DEFAULT_RESOLUTION, SDFGrid, sdf_grid, signed_distance
 
 
 def render_gallery(names=None, path="object_gallery.png", **kwargs):
@@ -29,6 +30,6 @@ def render_gallery(names=None, path="object_gallery.png", **kwargs):
 
 __all__ = [
     "list_objects", "load_object", "object_info", "ObjectInfo", "TRAIN_OBJECTS", "TEST_OBJECTS", "FAMILIES",
-    "MESH_SUFFIXES", "sample_points", "sdf_grid", "SDFGrid", "DEFAULT_RESOLUTION", "DEFAULT_PADDING",
+    "MESH_SUFFIXES", "sample_points", "sdf_grid", "SDFGrid", "signed_distance", "DEFAULT_RESOLUTION", "DEFAULT_PADDING",
     "render_gallery",
 ]

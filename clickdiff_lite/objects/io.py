@@ -17,7 +17,7 @@ log = logging.getLogger(__name__)
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off", ".glb", ".gltf")
 
 
-def load_object(name_or_path: str | os.PathLike, center: bool = False) -> trimesh.Trimesh:
+def load_object(name_or_path: str | os.PathLike, center: bool = False, process: bool = False) -> trimesh.Trimesh:
     """A triangle mesh in metres: a procedural library object by name, or a mesh file.
 
     Args:
@@ -27,6 +27,9 @@ def load_object(name_or_path: str | os.PathLike, center: bool = False) -> trimes
             (library objects are always centred). Off by default so that poses stored with a dataset
             (GRAB's ``verts @ R + t``) still apply; the shift is recorded in
             ``mesh.metadata["centroid_offset"]`` (the centroid before centring, metres).
+        process: for files, let trimesh merge duplicate vertices and drop unused ones. Off by default:
+            the file's vertices are kept as they are and in their order, because datasets index them
+            (ClickDiff's GRAB object points are contact-mesh vertices).
     Returns:
         ``trimesh.Trimesh``; ``mesh.metadata`` has ``name``, ``source`` and, for library objects,
         ``family`` and ``split``.
@@ -50,7 +53,7 @@ def load_object(name_or_path: str | os.PathLike, center: bool = False) -> trimes
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise DataError(f"mesh file {path} has suffix {path.suffix!r}; expected one of {', '.join(MESH_SUFFIXES)}.")
     try:
-        mesh = trimesh.load(path, force="mesh", process=True)
+        mesh = trimesh.load(path, force="mesh", process=process)
     except Exception as e:  # noqa: BLE001 - any parser failure is a data error naming the file
         raise DataError(f"mesh file {path} could not be read as a triangle mesh ({type(e).__name__}: {e}).") from e
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:

@@ -5,22 +5,30 @@ Sign convention: **negative inside, positive outside** (metres). Note that trime
 
 How a grid is built (``sdf_grid``), all in numpy/scipy, no per-point ray casting:
 
-1. A deterministic dense surface sample: every triangle is split into ``m x m`` sub-triangles
-   (``m = ceil(longest edge / spacing)``, spacing = half the grid pitch) and the sub-triangles' centroids
-   are kept with their face id; a KD-tree over them.
-2. Narrow band: grid points within ``band`` (3 pitches) of a sample. For each, the ``k`` nearest samples
-   give candidate triangles; the exact point-triangle closest point over these candidates gives the
-   exact unsigned distance and the closest feature (face interior, edge or vertex). The sign is that of
-   ``(p - closest) . pseudo_normal(feature)`` with angle-weighted pseudo-normals (Baerentzen & Aanaes
-   2005), which is exact for closed, consistently oriented meshes.
+1. A deterministic dense surface sample (``max(area / s^2, longest edge / s, 1)`` points per triangle
+   from an R2 low-discrepancy sequence, ``s`` = half the grid pitch), each point tagged with its
+   triangle; a KD-tree over them.
+2. Narrow band: grid points within 2.5 voxels of a voxel holding a sample (a binary dilation of the
+   occupied voxels with a ball), i.e. every grid point within ~1.6 pitch of the surface and most within 3. For each, the ``k = 8`` nearest samples give candidate triangles;
+   the exact point-triangle closest point over these gives the exact distance and the closest feature
+   (face interior, edge or vertex). The sign is that of ``(p - closest) . pseudo_normal(feature)`` with
+   angle-weighted pseudo-normals (Baerentzen & Aanaes 2005), exact for closed, consistently oriented
+   meshes. Slivers (zero-height triangles, common along boolean seams and in GRAB meshes) get the mean
+   normal of their neighbours, so that their noisy normals do not spoil their edges' pseudo-normals.
 3. Far field: every other grid point takes the closest surface point and the sign of its nearest band
-   point (an exact Euclidean distance transform over the grid gives that neighbour), i.e. closest-point
-   propagation. Distances there are exact up to a tiny over-estimate; signs follow the band.
+   point (exact EDT over the grid), i.e. closest-point propagation. Distances there are exact up to a
+   small over-estimate (they matter little: the hand lives near the surface).
+4. Sign clean-up: grid points farther than 1.75 pitch from the surface that are 6-neighbours cannot be on
+   opposite sides (the SDF is 1-Lipschitz), so each connected component of them must have one sign; a
+   component with a tiny minority sign (< 0.1 %: mesh defects) takes its majority sign.
+   ``meta["n_sign_flipped"]`` counts them (0 for every library object).
 
-Open meshes (some GRAB meshes have small holes or non-manifold edges): step 2 needs only locally
-consistent face orientation, and step 3 propagates the sign from the nearest band point, so a hole flips
-signs only in its immediate neighbourhood instead of leaking "outside" into the whole interior (as a flood
-fill or a ray-parity test would). ``SDFGrid.meta["watertight"]`` records whether the mesh was closed.
+Open or defective meshes (GRAB: bowl, camera, headphones, phone, stapler are not watertight; some have
+folds where two faces touch back to back): steps 2-3 need only locally consistent orientation and
+propagate signs from the nearest band point, so a small hole or fold flips signs only in its immediate
+neighbourhood instead of leaking "outside" into the whole interior (as a flood fill or a ray-parity test
+would), and step 4 removes the stray ones away from the surface. ``meta["watertight"]`` records whether
+the mesh was closed.
 
 Queries (``SDFGrid.query``) interpolate trilinearly inside the grid box; a point outside the box gets the
 value at its clamped position plus its distance to the box (an upper bound of the true distance that is
@@ -137,13 +145,34 @@ def closest_point_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.n
     return out, table[code]
 
 
-def _pseudo_normals(vertices: np.ndarray, faces: np.ndarray):
+def _pseudo_normals(vertices: np.ndarray, faces: np.ndarray, rel_height: float = 1e-4):
     """Angle-weighted vertex pseudo-normals, edge pseudo-normals (sum of the adjacent faces' normals),
-    face normals, and the (F, 3) map from a face's local edge to its unique edge id."""
+    face normals, and the (F, 3) map from a face's local edge to its unique edge id.
+
+    A sliver (a triangle whose height is below ``rel_height`` times its longest edge; seen on GRAB meshes
+    and along boolean seams) covers no area and its own normal is rounding noise, which would corrupt the
+    pseudo-normals of its edges and vertices. Its normal is replaced by the mean normal of its edge
+    neighbours, which is what the surface around it looks like.
+    """
     tri = vertices[faces]
     fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    norm = np.linalg.norm(fn, axis=1, keepdims=True)
-    fn = np.divide(fn, norm, out=np.zeros_like(fn), where=norm > 0)
+    area2 = np.linalg.norm(fn, axis=1)
+    longest = np.stack([np.linalg.norm(tri[:, (i + 1) % 3] - tri[:, i], axis=1) for i in range(3)], 1).max(1)
+    sliver = ~(area2 > rel_height * longest ** 2)
+    fn = np.divide(fn, area2[:, None], out=np.zeros_like(fn), where=area2[:, None] > 0)
+    # unique edges: local edge i of a face is (v_i, v_{i+1})
+    edges = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)
+    _, edge_id = np.unique(np.sort(edges, axis=1), axis=0, return_inverse=True)
+    edge_id = edge_id.reshape(-1, 3)
+    n_edges = edge_id.max() + 1
+    if sliver.any():
+        fn[sliver] = 0.0
+        for _ in range(3):                                   # slivers next to slivers: a few rounds
+            es = np.zeros((n_edges, 3))
+            np.add.at(es, edge_id.ravel(), np.repeat(fn, 3, axis=0))
+            nb = es[edge_id[sliver]].sum(1) - 3 * fn[sliver]    # neighbours' normals, not its own
+            norm = np.linalg.norm(nb, axis=1, keepdims=True)
+            fn[sliver] = np.divide(nb, norm, out=np.zeros_like(nb), where=norm > 0)
     # interior angles
     angles = np.zeros((len(faces), 3))
     for i in range(3):
@@ -157,12 +186,7 @@ def _pseudo_normals(vertices: np.ndarray, faces: np.ndarray):
     vn = np.zeros_like(vertices)
     for i in range(3):
         np.add.at(vn, faces[:, i], angles[:, i, None] * fn)
-    # unique edges: local edge i of a face is (v_i, v_{i+1})
-    edges = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)
-    edges_sorted = np.sort(edges, axis=1)
-    _, edge_id = np.unique(edges_sorted, axis=0, return_inverse=True)
-    edge_id = edge_id.reshape(-1, 3)
-    en = np.zeros((edge_id.max() + 1, 3))
+    en = np.zeros((n_edges, 3))
     np.add.at(en, edge_id.ravel(), np.repeat(fn, 3, axis=0))
     return vn, en, fn, edge_id
 
@@ -193,64 +217,115 @@ def _surface_samples(tri: np.ndarray, spacing: float):
     return points, face
 
 
-def _clean(mesh, rel_height: float = 1e-4):
-    """Vertices (float64) and faces of ``mesh`` without degenerate triangles.
-
-    A triangle whose height (2 * area / longest edge) is below ``rel_height`` times its longest edge is a
-    sliver: it covers no area, but its normal is rounding noise that would corrupt the pseudo-normals of
-    its edges and vertices (seen on GRAB meshes). Dropping it leaves at most a zero-width crack.
-    """
+def _clean(mesh):
+    """Vertices (float64) and faces (int64) of ``mesh``: exactly coincident vertices merged (files often
+    duplicate them along seams, which would cut the mesh's adjacency), zero-area triangles dropped.
+    The caller's mesh is not changed."""
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
+    v, inverse = np.unique(v, axis=0, return_inverse=True)
+    f = inverse.reshape(-1)[f]
     tri = v[f]
     area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    longest = np.stack([np.linalg.norm(tri[:, (i + 1) % 3] - tri[:, i], axis=1) for i in range(3)], 1).max(1)
-    keep = (area2 > 0) & (area2 > rel_height * longest ** 2)
-    return v, f[keep]
+    return v, f[area2 > 0]
 
 
-def signed_distance_exact_band(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, k: int = 8,
-                               spacing: float | None = None, _prep=None):
-    """Signed distance (negative inside) of ``points`` (M, 3) via k-nearest-sample candidate triangles.
+def signed_distance(mesh, points, spacing: float = 0.001, k: int = 8) -> np.ndarray:
+    """Signed distance (m, **negative inside**) from ``points`` (M, 3) to ``mesh``, without a grid.
 
-    Exact whenever the closest triangle is among the candidates (always, in practice, for points within a
-    few sample spacings of the surface). Returns ``(sdf (M,), closest (M, 3))``.
+    The closest point is searched exactly over the triangles of the ``k`` nearest points of a dense
+    surface sample (``spacing`` m apart) and their vertex neighbourhoods; the sign comes from
+    angle-weighted pseudo-normals. Agrees with ``-trimesh.proximity.signed_distance`` to ~0.01 mm within
+    a few centimetres of the surface (it may rarely settle on a triangle a hair farther than the
+    closest one), at a fraction of its cost (0.1 s for 1,500 points on a 7k-face mesh).
     """
     from scipy.spatial import cKDTree
 
-    if _prep is None:
-        tri = vertices[faces]
-        if spacing is None:
-            spacing = float(np.median(np.linalg.norm(tri[:, 1] - tri[:, 0], axis=1)))
-        samples, sample_face = _surface_samples(tri, spacing)
-        _prep = (cKDTree(samples), sample_face, _pseudo_normals(vertices, faces))
-    tree, sample_face, (vn, en, fn, edge_id) = _prep
-    _, nn = tree.query(points, k=k, workers=-1)
-    return _closest_over_candidates(points, vertices, faces, sample_face[nn], vn, en, fn, edge_id)
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise InputError(f"points must have shape (M, 3), got {pts.shape}.")
+    vertices, faces = _clean(mesh)
+    if len(faces) == 0:
+        raise InputError("mesh has no triangles with area: signed_distance needs a triangle mesh.")
+    samples, sample_face = _surface_samples(vertices[faces], float(spacing))
+    _, nn = cKDTree(samples).query(pts, k=min(k, len(samples)), workers=-1)
+    nn = nn.reshape(len(pts), -1)
+    sdf, _ = _closest_over_candidates(pts, vertices, faces, sample_face[nn], *_pseudo_normals(vertices, faces))
+    return sdf
 
 
-def _closest_over_candidates(points, vertices, faces, cand, vn, en, fn, edge_id, chunk=200_000):
-    """Exact closest point of each of ``points`` (M, 3) over its candidate faces ``cand`` (M, K)."""
+def _vertex_faces(faces: np.ndarray, n_vertices: int):
+    """CSR map vertex -> incident faces: ``faces_of[start[v]:start[v + 1]]``."""
+    order = np.argsort(faces.ravel(), kind="stable")
+    faces_of = order // 3
+    start = np.searchsorted(faces.ravel()[order], np.arange(n_vertices + 1))
+    return start, faces_of
+
+
+def _best_pairs(points, rows, flat_f, n_rows, vertices, faces):
+    """Closest point of ``points[rows]`` on faces ``flat_f``; the best pair of each row in 0..n_rows-1.
+
+    Every row must appear at least once. Returns ``face, feature, closest (n_rows, 3), d2`` per row.
+    """
+    tri = vertices[faces[flat_f]]
+    flat_p = points[rows]
+    cp, feat = closest_point_triangles(flat_p, tri[:, 0], tri[:, 1], tri[:, 2])
+    d2 = ((flat_p - cp) ** 2).sum(1)
+    order = np.lexsort((d2, rows))                           # by row, then by distance
+    first = order[np.concatenate([[0], np.flatnonzero(np.diff(rows[order])) + 1])]
+    assert len(first) == n_rows
+    return flat_f[first], feat[first], cp[first], d2[first]
+
+
+_FEATURE_VERTS = {VERT0: (0,), VERT1: (1,), VERT2: (2,), EDGE01: (0, 1), EDGE12: (1, 2), EDGE20: (2, 0)}
+
+
+def _closest_over_candidates(points, vertices, faces, cand, vn, en, fn, edge_id, ring=None, chunk=400_000):
+    """Exact closest point of each of ``points`` (M, 3) over its candidate faces ``cand`` (M, K).
+
+    When the best candidate's closest feature is a vertex or an edge, the faces around that vertex (or
+    the edge's two vertices) are tried too, twice over: this finds the closest face in fans of thin
+    triangles (cone tips, convex-hull fans), whose corners hold few surface samples.
+    Returns ``sdf (M,)`` (sign from the closest feature's pseudo-normal, negative inside) and
+    ``closest (M, 3)``.
+    """
+    if ring is None:
+        ring = _vertex_faces(faces, len(vertices))
+    start, faces_of = ring
     m, k = cand.shape
     sdf = np.empty(m)
     closest = np.empty((m, 3))
-    for s in range(0, m, max(1, chunk // k)):
-        e = min(m, s + max(1, chunk // k))
+    step = max(1, chunk // k)
+    for s in range(0, m, step):
+        e = min(m, s + step)
         p = points[s:e]
-        c = cand[s:e]
-        # drop duplicate candidates cheaply: sort per row, mark repeats as the row's first
-        c = np.sort(c, axis=1)
-        flat_f = c.ravel()
-        flat_p = np.repeat(p, k, axis=0)
-        tri = vertices[faces[flat_f]]
-        cp, feat = closest_point_triangles(flat_p, tri[:, 0], tri[:, 1], tri[:, 2])
-        d2 = ((flat_p - cp) ** 2).sum(1).reshape(-1, k)
-        best = np.argmin(d2, axis=1)
-        rows = np.arange(e - s)
-        flat_best = rows * k + best
-        bf = flat_f[flat_best]
-        bfeat = feat[flat_best]
-        bcp = cp[flat_best]
+        c = np.sort(cand[s:e], axis=1)
+        keep = np.ones(c.shape, dtype=bool)
+        keep[:, 1:] = c[:, 1:] != c[:, :-1]                 # each (point, face) pair once
+        rows, cols = np.nonzero(keep)                        # rows ascending
+        bf, bfeat, bcp, bd2 = _best_pairs(p, rows, c[rows, cols], e - s, vertices, faces)
+        todo = np.flatnonzero(bfeat != FACE)
+        for _ in range(2):
+            if len(todo) == 0:
+                break
+            qr, qv = [], []                                  # (row, vertex) pairs to expand
+            for code, local in _FEATURE_VERTS.items():
+                sel = todo[bfeat[todo] == code]
+                for i in local:
+                    qr.append(sel)
+                    qv.append(faces[bf[sel], i])
+            qr = np.concatenate(qr)
+            qv = np.concatenate(qv)
+            deg = start[qv + 1] - start[qv]
+            pr = np.repeat(qr, deg)
+            offs = np.arange(deg.sum()) - np.repeat(np.cumsum(deg) - deg, deg)
+            pf = faces_of[np.repeat(start[qv], deg) + offs]
+            uniq, local_rows = np.unique(pr, return_inverse=True)
+            nf, nfeat, ncp, nd2 = _best_pairs(p[uniq], local_rows, pf, len(uniq), vertices, faces)
+            better = nd2 < bd2[uniq] * (1 - 1e-12)
+            idx = uniq[better]
+            bf[idx], bfeat[idx], bcp[idx], bd2[idx] = nf[better], nfeat[better], ncp[better], nd2[better]
+            todo = idx[bfeat[idx] != FACE]
         # pseudo-normal of the closest feature
         pn = fn[bf].copy()
         for code, i in ((VERT0, 0), (VERT1, 1), (VERT2, 2)):
@@ -259,10 +334,8 @@ def _closest_over_candidates(points, vertices, faces, cand, vn, en, fn, edge_id,
         for code, i in ((EDGE01, 0), (EDGE12, 1), (EDGE20, 2)):
             sel = bfeat == code
             pn[sel] = en[edge_id[bf[sel], i]]
-        diff = p - bcp
-        dist = np.sqrt(d2[rows, best])
-        sign = np.where(_dot(diff, pn) < 0, -1.0, 1.0)
-        sdf[s:e] = sign * dist
+        dist = np.sqrt(bd2)
+        sdf[s:e] = np.where(_dot(p - bcp, pn) < 0, -dist, dist)
         closest[s:e] = bcp
     return sdf, closest
 
@@ -408,7 +481,8 @@ def sdf_grid(mesh, resolution: int = DEFAULT_RESOLUTION, padding: float = DEFAUL
             open meshes).
         resolution: grid points along the longest side of the padded bounding box (>= 8). The pitch is
             ``(longest extent + 2 * padding) / (resolution - 1)``; other sides get as many points as that
-            pitch needs. Default 128: a 10 cm object gets a 1.18 mm pitch.
+            pitch needs. Default 128: a 10 cm object gets a 1.18 mm pitch, max error ~0.3-0.6 mm within
+            2 cm of the surface, built in 1-3 s on 2 cores.
         padding: margin (m) around the bounding box (>= 0).
         cache: reuse a grid built for the same mesh/resolution/padding, in memory and on disk under
             ``cache_dir()/sdf`` (written atomically).
@@ -485,7 +559,7 @@ def _regularise_signs(values: np.ndarray, pitch: float, max_minority: float = 1e
     return int(wrong.sum())
 
 
-def _build(vertices, faces, resolution, padding, watertight, k=8, band_voxels=2.0) -> SDFGrid:
+def _build(vertices, faces, resolution, padding, watertight, k=8, band_voxels=2.5) -> SDFGrid:
     from scipy import ndimage
     from scipy.spatial import cKDTree
 
@@ -506,8 +580,9 @@ def _build(vertices, faces, resolution, padding, watertight, k=8, band_voxels=2.
     occupied = np.zeros(shape, dtype=bool)
     cell = np.clip(np.rint((samples - origin) / pitch).astype(np.int64), 0, dims - 1)
     occupied[cell[:, 0], cell[:, 1], cell[:, 2]] = True
-    vox_dist = ndimage.distance_transform_edt(~occupied)
-    band = vox_dist <= band_voxels + 0.5
+    r = np.arange(-int(band_voxels), int(band_voxels) + 1)
+    ball = (r[:, None, None] ** 2 + r[None, :, None] ** 2 + r[None, None, :] ** 2) <= band_voxels ** 2
+    band = ndimage.binary_dilation(occupied, structure=ball)
     band_idx = np.flatnonzero(band)
     band_pts = coords(band_idx)
     # 2. exact closest point over the triangles of the k nearest samples; pseudo-normal sign
@@ -526,7 +601,16 @@ def _build(vertices, faces, resolution, padding, watertight, k=8, band_voxels=2.
         lookup = np.full(values.size, -1, dtype=np.int64)
         lookup[band_idx] = np.arange(len(band_idx))
         j = lookup[nearest]
-        dist = np.linalg.norm(coords(far_idx) - closest_band[j], axis=1)
+        c = closest_band[j]
+        # |grid point - closest point of its nearest band point|, axis by axis (no (N, 3) temporaries)
+        iz = far_idx % shape[2]
+        rest = far_idx // shape[2]
+        iy = rest % shape[1]
+        ix = rest // shape[1]
+        d2 = (origin[0] + pitch * ix - c[:, 0]) ** 2
+        d2 += (origin[1] + pitch * iy - c[:, 1]) ** 2
+        d2 += (origin[2] + pitch * iz - c[:, 2]) ** 2
+        dist = np.sqrt(d2)
         values[far_idx] = np.where(sdf_band[j] < 0, -dist, dist)
     n_flipped = _regularise_signs(values.reshape(shape), pitch)
     elapsed = time.perf_counter() - t0
