@@ -10,10 +10,10 @@ normalised here by the number of touched pairs of each sample (design.md: "norma
 then averaged over the batch (``reduction="mean"``); ``reduction="sum"`` keeps the paper's raw per-sample sum.
 
 Pads are computed from the hand model itself (``compute_pads``), so they work for the stand-in and for real
-MANO: the palmar side of each segment is the side the finger curls toward. It is read off the finger chain in
-a curled reference pose, the mean grasp pose of the hand's pose prior when the hand package ships one, else a
-flexion about each finger's own axis. A vertex belongs to the pad when its vertex normal in that pose points
-toward the curl (cosine >= ``min_cos``). No global state: functions take ``pads=`` (or ``hand=``) and default to
+MANO: in a curled reference pose (the mean grasp pose of the hand's pose prior when the hand package ships one,
+else a flexion about each finger's own axis) the palmar side of a segment is the side the finger curls toward
+and that faces the grasp centre (for the thumb: the side facing the fingers it opposes). A vertex belongs to the
+pad when its vertex normal in that pose points that way (cosine >= ``min_cos``). No global state: functions take ``pads=`` (or ``hand=``) and default to
 the default hand through a cache keyed by the arguments (``default_pads``).
 """
 from __future__ import annotations
@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from .constants import FINGER_JOINTS, FINGERS, HAND_POSE, N_FINGERS, N_MANO
+from .contact import vertex_normals
 from .errors import InputError, check_shape
 
 log = logging.getLogger(__name__)
@@ -80,17 +81,6 @@ class FingerPads:
             w[f, : len(s)] = wf / wf.sum()
         c = torch.zeros(N_FINGERS, 3) if centres is None else torch.as_tensor(np.asarray(centres), dtype=torch.float32)
         return cls(ids, w, c, tuple(np.asarray(s, dtype=np.int64) for s in sets), dict(info or {}))
-
-
-def vertex_normals(vertices: torch.Tensor, faces) -> torch.Tensor:
-    """(..., V, 3) unit vertex normals: area-weighted mean of the adjacent face normals (faces CCW outward)."""
-    f = torch.as_tensor(np.asarray(faces), dtype=torch.long, device=vertices.device)
-    a, b, c = vertices[..., f[:, 0], :], vertices[..., f[:, 1], :], vertices[..., f[:, 2], :]
-    fn = torch.cross(b - a, c - a, dim=-1)  # length = 2 x area
-    n = torch.zeros_like(vertices)
-    for k in range(3):
-        n = n.index_add(-2, f[:, k], fn)
-    return torch.nn.functional.normalize(n, dim=-1)
 
 
 def _unit(v: torch.Tensor) -> torch.Tensor:
@@ -149,19 +139,31 @@ def _flexion_pose(hand, angle: float) -> torch.Tensor:
     return pose.reshape(45)
 
 
-def compute_pads(hand, *, flex_pose=None, min_cos: float = 0.35, sigma: float | None = None) -> FingerPads:
+def compute_pads(hand, *, flex_pose=None, min_cos: float = 0.2, sigma: float = 0.008,
+                 tip_shift: float = 0.0) -> FingerPads:
     """Pad vertex sets and weights of each finger, computed from a hand model (stand-in or MANO).
 
-    Steps, per finger f (``FINGER_JOINTS`` chain J1, J2, J3 and tip):
-      1. pose the hand in a curled reference pose (``flex_pose`` (45,), default: the pose prior's mean grasp
-         pose if ``clickdiff_lite.hand.prior`` provides one, else ``_flexion_pose``: every joint flexed 0.6 rad);
-      2. the curl direction of each segment: for the middle segment the part of ``d_distal - d_proximal``
-         perpendicular to ``d_middle``, for the distal one that of ``d_distal - d_middle`` perpendicular to
-         ``d_distal`` (the segment directions bend toward the palm side);
+    Steps, per finger f (``FINGER_JOINTS`` chain J1, J2, J3 and tip), all in a curled reference pose
+    (``flex_pose`` (45,), default: the pose prior's mean grasp pose, else ``_flexion_pose``, every joint
+    flexed 0.6 rad), i.e. the hand holding an imaginary object:
+
+      1. the **grasp centre** g = mean of the 5 tips and the palm centre (wrist and 4 MCPs): where a held object is;
+      2. the palmar direction p_s of each segment s (middle, distal), perpendicular to the segment:
+         - index..pinky: the sum of the **curl** direction (middle: ``d_distal - d_proximal``, distal:
+           ``d_distal - d_middle``, made perpendicular: the side the finger bends toward) and the direction
+           from the segment toward g;
+         - thumb: the direction toward g only (the thumb pad faces the fingers it opposes; its own flexion
+           axis is not where its pad faces);
       3. pad = vertices of f's middle and distal segments (``segment_labels`` 1, 2) whose vertex normal has
-         cosine >= ``min_cos`` with their segment's curl direction;
-      4. pad centre = mean of the distal pad vertices (the fingertip pad, where SCM contacts are);
-         weights ``exp(-|v - centre|^2 / (2 sigma^2))`` with ``sigma`` = half the distal segment length unless given.
+         cosine >= ``min_cos`` with p_s;
+      4. pad centre = mean of the distal pad vertices (the fingertip pad, where SCM contacts are), moved by
+         ``tip_shift`` of the way toward the tip vertex; weights ``exp(-|v - centre|^2 / (2 sigma^2))``.
+
+    Checked on real grasps (stand-in hand, GRAB train frames, ``tests/test_tgc.py``): each pad's mean normal
+    agrees with the mean normal of the vertices that actually touch the object (cosine 0.79 thumb, 0.85 index,
+    0.97 middle/ring/pinky); ``sigma`` 8 mm and ``min_cos`` 0.2 gave the lowest ground-truth-hand L_TGC
+    among the settings tried (~13 mm: a contact patch has a ~1 cm spread around its centroid, so a real grasp
+    never reaches 0).
 
     Returns :class:`FingerPads`.
     """
@@ -185,21 +187,20 @@ def compute_pads(hand, *, flex_pose=None, min_cos: float = 0.35, sigma: float | 
     v = out.vertices[0].float().cpu()
     j = out.joints[0].float().cpu()
     nrm = vertex_normals(v, hand.faces)
-    sets, weights, centres, curl_info = [], [], [], []
+    palm = j[[0] + [FINGER_JOINTS[f][0] for f in range(1, 5)]].mean(0)
+    grasp_centre = torch.cat([j[16:21], palm[None]]).mean(0)
+    sets, weights, centres, bend = [], [], [], []
     for f, (j1, j2, j3) in enumerate(FINGER_JOINTS):
         dp, dm, dd = _unit(j[j2] - j[j1]), _unit(j[j3] - j[j2]), _unit(j[16 + f] - j[j3])
-        curl_mid = _perp(dd - dp, dm)
-        curl_dist = _perp(dd - dm, dd)
-        if curl_dist.norm() < 0.05:  # (nearly) straight distal joint: use the middle segment's curl
-            curl_dist = _perp(curl_mid, dd)
-        curl_mid, curl_dist = _unit(curl_mid), _unit(curl_dist)
-        curl_info.append(float(math.degrees(math.acos(float((dm * dd).sum().clamp(-1, 1))))))
+        bend.append(float(math.degrees(math.acos(float((dm * dd).sum().clamp(-1, 1))))))
         ids = []
-        for seg, curl in ((MIDDLE, curl_mid), (DISTAL, curl_dist)):
+        for seg, axis, curl in ((MIDDLE, dm, dd - dp), (DISTAL, dd, dd - dm)):
             cand = np.nonzero((fl == f) & (sl == seg))[0]
             if len(cand) == 0:
                 continue
-            cos = (nrm[cand] * curl).sum(-1).numpy()
+            towards = _unit(_perp(grasp_centre - v[cand].mean(0), axis))
+            p = towards if f == 0 else _unit(_unit(_perp(curl, axis)) + towards)
+            cos = (nrm[cand] * p).sum(-1).numpy()
             ids.append((seg, cand[cos >= min_cos]))
         distal = next((i for s, i in ids if s == DISTAL), np.zeros(0, dtype=np.int64))
         allids = np.concatenate([i for _, i in ids]) if ids else np.zeros(0, dtype=np.int64)
@@ -207,13 +208,14 @@ def compute_pads(hand, *, flex_pose=None, min_cos: float = 0.35, sigma: float | 
             raise InputError(f"no palmar pad vertices found for the {FINGERS[f]} (min_cos={min_cos}); "
                              "check HandModel.segment_labels / finger_labels or lower min_cos.")
         centre = v[distal].mean(0)
-        s = sigma if sigma is not None else 0.5 * float((j[16 + f] - j[j3]).norm())
-        w = torch.exp(-((v[allids] - centre) ** 2).sum(-1) / (2.0 * s * s))
+        centre = centre + tip_shift * (v[int(hand.tip_ids[f])] - centre)
+        w = torch.exp(-((v[allids] - centre) ** 2).sum(-1) / (2.0 * sigma * sigma))
         sets.append(allids)
         weights.append(w.numpy())
         centres.append(centre.numpy())
-    info["distal_bend_deg"] = curl_info
-    info["sigma"] = sigma if sigma is not None else "half the distal segment length"
+    info["distal_bend_deg"] = bend
+    info["sigma"] = sigma
+    info["tip_shift"] = tip_shift
     return FingerPads.from_sets(sets, weights, np.stack(centres), info)
 
 
@@ -225,7 +227,7 @@ def _cached_pads(side: str, model_dir: str | None, min_cos: float) -> FingerPads
     return compute_pads(hand, min_cos=min_cos)
 
 
-def default_pads(side: str = "right", model_dir: str | None = None, min_cos: float = 0.35) -> FingerPads:
+def default_pads(side: str = "right", model_dir: str | None = None, min_cos: float = 0.2) -> FingerPads:
     """Pads of ``hand.load_hand(side, model_dir)`` (cached per argument tuple; ``model_dir`` None = the default
     hand: ``$CLICKDIFF_MANO_DIR`` or the stand-in)."""
     if model_dir is None:

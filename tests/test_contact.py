@@ -188,22 +188,57 @@ def _standin_hand():
     return hand_mod.load_hand()
 
 
-@pytest.mark.parametrize("posed", [False, True])
-def test_finger_labels_from_joints_agree_with_hand_labels(posed):
-    hand = _standin_hand()
-    params = torch.zeros(1, 61)
-    if posed:
-        g = torch.Generator().manual_seed(0)
-        params[:, 0:3] = torch.tensor([0.4, -1.1, 0.7])
-        params[:, 3:48] = 0.35 * torch.randn(1, 45, generator=g).clamp(-2, 2)
-        params[:, 3:48] += torch.tensor([0.0, 0.0, 0.6] * 15)  # curl every joint a little
-        params[:, 48:51] = torch.tensor([0.05, -0.02, 0.1])
+def _label_agreement(hand, params, faces):
     with torch.no_grad():
         out = hand(params)
-    v, j = out.vertices[0], out.joints[0]
-    distal = contact.finger_labels_from_joints(v, j, "distal").numpy()
-    finger = contact.finger_labels_from_joints(v, j, "finger").numpy()
-    agree_d = (distal == np.asarray(hand.scm_labels)).mean()
-    agree_f = (finger == np.asarray(hand.finger_labels)).mean()
-    print(f"label agreement posed={posed}: distal {agree_d:.4f}, finger {agree_f:.4f}")
-    assert agree_d >= 0.95 and agree_f >= 0.95
+    rows = []
+    for v, j in zip(out.vertices, out.joints):
+        distal = contact.finger_labels_from_joints(v, j, "distal", faces=faces).numpy()
+        finger = contact.finger_labels_from_joints(v, j, "finger", faces=faces).numpy()
+        rows.append(((distal == np.asarray(hand.scm_labels)).mean(), (finger == np.asarray(hand.finger_labels)).mean()))
+    return np.asarray(rows)  # (B, 2): distal vs scm_labels, finger vs finger_labels
+
+
+def test_finger_labels_from_joints_agree_at_rest():
+    hand = _standin_hand()
+    for faces in (None, hand.faces):
+        agree = _label_agreement(hand, torch.zeros(1, 61), faces)[0]
+        print(f"rest pose, faces={'yes' if faces is not None else 'no'}: distal {agree[0]:.4f}, finger {agree[1]:.4f}")
+        assert (agree >= 0.95).all()
+
+
+def test_finger_labels_from_joints_agree_posed():
+    """32 realistic grasp poses (the GRAB pose prior's Gaussian, seeded) under random global rotations/shifts."""
+    hand = _standin_hand()
+    from clickdiff_lite.hand import load_grasp_prior
+
+    prior = load_grasp_prior()
+    rng = np.random.default_rng(0)
+    params = torch.zeros(32, 61)
+    params[:, 3:48] = torch.tensor(prior.from_coeffs(rng.normal(size=(32, 45)) * prior.stddev), dtype=torch.float32)
+    params[:, 0:3] = torch.tensor(rng.normal(size=(32, 3)), dtype=torch.float32)
+    params[:, 48:51] = torch.tensor(0.1 * rng.normal(size=(32, 3)), dtype=torch.float32)
+    agree = _label_agreement(hand, params, hand.faces)
+    print(f"posed (32 prior poses), with faces: distal min {agree[:, 0].min():.4f} mean {agree[:, 0].mean():.4f}; "
+          f"finger min {agree[:, 1].min():.4f} mean {agree[:, 1].mean():.4f}")
+    # every pose's mean over both labellings, and each labelling on most poses, reach 95 %; sampled tails
+    # (fingers pressed into each other) stay above 90 %
+    assert (agree.mean(0) >= 0.95).all() and (np.median(agree, 0) >= 0.95).all()
+    assert ((agree >= 0.95).mean(0) >= 0.85).all() and agree.min() >= 0.90
+    # without faces (no normal test, no smoothing) it is still >= 95 % on average
+    plain = _label_agreement(hand, params[:8], None)
+    assert (plain.mean(0) >= 0.95).all()
+
+
+def test_finger_labels_from_joints_on_grab_poses(grab_subset):
+    """Real GRAB train poses (every 9th frame) on the stand-in: mean agreement >= 95 %, almost every frame >= 95 %."""
+    hand = _standin_hand()
+    from clickdiff_lite.data import grab
+
+    frames = grab.load_grab_split(grab_subset, "train")
+    agree = _label_agreement(hand, torch.as_tensor(frames.params[::9]), hand.faces)
+    print(f"GRAB train poses ({len(agree)} frames), with faces: mean distal {agree[:, 0].mean():.4f}, finger "
+          f"{agree[:, 1].mean():.4f}; frames below 95 %: {(agree < 0.95).any(1).mean() * 100:.1f} %; "
+          f"min {agree.min():.4f}")
+    assert (agree.mean(0) >= 0.95).all()
+    assert (agree < 0.95).any(1).mean() <= 0.02

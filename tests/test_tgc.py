@@ -136,3 +136,68 @@ def test_centroids_of_posed_hand_and_default_cache():
     tips = out.joints[:, 16:21]
     assert float((c - tips).norm(dim=-1).max()) < 0.03
     assert torch.allclose(tgc.finger_centroids(out.vertices), c)
+
+
+def test_pads_face_the_same_way_as_the_skeleton_pad_directions():
+    """Independent cross-check: the hand package's skeleton-only pad directions (palm normal signed by the thumb)."""
+    hand = _hand()
+    from clickdiff_lite.hand.parts import pad_directions
+
+    pads = tgc.compute_pads(hand)
+    rest = torch.as_tensor(np.asarray(hand.rest_vertices), dtype=torch.float32)
+    normals = tgc.vertex_normals(rest, hand.faces)
+    dirs = pad_directions(hand.rest_joints)
+    for f in range(5):
+        w = pads.weights[f, : len(pads.sets[f])]
+        mean_n = torch.nn.functional.normalize((normals[pads.sets[f]] * w[:, None]).sum(0), dim=0)
+        assert float(mean_n @ torch.as_tensor(dirs[f], dtype=torch.float32)) > 0.5, f
+
+
+def test_pads_face_where_real_hands_touch(grab_subset):
+    """GRAB train frames on the hand model: the pads face the side of each finger that touches real objects,
+    and the ground-truth hands' own L_TGC is small."""
+    hand = _hand()
+    from clickdiff_lite import contact
+    from clickdiff_lite.data import grab
+    from clickdiff_lite.hand import load_grasp_prior
+    from clickdiff_lite.objects import sample_points
+
+    frames = grab.load_grab_split(grab_subset, "train")
+    idx = np.arange(0, len(frames), 3)
+    with torch.no_grad():
+        verts = hand(torch.as_tensor(frames.params[idx])).vertices
+    cache, objs = {}, []
+    for i in idx:
+        name = frames.obj_names[i]
+        if name not in cache:
+            cache[name] = sample_points(grab.load_object_mesh(frames.root, name), 2048, seed=0)[0]
+        objs.append(grab.pose_object(cache[name], frames.obj_rotmat[i], frames.obj_transl[i]))
+    obj = torch.as_tensor(np.stack(objs), dtype=torch.float32)
+    touching = (contact.contact_distance(verts, obj) < 0.005).float()  # (B, 778) hand vertices on the object
+    params = torch.zeros(1, 61)
+    params[0, 3:48] = torch.as_tensor(load_grasp_prior().mean, dtype=torch.float32)
+    with torch.no_grad():
+        normals = tgc.vertex_normals(hand(params).vertices[0], hand.faces)  # the pads' reference pose
+    pads = tgc.compute_pads(hand)
+    fl, sl = np.asarray(hand.finger_labels), np.asarray(hand.segment_labels)
+    cosines = []
+    for f in range(5):
+        seg = torch.as_tensor((fl == f) & np.isin(sl, [1, 2]))
+        touched_dir = torch.nn.functional.normalize((normals[seg] * touching[:, seg].sum(0)[:, None]).sum(0), dim=0)
+        pad_dir = torch.nn.functional.normalize(normals[pads.sets[f]].mean(0), dim=0)
+        cosines.append(float(touched_dir @ pad_dir))
+    scm = contact.semantic_contact_map(obj, verts, hand.scm_labels)
+    loss = float(tgc.tgc_loss(verts, obj, scm, pads))
+    print(f"GRAB train ({len(idx)} frames): cos(pad normal, touching normal) per finger {np.round(cosines, 2).tolist()}; "
+          f"GT-hand L_TGC {loss * 1000:.1f} mm")
+    assert min(cosines) > 0.7
+    assert loss < 0.015
+
+
+def test_pads_without_a_pose_prior_match():
+    """The fallback reference pose (a generic 0.6 rad flexion, for hands without a grasp prior) finds the same pads."""
+    hand = _hand()
+    a = tgc.compute_pads(hand)
+    b = tgc.compute_pads(hand, flex_pose=tgc._flexion_pose(hand, 0.6))
+    jaccard = [len(np.intersect1d(x, y)) / len(np.union1d(x, y)) for x, y in zip(a.sets, b.sets)]
+    assert min(jaccard) > 0.5, jaccard
