@@ -216,6 +216,31 @@ def test_ddpm_and_ddim_share_one_code_path():
     assert s.sampling_timesteps("ddim", 4, spacing="endpoints") == [(199, 133), (133, 66), (66, 0), (0, -1)]
 
 
+@pytest.mark.parametrize("kind", ["ddim", "ddpm"])
+def test_interleaved_step_loop_reproduces_the_samplers(kind):
+    """The Dual Generation Framework's pattern (ClickDiff Eq. 4): two processes stepped in one loop over
+    sampling_timesteps / step. When the second model ignores the first's x0 estimate, each chain is exactly
+    what the stand-alone sampler gives with the same generator."""
+    s = NoiseSchedule.cosine(200)
+    fn = exact_denoiser(s)
+    steps = 20 if kind == "ddim" else None
+    eta = s.default_eta(kind)
+    ga, gb = torch.Generator().manual_seed(1), torch.Generator().manual_seed(2)
+    a, b = randn((16, 2), ga), randn((16, 2), gb)
+    seen_c0 = []
+    for t, t_prev in s.sampling_timesteps(kind, steps):
+        tb = torch.full((16,), t)
+        a0 = fn(a, tb)                                  # "semantic" module: C~0
+        a = s.step(a, a0, t, t_prev, eta=eta, generator=ga)
+        seen_c0.append(a0)                              # the condition the second module would get
+        b0 = fn(b, tb)                                  # "contact" module: M~0 (given C~0, ignored here)
+        b = s.step(b, b0, t, t_prev, eta=eta, generator=gb)
+    ref_a = sample(s, fn, (16, 2), kind=kind, steps=steps, generator=torch.Generator().manual_seed(1))
+    ref_b = sample(s, fn, (16, 2), kind=kind, steps=steps, generator=torch.Generator().manual_seed(2))
+    assert torch.equal(a, ref_a) and torch.equal(b, ref_b)
+    assert len(seen_c0) == (20 if kind == "ddim" else 200)
+
+
 def test_sampler_passes_batch_timesteps_and_clips():
     s = NoiseSchedule.linear(50)
     seen = []
@@ -306,10 +331,9 @@ def test_x0_prediction_loss_and_timestep_draws():
     assert w.grad is not None
 
 
-def test_report_numbers(capsys):
-    """Print the mode-recovery numbers collected above (run with -s to see them)."""
-    with capsys.disabled():
-        for key, (frac, min_share, spread) in RESULTS.items():
-            print(f"\n  {key}: within-4sd fraction {frac:.3f}, smallest mode share {min_share:.3f}, "
-                  f"spread {spread / MODE_STD:.2f} x mode std", end="")
-        print()
+def test_report_numbers():
+    """Print the mode-recovery numbers collected above (shown with ``pytest -s``)."""
+    for key, (frac, min_share, spread) in RESULTS.items():
+        print(f"\n  {key}: within-4sd fraction {frac:.3f}, smallest mode share {min_share:.3f}, "
+              f"spread {spread / MODE_STD:.2f} x mode std", end="")
+    print()
