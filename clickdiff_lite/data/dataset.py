@@ -1,0 +1,229 @@
+"""Training samples shared by every data source, and the batch source the training loop draws from.
+
+One sample = one grasp of one object (paper section 5.1: N object points, the 61 MANO parameters, and what the
+two modules condition on or are supervised with):
+
+==================  ============  ==========================================================================
+field               shape         meaning
+==================  ============  ==========================================================================
+obj_points          (S, N, 3)     object surface points, metres, object frame (centred on the object centroid)
+obj_normals         (S, N, 3)     their unit outward normals
+mano                (S, 61)       global_orient | hand_pose (45, axis-angle) | transl | betas
+hand_vertices       (S, 778, 3)   the posed hand, metres, object frame
+hand_joints         (S, 21, 3)    16 MANO joints + 5 tips
+contact_distance    (S, N)        metres from each object point to the nearest hand vertex
+contact_heatmap     (S, N)        1 - clip(d / TAU_HEATMAP, 0, 1)  (the contact map C the semantic module generates)
+binary              (S, N)        {0,1}, 1 where d < TAU_BINARY  (BM; the paper's 1 - B)
+gaussian            (S, N)        BM smoothed over the point cloud (GM)
+scm                 (S, N, 5)     {0,1} Semantic Contact Map, 1 = touched by finger f (thumb..pinky)
+object_names        S strings     which object each sample grasps
+==================  ============  ==========================================================================
+
+Augmentation (:class:`GraspBatchSource`): a random rotation ``Q`` about the vertical (+z) axis of the object frame,
+applied to object points, normals, hand vertices and joints, and to the MANO parameters so that the hand layer
+reproduces the rotated hand: ``global_orient' = Q R``, ``transl' = Q (J0 + transl) - J0`` (MANO rotates about its
+wrist joint ``J0``, which depends on the betas only). Distances, maps and the SCM are invariant.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+
+from ..constants import BETAS, GLOBAL_ORIENT, N_FINGERS, N_MANO, TRANSL
+from ..errors import InputError
+
+#: Tensor fields of a sample, with their trailing shapes (``None`` = N).
+TENSOR_FIELDS: dict[str, tuple] = {
+    "obj_points": (None, 3),
+    "obj_normals": (None, 3),
+    "mano": (N_MANO,),
+    "hand_vertices": (778, 3),
+    "hand_joints": (21, 3),
+    "contact_distance": (None,),
+    "contact_heatmap": (None,),
+    "binary": (None,),
+    "gaussian": (None,),
+    "scm": (None, N_FINGERS),
+}
+
+
+@dataclass
+class GraspSamples:
+    """A set of ``S`` grasp samples (all tensors on the CPU, float32; ``scm``/``binary`` hold 0/1 floats)."""
+
+    obj_points: torch.Tensor
+    obj_normals: torch.Tensor
+    mano: torch.Tensor
+    hand_vertices: torch.Tensor
+    hand_joints: torch.Tensor
+    contact_distance: torch.Tensor
+    contact_heatmap: torch.Tensor
+    binary: torch.Tensor
+    gaussian: torch.Tensor
+    scm: torch.Tensor
+    object_names: list[str]
+    split: str = "train"
+    source: str = "synthetic"
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        s = len(self.object_names)
+        n = self.obj_points.shape[1] if self.obj_points.ndim == 3 else None
+        for name, trailing in TENSOR_FIELDS.items():
+            x = getattr(self, name)
+            want = (s,) + tuple(n if d is None else d for d in trailing)
+            if tuple(x.shape) != want:
+                raise InputError(f"GraspSamples.{name} must have shape {want} (S={s} samples, N={n} points), "
+                                 f"got {tuple(x.shape)}.")
+
+    def __len__(self) -> int:
+        return len(self.object_names)
+
+    @property
+    def n_points(self) -> int:
+        return int(self.obj_points.shape[1])
+
+    @property
+    def objects(self) -> list[str]:
+        """Distinct object names, in order of first appearance."""
+        return list(dict.fromkeys(self.object_names))
+
+    def subset(self, index) -> "GraspSamples":
+        """The samples at ``index`` (a slice, a list/tensor of ints, or a boolean mask)."""
+        if isinstance(index, slice):
+            idx = torch.arange(len(self))[index]
+        else:
+            idx = torch.as_tensor(index)
+            if idx.dtype == torch.bool:
+                idx = idx.nonzero().flatten()
+        names = [self.object_names[i] for i in idx.tolist()]
+        tensors = {k: getattr(self, k)[idx] for k in TENSOR_FIELDS}
+        return dataclasses.replace(self, **tensors, object_names=names, meta=dict(self.meta))
+
+    def of_object(self, name: str) -> "GraspSamples":
+        """The samples that grasp object ``name``."""
+        mask = torch.tensor([n == name for n in self.object_names])
+        if not mask.any():
+            raise InputError(f"no sample grasps {name!r}; objects here: {self.objects}.")
+        return self.subset(mask)
+
+    def tensors(self) -> dict[str, torch.Tensor]:
+        return {k: getattr(self, k) for k in TENSOR_FIELDS}
+
+    @staticmethod
+    def concat(parts: list["GraspSamples"]) -> "GraspSamples":
+        if not parts:
+            raise InputError("concat needs at least one GraspSamples.")
+        tensors = {k: torch.cat([getattr(p, k) for p in parts]) for k in TENSOR_FIELDS}
+        names = [n for p in parts for n in p.object_names]
+        return dataclasses.replace(parts[0], **tensors, object_names=names, meta=dict(parts[0].meta))
+
+
+# ------------------------------------------------------------------------------------------- augmentation
+def rotation_z(angle: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices about +z: ``(B,)`` radians -> ``(B, 3, 3)``."""
+    c, s = torch.cos(angle), torch.sin(angle)
+    z, o = torch.zeros_like(angle), torch.ones_like(angle)
+    return torch.stack([c, -s, z, s, c, z, z, z, o], dim=-1).reshape(*angle.shape, 3, 3)
+
+
+def _axis_angle_to_matrix(aa: torch.Tensor) -> torch.Tensor:
+    """Rodrigues: ``(B, 3)`` axis-angle -> ``(B, 3, 3)``."""
+    theta = aa.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    k = aa / theta
+    kx, ky, kz = k.unbind(-1)
+    zero = torch.zeros_like(kx)
+    K = torch.stack([zero, -kz, ky, kz, zero, -kx, -ky, kx, zero], dim=-1).reshape(*aa.shape[:-1], 3, 3)
+    th = theta[..., None]
+    eye = torch.eye(3, dtype=aa.dtype, device=aa.device).expand_as(K)
+    return eye + torch.sin(th) * K + (1 - torch.cos(th)) * (K @ K)
+
+
+def _matrix_to_axis_angle(R: torch.Tensor) -> torch.Tensor:
+    """``(B, 3, 3)`` rotation matrices -> ``(B, 3)`` axis-angle (robust near 0 and pi, via quaternions)."""
+    m = R
+    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
+    q = torch.stack([
+        1 + tr, 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
+        1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], 1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2],
+    ], dim=-1)
+    best = q.argmax(dim=-1)
+    # candidate quaternions (w, x, y, z), each from its largest component
+    w = torch.stack([1 + tr, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1)
+    x = torch.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
+                     m[..., 1, 0] + m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0]], -1)
+    y = torch.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] + m[..., 0, 1],
+                     1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], m[..., 2, 1] + m[..., 1, 2]], -1)
+    z = torch.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 2, 1] + m[..., 1, 2],
+                     1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1)
+    cand = torch.stack([w, x, y, z], dim=-2)  # (..., 4 candidates, 4)
+    quat = torch.gather(cand, -2, best[..., None, None].expand(*best.shape, 1, 4)).squeeze(-2)
+    quat = quat / quat.norm(dim=-1, keepdim=True)
+    quat = torch.where(quat[..., :1] < 0, -quat, quat)
+    vec = quat[..., 1:]
+    sin_half = vec.norm(dim=-1, keepdim=True)
+    angle = 2 * torch.atan2(sin_half, quat[..., :1])
+    return torch.where(sin_half > 1e-8, vec / sin_half.clamp_min(1e-12) * angle, 2 * vec)
+
+
+def rotate_grasp_z(batch: dict[str, torch.Tensor], angle: torch.Tensor, wrist_rest: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Rotate a batch of grasps about the object frame's +z axis by ``angle (B,)`` radians.
+
+    ``wrist_rest (B, 3)`` is MANO's shaped rest wrist joint ``J0(betas)`` of each sample (the centre MANO rotates
+    about). Returns a new dict; fields that are rotation-invariant are passed through.
+    """
+    Q = rotation_z(angle.to(batch["mano"].dtype)).to(batch["mano"].device)
+    out = dict(batch)
+    for k in ("obj_points", "obj_normals", "hand_vertices", "hand_joints"):
+        if k in batch:
+            out[k] = batch[k] @ Q.transpose(-1, -2)
+    mano = batch["mano"].clone()
+    R = _axis_angle_to_matrix(mano[:, GLOBAL_ORIENT])
+    mano[:, GLOBAL_ORIENT] = _matrix_to_axis_angle(Q @ R)
+    j0 = wrist_rest.to(mano)
+    mano[:, TRANSL] = ((j0 + mano[:, TRANSL])[:, None, :] @ Q.transpose(-1, -2))[:, 0] - j0
+    out["mano"] = mano
+    return out
+
+
+class GraspBatchSource:
+    """Batches of :class:`GraspSamples` for :func:`clickdiff_lite.train.train`, with optional z-rotation augmentation.
+
+    ``hand`` (a :class:`~clickdiff_lite.hand.HandModel`) is needed for augmentation: it gives the shaped rest wrist
+    joint per sample. ``fields`` limits which tensors go into a batch (default: all).
+    """
+
+    def __init__(self, samples: GraspSamples, *, augment: bool = True, hand=None, fields: list[str] | None = None):
+        if augment and hand is None:
+            raise InputError("augment=True needs the hand model (hand=load_hand()) to rotate MANO parameters.")
+        self.samples, self.augment, self.hand = samples, augment, hand
+        self.fields = list(fields or TENSOR_FIELDS)
+        unknown = sorted(set(self.fields) - set(TENSOR_FIELDS))
+        if unknown:
+            raise InputError(f"unknown sample field(s) {unknown}; known: {sorted(TENSOR_FIELDS)}.")
+        self._wrist = None
+        if hand is not None:
+            with torch.no_grad():
+                self._wrist = wrist_rest_joint(hand, samples.mano[:, BETAS])
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def batch(self, indices: torch.Tensor, generator: torch.Generator, device) -> dict[str, torch.Tensor]:
+        need = set(self.fields) | ({"mano"} if self.augment else set())
+        b = {k: getattr(self.samples, k)[indices] for k in need}
+        if self.augment:
+            angle = torch.rand(len(indices), generator=generator) * (2 * torch.pi)
+            b = rotate_grasp_z(b, angle, self._wrist[indices])
+        return {k: b[k].to(device, non_blocking=True) for k in self.fields}
+
+
+def wrist_rest_joint(hand, betas: torch.Tensor) -> torch.Tensor:
+    """MANO's shaped rest wrist joint ``J0(betas)``: ``betas (S, 10)`` -> ``(S, 3)`` metres."""
+    params = torch.zeros(betas.shape[0], N_MANO, dtype=torch.float32)
+    params[:, BETAS] = betas.float()
+    out = hand(params.to(hand.device))
+    return out.joints[:, 0].detach().cpu()
