@@ -569,6 +569,16 @@ class ClickSCM:
             self._rows[index] = dijkstra(self.graph, directed=False, indices=index, limit=self.max_radius).astype(np.float32)
         return self._rows[index]
 
+    def radius_covering(self, index: int, n: int) -> float:
+        """Geodesic radius (m) around point ``index`` whose click covers its ``n`` geodesically nearest points
+        (midway between the n-th and (n+1)-th distance; capped at ``max_radius``)."""
+        g = np.sort(self.geodesic_from(int(index)).astype(np.float64))
+        g = g[np.isfinite(g)]
+        n = int(max(1, n))
+        if n >= len(g):
+            return self.max_radius
+        return float(min(self.max_radius, 0.5 * (g[n - 1] + g[n]) if g[n] > g[n - 1] else g[n - 1] * (1 + 1e-6) + 1e-9))
+
     # -- clicks
     @property
     def n_points(self) -> int:
@@ -682,26 +692,30 @@ def click_radius_from_area(n_touched: int, area_per_point: float, scale: float =
 
 
 def grab_click_rebuild_iou(root=None, split: str = "train", *, n_points: int = 2048, seed: int = 0,
-                           radius="area", k: int = 10, max_frames: int | None = None, progress: bool | None = None,
+                           radius="count", k: int = 16, max_frames: int | None = None, progress: bool | None = None,
                            hand=None) -> dict:
     """Real-grasp check of click-to-SCM: rebuild each GRAB frame's SCM from one click per touching finger.
 
     For every frame: pose the default hand with the frame's MANO parameters; sample the frame's GRAB object
-    mesh (``n_points``, seeded, template frame) and pose the points like the object (``v @ R + t``); the target
-    is ``semantic_contact_map(points, hand vertices, hand.scm_labels)``. Then for each touching finger one
-    click at the centroid of its touched points (snapped to the nearest point) on a ``ClickSCM`` of the object
-    (built once per object on the template-frame points: geodesics do not change with the pose), and the
-    per-finger IoU of the click SCM against the target.
+    mesh (``n_points``, seeded, template frame, with normals) and pose the points like the object
+    (``v @ R + t``); the target is ``semantic_contact_map(points, hand vertices, hand.scm_labels)``. Then for each
+    touching finger one click at the centroid of its touched points (snapped to the nearest object point) on a
+    ``ClickSCM`` of the object (kNN graph with ``k`` neighbours, built once per object on the template-frame
+    points: geodesics do not change with the pose), and the per-finger IoU of the click SCM against the target.
 
-    ``radius``: the click radius rule --
-      * ``"area"`` (default): the radius of a geodesic disc with the finger's contact area, i.e.
-        ``sqrt(n_f * A / (N pi))`` with ``n_f`` touched points, mesh area ``A`` and ``N`` points (a user sizes
-        the click to the fingertip's contact patch; the location still comes from one click);
-      * a float: one fixed radius (m) for every click;
-      * 5 floats: a fixed radius per finger.
+    ``radius``, the click size rule:
+      * ``"count"`` (default): the click covers as many points as the finger touched, i.e. the geodesic radius
+        holding the n_f nearest points (``ClickSCM.radius_covering``): a user sizes the brush to the fingertip's
+        contact patch, the location still comes from one click;
+      * ``"area"``: the radius of a flat disc with the finger's contact area, ``sqrt(n_f * A / (N pi))``;
+      * a float: one fixed radius (m) for every click; 5 floats: a fixed radius per finger.
 
-    Returns a dict: ``median_iou``, ``mean_iou``, ``per_finger_median`` (5,), ``ious`` (pairs,), ``fingers``
-    (pairs,), ``n_frames``, ``n_pairs``, ``radius_rule``.
+    One disc per finger cannot fit an elongated fingertip footprint: a perfectly centred disc of the same area
+    reaches IoU 0.68 on an ellipse with the fingers' measured axis ratio (1.85) and 0.57 at the thumb's (2.4), before
+    the quantisation of ~15-30 sampled points per patch.
+
+    Returns a dict: ``median_iou``, ``mean_iou``, ``frac_at_least_half``, ``per_finger_median`` (5,), ``ious``
+    (pairs,), ``fingers`` (pairs,), ``n_frames``, ``n_pairs``, ``radius_rule``.
     """
     from tqdm.auto import tqdm
 
@@ -716,15 +730,17 @@ def grab_click_rebuild_iou(root=None, split: str = "train", *, n_points: int = 2
     S = len(frames) if max_frames is None else min(len(frames), int(max_frames))
     labels = torch.as_tensor(np.asarray(hand.scm_labels))
     if isinstance(radius, str):
-        if radius != "area":
-            raise InputError(f"radius must be 'area', a float or 5 floats, got {radius!r}.")
-        rule = "area: r = sqrt(n_f * mesh_area / (N pi)) per click (disc of the finger's contact area)"
+        if radius not in ("count", "area"):
+            raise InputError(f"radius must be 'count', 'area', a float or 5 floats, got {radius!r}.")
+        rule = ("count: the click covers the finger's number of touched points (geodesic radius of the n_f nearest)"
+                if radius == "count" else "area: r = sqrt(n_f * mesh_area / (N pi)) (flat disc of the contact area)")
     elif np.ndim(radius) == 0:
         rule = f"fixed {float(radius) * 1000:.1f} mm"
     else:
         if len(radius) != N_FINGERS:
             raise InputError(f"per-finger radius needs 5 values, got {len(radius)}.")
         rule = "per finger " + ", ".join(f"{FINGERS[f]} {r * 1000:.1f} mm" for f, r in enumerate(radius))
+    rule += f"; kNN graph k={k}, N={n_points}, seed={seed}"
     params = torch.as_tensor(frames.params[:S])
     with torch.no_grad():
         verts = torch.cat([hand(params[i:i + 256]).vertices for i in range(0, S, 256)])
@@ -737,19 +753,22 @@ def grab_click_rebuild_iou(root=None, split: str = "train", *, n_points: int = 2
             pts, nrm = sample_points(mesh, n_points, seed=seed)
             objects[name] = (pts, ClickSCM(pts, nrm, k=k, max_radius=0.05, precompute_max=0), float(mesh.area) / n_points)
         pts, clicker, apt = objects[name]
-        posed = torch.as_tensor(grab.pose_object(pts, frames.obj_rotmat[i], frames.obj_transl[i]), dtype=torch.float32)
-        target = semantic_contact_map(posed[None], verts[i:i + 1], labels)[0]
+        posed = np.asarray(grab.pose_object(pts, frames.obj_rotmat[i], frames.obj_transl[i]), dtype=np.float32)
+        target = semantic_contact_map(torch.from_numpy(posed)[None], verts[i:i + 1], labels)[0]
         clicker.clear()
-        for loc, f in clicks_from_scm(target, posed.numpy()):
+        for loc, f in clicks_from_scm(target, posed):
             # snap in the posed frame; the index is the same point in the template frame
-            j = int(np.argmin(np.linalg.norm(posed.numpy() - loc, axis=1)))
-            if isinstance(radius, str):
-                r = click_radius_from_area(int(target[:, f].sum()), apt)
+            j = int(np.argmin(np.linalg.norm(posed - loc, axis=1)))
+            n_f = int(target[:, f].sum())
+            if radius == "count":
+                r = clicker.radius_covering(j, n_f)
+            elif radius == "area":
+                r = click_radius_from_area(n_f, apt)
             elif np.ndim(radius) == 0:
                 r = float(radius)
             else:
                 r = float(radius[f])
-            clicker.click(j, f, radius=min(max(r, 1e-4), clicker.max_radius))
+            clicker.click(j, f, radius=min(max(r, 1e-6), clicker.max_radius))
         iou = per_finger_iou(clicker.scm, target)
         for f in range(N_FINGERS):
             if target[:, f].sum() > 0:
@@ -760,6 +779,7 @@ def grab_click_rebuild_iou(root=None, split: str = "train", *, n_points: int = 2
     return {
         "median_iou": float(np.median(ious_a)) if len(ious_a) else float("nan"),
         "mean_iou": float(np.mean(ious_a)) if len(ious_a) else float("nan"),
+        "frac_at_least_half": float((ious_a >= 0.5).mean()) if len(ious_a) else float("nan"),
         "per_finger_median": per,
         "ious": ious_a,
         "fingers": fingers_a,

@@ -142,8 +142,20 @@ def test_grab_click_rebuild_iou(grab_subset):
     pytest.importorskip("clickdiff_lite.data.grab", reason="needs the GRAB reader")
     from clickdiff_lite.contact import grab_click_rebuild_iou
 
-    res = grab_click_rebuild_iou(grab_subset, split="train", seed=0)
-    print(f"GRAB train click-rebuild: median per-finger IoU {res['median_iou']:.3f} over {res['n_pairs']} "
-          f"(frame, finger) pairs from {res['n_frames']} frames; radius rule: {res['radius_rule']}")
-    assert res["n_frames"] >= 800 and res["n_pairs"] > 1000
+    res = grab_click_rebuild_iou(grab_subset, split="train", seed=0, progress=False)
+    print(f"GRAB train click-rebuild: median per-finger IoU {res['median_iou']:.3f} (mean {res['mean_iou']:.3f}, "
+          f"{res['frac_at_least_half'] * 100:.1f} % of pairs >= 0.5; per finger {np.round(res['per_finger_median'], 3)}) "
+          f"over {res['n_pairs']} (frame, finger) pairs of {res['n_frames']} frames; radius rule: {res['radius_rule']}")
+    assert res["n_frames"] == 903 and res["n_pairs"] > 2500
     assert res["median_iou"] >= 0.5
+    # more than half of the pairs reach 0.5, so the median does not sit on a knife edge
+    assert res["frac_at_least_half"] > 0.5
+
+
+def test_radius_covering_counts_points():
+    pts, nrm = _sphere()
+    c = ClickSCM(pts, nrm)
+    for n in (1, 7, 25):
+        c.clear()
+        c.click(3, 0, radius=c.radius_covering(3, n))
+        assert int(c.scm[:, 0].sum()) == n
