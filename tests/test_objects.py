@@ -235,7 +235,7 @@ def test_sdf_error_within_2cm_of_a_10cm_object():
         assert err.max() <= 1e-3, f"{label}: SDF error {err.max()} m"
         # CPU time, not wall time: the 2-core machine is shared, wall time there measures the neighbours
         assert cpu < 5.0, f"{label}: build took {cpu:.2f} s of CPU ({build:.2f} s wall)"
-        assert grid.meta["n_sign_flipped"] == 0
+        assert grid.meta["n_sign_flipped"] == 0 and grid.meta["n_negative_outside_bbox"] == 0
 
 
 def test_sdf_sign_and_far_values():
@@ -289,6 +289,8 @@ def test_sdf_query_api_dtype_device_and_gradients_outside():
     with pytest.raises(InputError, match="points"):
         grid.query(torch.zeros(3, 2))
     if torch.cuda.is_available():
+        with pytest.raises(InputError, match="grid.to"):
+            grid.query(torch.zeros(1, 3, device="cuda"))
         gpu = grid.to("cuda")
         assert torch.allclose(gpu.query(torch.zeros(1, 3, device="cuda")).cpu(), grid.query(torch.zeros(1, 3)))
 
@@ -334,6 +336,8 @@ def test_sdf_on_open_grab_meshes(grab_subset):
         assert abs(inside - mesh.volume) / mesh.volume < 0.05
         assert wrong_out < 0.01
         assert grid.query(grid.bounds[:1])[0] > 0.02           # the grid's corner is far outside
+        assert grid.meta["n_negative_outside_bbox"] == 0
+        assert grid.meta["n_sign_flipped"] <= 5                 # folds/holes handled locally (camera had 45)
 
 
 def test_signed_distance_matches_trimesh():

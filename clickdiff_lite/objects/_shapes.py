@@ -225,13 +225,23 @@ def box(extents, max_edge: float = 0.012) -> trimesh.Trimesh:
 # --------------------------------------------------------------------------------------------------
 # booleans and clean-up
 # --------------------------------------------------------------------------------------------------
+def _require_manifold() -> None:
+    try:
+        import manifold3d  # noqa: F401
+    except ImportError as e:
+        raise ImportError("the object library's boolean unions need the 'manifold3d' package "
+                          "(pip install manifold3d); it is a dependency of clickdiff_lite") from e
+
+
 def union(*meshes: trimesh.Trimesh) -> trimesh.Trimesh:
     """Boolean union with the manifold3d engine (exact, watertight output)."""
+    _require_manifold()
     return _orient(trimesh.boolean.union(list(meshes), engine="manifold"))
 
 
 def difference(a: trimesh.Trimesh, *b: trimesh.Trimesh) -> trimesh.Trimesh:
     """Boolean difference ``a - b...`` with the manifold3d engine."""
+    _require_manifold()
     return _orient(trimesh.boolean.difference([a, *b], engine="manifold"))
 
 

@@ -27,8 +27,11 @@ Open or defective meshes (GRAB: bowl, camera, headphones, phone, stapler are not
 folds where two faces touch back to back): steps 2-3 need only locally consistent orientation and
 propagate signs from the nearest band point, so a small hole or fold flips signs only in its immediate
 neighbourhood instead of leaking "outside" into the whole interior (as a flood fill or a ray-parity test
-would), and step 4 removes the stray ones away from the surface. ``meta["watertight"]`` records whether
-the mesh was closed.
+would), and step 4 removes the stray ones away from the surface; a fold whose edge pseudo-normal cancels
+uses its vertices' pseudo-normals. ``meta["watertight"]`` records whether the mesh was closed. A
+self-intersecting or partly inside-out mesh defeats any local sign test: ``meta["n_negative_outside_bbox"]``
+counts grid points outside the mesh's bounding box that read as inside (0 for a sound mesh; a warning is
+logged otherwise). On the 51 GRAB meshes only scissors (and, mildly, teapot) are like that.
 
 Queries (``SDFGrid.query``) interpolate trilinearly inside the grid box; a point outside the box gets the
 value at its clamped position plus its distance to the box (an upper bound of the true distance that is
@@ -332,8 +335,17 @@ def _closest_over_candidates(points, vertices, faces, cand, vn, en, fn, edge_id,
             sel = bfeat == code
             pn[sel] = vn[faces[bf[sel], i]]
         for code, i in ((EDGE01, 0), (EDGE12, 1), (EDGE20, 2)):
-            sel = bfeat == code
-            pn[sel] = en[edge_id[bf[sel], i]]
+            sel = np.flatnonzero(bfeat == code)
+            epn = en[edge_id[bf[sel], i]]
+            # a fold (two faces back to back, seen in GRAB meshes) cancels its edge pseudo-normal: use
+            # the angle-weighted normals of the edge's two vertices, which see the faces around the fold
+            fold = np.linalg.norm(epn, axis=1) < 0.2
+            if fold.any():
+                a = vn[faces[bf[sel[fold]], i]]
+                b = vn[faces[bf[sel[fold]], (i + 1) % 3]]
+                epn[fold] = (a / np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-30)
+                             + b / np.maximum(np.linalg.norm(b, axis=1, keepdims=True), 1e-30))
+            pn[sel] = epn
         dist = np.sqrt(bd2)
         sdf[s:e] = np.where(_dot(p - bcp, pn) < 0, -dist, dist)
         closest[s:e] = bcp
@@ -387,7 +399,8 @@ class SDFGrid:
         Args:
             points: (..., 3) torch tensor (differentiable: gradients flow to ``points``) or numpy array
                 (then a numpy array is returned, no autograd). Metres, in the mesh's frame.
-        Returns: (...,) values, same dtype as ``points`` (float) on the grid's device.
+        Returns: (...,) values, same dtype as ``points`` (float), on the grid's device (``points`` must be
+        there too: see :meth:`to`).
 
         Inside the grid box: trilinear interpolation. Outside: value at the clamped point plus the
         distance to the box.
@@ -400,9 +413,10 @@ class SDFGrid:
                              f"{tuple(getattr(points, 'shape', ()))}.")
         if not points.is_floating_point():
             points = points.double()
-        vals = self.values
-        if vals.dtype != points.dtype or vals.device != points.device:
-            vals = vals.to(device=points.device, dtype=points.dtype)
+        if points.device != self.values.device:
+            raise InputError(f"points are on {points.device} but the SDF grid is on {self.values.device}: "
+                             f"move the grid once with grid = grid.to(points.device).")
+        vals = self.values if self.values.dtype == points.dtype else self.values.to(points.dtype)
         origin = self.origin.to(device=points.device, dtype=points.dtype)
         dims = torch.tensor(self.shape, device=points.device)
         g = (points - origin) / self.pitch                      # continuous grid index
@@ -613,10 +627,21 @@ def _build(vertices, faces, resolution, padding, watertight, k=8, band_voxels=2.
         dist = np.sqrt(d2)
         values[far_idx] = np.where(sdf_band[j] < 0, -dist, dist)
     n_flipped = _regularise_signs(values.reshape(shape), pitch)
+    # diagnostic: nothing outside the mesh's bounding box can be inside the mesh
+    vol = values.reshape(shape)
+    lo_i = np.floor((vertices.min(0) - origin) / pitch).astype(int) - 1
+    hi_i = np.ceil((vertices.max(0) - origin) / pitch).astype(int) + 1
+    outside_box = np.ones(shape, dtype=bool)
+    outside_box[max(lo_i[0], 0):hi_i[0] + 1, max(lo_i[1], 0):hi_i[1] + 1, max(lo_i[2], 0):hi_i[2] + 1] = False
+    n_bad = int((vol[outside_box] < 0).sum())
+    if n_bad:
+        log.warning("SDF grid: %d grid points outside the mesh's bounding box read as inside: the mesh is "
+                    "self-intersecting or partly inside out; signs near those places are unreliable", n_bad)
     elapsed = time.perf_counter() - t0
     meta = {"resolution": resolution, "padding": padding, "pitch": pitch, "dims": dims.tolist(),
             "build_seconds": round(elapsed, 3), "watertight": watertight, "n_faces": int(len(faces)),
-            "n_band_points": int(len(band_idx)), "n_sign_flipped": n_flipped, "n_samples": int(len(samples)), "version": _SDF_VERSION,
+            "n_band_points": int(len(band_idx)), "n_sign_flipped": n_flipped,
+            "n_negative_outside_bbox": n_bad, "n_samples": int(len(samples)), "version": _SDF_VERSION,
             "sign": "negative inside"}
     log.info("built SDF grid %s (pitch %.2f mm) in %.2f s", dims.tolist(), pitch * 1e3, elapsed)
     return SDFGrid(torch.from_numpy(values.reshape(shape).astype(np.float32)),
