@@ -203,7 +203,7 @@ def finger_distance(obj_points, hand_vertices, labels, *, cutoff: float | None =
         obj_points: (B, N, 3) metres.  hand_vertices: (B, V, 3) metres.
         labels: (V,) int finger id per vertex (0 thumb .. 4 pinky, -1 = none), e.g. ``HandModel.scm_labels``.
         cutoff: if given, only pairs that can be closer than ``cutoff`` are evaluated (an axis-aligned
-            box test per finger prunes the rest) and every distance ``>= cutoff`` may come back as +inf.
+            bounding-sphere test per finger prunes the rest) and every distance ``>= cutoff`` may come back as +inf.
             This is what makes the SCM fast: most object points are far from every fingertip.
         chunk_elements: bound on the elements of one intermediate block.
 
@@ -233,17 +233,22 @@ def finger_distance(obj_points, hand_vertices, labels, *, cutoff: float | None =
     cutoff = float(cutoff)
     if not cutoff > 0:
         raise InputError(f"cutoff must be a positive distance in metres, got {cutoff}.")
-    # 1) candidate (b, i, f) triples: object point inside finger f's bounding box grown by the cutoff
+    # 1) candidate (b, i, f) triples: object point inside finger f's bounding sphere grown by the cutoff. The
+    #    sphere test is one batched matrix product (|x|^2 - 2 x.c + |c|^2); its float rounding (~1e-8 m^2) is
+    #    covered by a 0.1 mm margin, and it only prunes: distances are computed exactly in step 2.
     fvd = fv.detach()
-    lo = fvd.amin(2) - cutoff  # (B, 5, 3)
-    hi = fvd.amax(2) + cutoff
-    cand = []
-    bs = _chunk(B, N * N_FINGERS * 3, chunk_elements)
+    centre = 0.5 * (fvd.amin(2) + fvd.amax(2))  # (B, 5, 3)
+    reach = (fvd - centre[:, :, None]).norm(dim=-1).amax(2) + cutoff + 1e-4  # (B, 5)
+    reach2 = torch.where(present, reach * reach, torch.full_like(reach, -1.0))
     xd = x.detach()
+    x2 = (xd * xd).sum(-1, keepdim=True)  # (B, N, 1)
+    c2 = (centre * centre).sum(-1)[:, None, :]  # (B, 1, 5)
+    cand = []
+    bs = _chunk(B, N * N_FINGERS, chunk_elements)
     for b0 in range(0, B, bs):
-        xb = xd[b0:b0 + bs, :, None, :]
-        inside = ((xb >= lo[b0:b0 + bs, None]) & (xb <= hi[b0:b0 + bs, None])).all(-1) & present  # (b, N, 5)
-        bi, ni, fi = torch.nonzero(inside, as_tuple=True)
+        sl = slice(b0, b0 + bs)
+        d2 = torch.baddbmm(x2[sl] + c2[sl], xd[sl], centre[sl].transpose(1, 2), alpha=-2.0)  # (b, N, 5)
+        bi, ni, fi = torch.nonzero(d2 <= reach2[sl, None, :], as_tuple=True)
         cand.append((bi + b0, ni, fi))
     bi = torch.cat([c[0] for c in cand])
     ni = torch.cat([c[1] for c in cand])
@@ -254,7 +259,7 @@ def finger_distance(obj_points, hand_vertices, labels, *, cutoff: float | None =
     for p0 in range(0, bi.numel(), ps):
         sl = slice(p0, p0 + ps)
         diff = x[bi[sl], ni[sl]][:, None, :] - fv[bi[sl], fi[sl]]  # (p, K, 3)
-        vals.append(diff.norm(dim=-1).amin(-1))
+        vals.append((diff * diff).sum(-1).amin(-1).clamp_min(1e-30).sqrt())
     val = torch.cat(vals) if vals else x.new_zeros(0)
     out = torch.full((B, N, N_FINGERS), float("inf"), dtype=x.dtype, device=x.device)
     return out.index_put((bi, ni, fi), val)
