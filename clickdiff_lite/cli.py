@@ -82,6 +82,48 @@ cmd_info.configure = _configure_info
 command("info", "print versions, the hand model in use and the data folders found")(cmd_info)
 
 
+# ------------------------------------------------------------------------------------------------------ make-data
+def _configure_make_data(p: argparse.ArgumentParser) -> None:
+    from .data.bundle import BundleSpec
+
+    d = BundleSpec()
+    p.add_argument("--out", default=None, help="output folder (default: data_samples/synthetic)")
+    p.add_argument("--seed", type=int, default=d.seed, help=f"seed of everything random (default {d.seed})")
+    p.add_argument("--per-train-object", type=int, default=d.per_train_object, help="grasps per training object")
+    p.add_argument("--per-test-object", type=int, default=d.per_test_object, help="grasps per unseen test object")
+    p.add_argument("--objects-train", nargs="*", default=None, help="training objects (default: the library's)")
+    p.add_argument("--objects-test", nargs="*", default=None, help="test objects (default: the library's)")
+    p.add_argument("--workers", type=int, default=2, help="parallel processes, one object each (default 2)")
+    p.add_argument("--datasheet-only", action="store_true",
+                   help="only rewrite the datasheet (README.md + gallery) from an existing grasps.npz")
+
+
+def cmd_make_data(args: argparse.Namespace) -> int:
+    """Synthesise the bundled dataset (resumable), then write its datasheet."""
+    from pathlib import Path
+
+    from .data.bundle import FILE_NAME, BundleSpec, default_dir, make_bundle
+
+    out = Path(args.out) if args.out else default_dir()
+    if not args.datasheet_only:
+        spec = BundleSpec(per_train_object=args.per_train_object, per_test_object=args.per_test_object,
+                          seed=args.seed, objects_train=tuple(args.objects_train or ()),
+                          objects_test=tuple(args.objects_test or ()))
+        path = make_bundle(spec, out, workers=args.workers)
+        print(f"wrote {path}")
+    try:
+        from .data.datasheet import write_datasheet
+    except ImportError:  # pragma: no cover - datasheet module not installed
+        return 0
+    sheet = write_datasheet(out / FILE_NAME)
+    print(f"wrote {sheet}")
+    return 0
+
+
+cmd_make_data.configure = _configure_make_data
+command("make-data", "synthesise the bundled grasp dataset (data_samples/synthetic) and its datasheet")(cmd_make_data)
+
+
 # ----------------------------------------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="clickdiff-lite", description=__doc__.split("\n\n")[0])

@@ -1,0 +1,187 @@
+"""The bundled synthetic dataset (``data_samples/synthetic/``): what ``clickdiff-lite make-data`` writes.
+
+One file, ``grasps.npz``, holds every kept grasp of the procedural library's objects (the grasp itself is 61
+MANO numbers; object points, contact maps and SCMs are recomputed from it by :func:`clickdiff_lite.data.load_samples`
+and cached, so the file stays small):
+
+==================  ===========  ==========================================================================
+key                 shape        meaning
+==================  ===========  ==========================================================================
+params              (S, 61)      MANO parameters in the object frame (design.md section 3), float32
+object              (S,)         object name (library name), str
+split               (S,)         "train" | "val" | "test"
+chosen, touching    (S, 5)       fingers asked to touch / fingers with a pad vertex within 2 mm (bool)
+finger_distance_mm  (S, 5)       nearest pad vertex to the surface per finger (mm, negative inside)
+penetration_mm      (S,)         deepest hand vertex inside the object (mm)
+self_overlap_mm     (S,)         largest finger sphere-chain overlap (mm)
+attempt             (S,)         seeded attempt index within its object (reproducibility)
+meta                ()           JSON: seed, counts, synthesis config, versions, per-object reports
+==================  ===========  ==========================================================================
+
+Splits: the training objects' grasps are split 90 / 10 into train / val (seeded, per object); the test objects
+(:data:`clickdiff_lite.objects.TEST_OBJECTS`, other shapes than any training family) are the unseen split.
+
+Making it is resumable: each object's grasps are written atomically to a part file in the cache before the
+final file is assembled, so an interrupted run continues where it stopped.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from .._io import atomic_save_npz, cache_dir
+from ..errors import DataError, InputError
+from .synthetic import SYNTHESIS_VERSION, SynthesisConfig, synthesize_grasps
+
+log = logging.getLogger(__name__)
+
+BUNDLE_FORMAT = "clickdiff_lite.synthetic_grasps/1"
+FILE_NAME = "grasps.npz"
+
+#: Synthesis settings of the bundled dataset: at least 3 touching fingers per kept grasp (the issue's bar is 2),
+#: and mostly 3-5 chosen fingers.
+BUNDLE_SYNTHESIS = SynthesisConfig(min_touching=3, finger_count_probs=(0.02, 0.28, 0.30, 0.40))
+
+
+@dataclass(frozen=True)
+class BundleSpec:
+    """What to make: grasps per training / test object, validation fraction, seed, synthesis settings."""
+
+    per_train_object: int = 112
+    per_test_object: int = 84
+    val_fraction: float = 0.1
+    seed: int = 0
+    synthesis: SynthesisConfig = BUNDLE_SYNTHESIS
+    objects_train: tuple = ()
+    objects_test: tuple = ()
+    attempts_per_grasp: int = 30
+
+    def resolved(self) -> "BundleSpec":
+        from ..objects import list_objects
+
+        return replace(self, objects_train=tuple(self.objects_train or list_objects("train")),
+                       objects_test=tuple(self.objects_test or list_objects("test")))
+
+    def key(self) -> str:
+        from ..hand.standin import _cache_key
+
+        blob = json.dumps({"spec": asdict(self), "v": SYNTHESIS_VERSION, "hand": _cache_key()}, sort_keys=True,
+                          default=str)
+        return hashlib.sha1(blob.encode()).hexdigest()[:12]
+
+
+def default_dir() -> Path:
+    from ..paths import data_samples_dir
+
+    return data_samples_dir() / "synthetic"
+
+
+def _object_seed(seed: int, name: str) -> int:
+    return int(np.random.SeedSequence([int(seed), int(hashlib.sha1(name.encode()).hexdigest()[:8], 16)])
+               .generate_state(1)[0] % (2 ** 31))
+
+
+def _make_part(args) -> Path:
+    name, n, spec, part = args
+    import torch
+
+    if os.environ.get("CLICKDIFF_WORKER_THREADS"):
+        torch.set_num_threads(int(os.environ["CLICKDIFF_WORKER_THREADS"]))
+    if part.is_file():
+        return part
+    res = synthesize_grasps(name, n, seed=_object_seed(spec.seed, name), config=spec.synthesis,
+                            max_attempts=spec.attempts_per_grasp * n, object_name=name, progress=False)
+    if len(res) < n:
+        log.warning("%s: only %d of %d grasps passed within %d attempts", name, len(res), n, res.report.attempted)
+    atomic_save_npz(part, params=res.params, chosen=res.chosen, touching=res.touching,
+                    finger_distance_mm=res.finger_distance_mm, penetration_mm=res.penetration_mm,
+                    self_overlap_mm=res.self_overlap_mm, attempt=res.attempt,
+                    report=np.asarray(json.dumps(res.report.as_dict())))
+    return part
+
+
+def make_bundle(spec: BundleSpec = BundleSpec(), out_dir=None, *, workers: int = 1, progress: bool = True) -> Path:
+    """Synthesise the dataset of ``spec`` and write ``out_dir/grasps.npz`` (atomically); returns its path.
+
+    ``workers`` > 1 runs objects in parallel processes (one torch thread each). Same spec -> same file contents.
+    """
+    from tqdm.auto import tqdm
+
+    spec = spec.resolved()
+    if not 0 <= spec.val_fraction < 1:
+        raise InputError(f"val_fraction must be in [0, 1), got {spec.val_fraction}.")
+    overlap = set(spec.objects_train) & set(spec.objects_test)
+    if overlap:
+        raise InputError(f"objects {sorted(overlap)} are in both the training and the test list.")
+    out_dir = Path(out_dir) if out_dir is not None else default_dir()
+    parts_dir = cache_dir() / "synthetic_parts" / spec.key()
+    jobs = [(o, spec.per_train_object, spec, parts_dir / f"{o}.npz") for o in spec.objects_train]
+    jobs += [(o, spec.per_test_object, spec, parts_dir / f"{o}.npz") for o in spec.objects_test]
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(jobs), desc="objects", unit="object", disable=not progress)
+    if workers > 1:
+        import multiprocessing as mp
+
+        os.environ.setdefault("CLICKDIFF_WORKER_THREADS", "1")
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for _ in pool.imap_unordered(_make_part, jobs):
+                bar.update(1)
+    else:
+        for job in jobs:
+            _make_part(job)
+            bar.update(1)
+    bar.close()
+    return assemble(spec, parts_dir, out_dir, seconds=time.perf_counter() - t0)
+
+
+def assemble(spec: BundleSpec, parts_dir: Path, out_dir: Path, seconds: float = float("nan")) -> Path:
+    """Join the per-object part files into one ``grasps.npz`` with splits and metadata."""
+    cols = {k: [] for k in ("params", "chosen", "touching", "finger_distance_mm", "penetration_mm",
+                            "self_overlap_mm", "attempt")}
+    objects, splits, reports = [], [], []
+    for name in list(spec.objects_train) + list(spec.objects_test):
+        with np.load(parts_dir / f"{name}.npz") as z:
+            K = len(z["params"])
+            for k in cols:
+                cols[k].append(z[k])
+            reports.append(json.loads(str(z["report"])))
+        split = np.full(K, "test" if name in spec.objects_test else "train", dtype=object)
+        if name in spec.objects_train and K > 1:
+            rng = np.random.default_rng(_object_seed(spec.seed + 1, name))
+            n_val = int(round(spec.val_fraction * K))
+            split[rng.permutation(K)[:n_val]] = "val"
+        objects += [name] * K
+        splits += list(split)
+    arrays = {k: np.concatenate(v) for k, v in cols.items()}
+    meta = {"format": BUNDLE_FORMAT, "seed": spec.seed, "synthesis_version": SYNTHESIS_VERSION,
+            "key": spec.key(), "spec": asdict(spec), "reports": reports, "seconds": seconds,
+            "counts": {s: int(np.sum(np.asarray(splits) == s)) for s in ("train", "val", "test")}}
+    out = Path(out_dir) / FILE_NAME
+    atomic_save_npz(out, object=np.asarray(objects, dtype=str), split=np.asarray(splits, dtype=str),
+                    meta=np.asarray(json.dumps(meta, default=str)), **arrays)
+    log.info("wrote %s (%d grasps)", out, len(objects))
+    return out
+
+
+def read_bundle(path=None) -> dict:
+    """Read ``grasps.npz`` (default: the bundled one) into a dict of arrays plus ``meta`` (a dict)."""
+    path = Path(path) if path is not None else default_dir() / FILE_NAME
+    if path.is_dir():
+        path = path / FILE_NAME
+    if not path.is_file():
+        raise DataError(f"no synthetic grasp file at {path}. Run `clickdiff-lite make-data` to write it "
+                        f"(or pass the folder that holds {FILE_NAME}).")
+    with np.load(path, allow_pickle=False) as z:
+        out = {k: z[k] for k in z.files}
+    meta = json.loads(str(out.pop("meta")))
+    if meta.get("format") != BUNDLE_FORMAT:
+        raise DataError(f"{path} is not a {BUNDLE_FORMAT} file (format {meta.get('format')!r}).")
+    out["meta"] = meta
+    return out
