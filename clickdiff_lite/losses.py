@@ -1,0 +1,186 @@
+"""The training losses of ClickDiff's two modules (paper Sec. 4.3, Eqs. 5-12).
+
+=========================  =====================================================================================
+:func:`reconstruction_loss`  L_R = ||x~ - x||^2 (Eqs. 6, 7): the x0-prediction error of either module
+:func:`contact_map_loss`     L_C = sum |(1 - B) ⊙ C~| (Eqs. 8, 9), written for our heatmap convention (below)
+:func:`vertex_loss`          L_V = ||V~ - V||^2 (Eq. 10), hand vertices through the differentiable hand layer
+:func:`tgc_term`             L_TGC (Eq. 5) of :func:`clickdiff_lite.tgc.tgc_loss`, in the loss length unit
+:func:`semantic_loss`        L_semantic = lambda_alpha L_R + lambda_beta L_C (Eq. 11)
+:func:`contact_loss`         L_contact = lambda_alpha L_R + lambda_beta L_V + lambda_theta L_TGC (Eq. 12)
+=========================  =====================================================================================
+
+Reductions. The paper writes sums; we use means so that a loss does not grow with N or the batch: L_R is the mean
+squared error over all elements, L_C the mean over a sample's contact points, L_V the mean over the 778 vertices of
+the squared vertex distance, L_TGC the mean over the SCM's touched pairs (as ``tgc.tgc_loss``); each is then
+averaged over the batch. A weight of 0 switches a term off (the paper's Table 5 ablations) and it is not computed.
+
+Contact-map convention (L_C). The paper's contact map C is distance-like: small at contact, and its binary map is
+``B_o = 0 if C_o < tau else 1``, so ``1 - B`` selects the contact points and ``L_C = sum |(1 - B) ⊙ C~|`` pulls the
+predicted *distance* toward 0 there. Our contact map is the heatmap ``C = 1 - clip(d / TAU_HEATMAP, 0, 1)``
+(1 at contact; ``data.dataset``), and our binary map ``b = binary_map(d) = 1 - B`` is already 1 at contact. Where
+``d < TAU_HEATMAP`` the heatmap inverts to ``d = TAU_HEATMAP (1 - C)``, so the paper's term is, in our convention::
+
+    L_C = sum_o b_o |d~_o| = TAU_HEATMAP * sum_o b_o |1 - C~_o|
+
+We drop the constant ``TAU_HEATMAP`` (it only rescales lambda_beta) and normalise by the number of contact points:
+``L_C = sum_o b_o |1 - C~_o| / sum_o b_o``. Like the paper's term it is not zero at the ground truth (a contact
+point 3 mm from the hand has C = 0.85) and it is zero when the predicted map is 1 on every contact point; it never
+sees a non-contact point.
+
+Length unit (L_V, L_TGC). Hand vertices are in metres, so ``||V~ - V||^2`` would be ~1e-4 next to an L_R of order 1
+on standardised MANO params and the paper's weights would switch it off in effect. Both geometric terms are
+therefore measured in ``unit`` metres (default 0.01: centimetres, cm^2 for L_V and cm for L_TGC), which puts the
+three terms of Eq. 12 on comparable scales with the paper's weights (2, 0.5, 1).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import torch
+from torch import Tensor
+
+from .errors import InputError, check_shape
+
+__all__ = [
+    "LossWeights", "reconstruction_loss", "contact_map_loss", "vertex_loss", "tgc_term", "semantic_loss",
+    "contact_loss", "DEFAULT_UNIT",
+]
+
+#: Length unit of L_V and L_TGC in metres (centimetres).
+DEFAULT_UNIT = 0.01
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    """lambda_alpha (L_R), lambda_beta (L_C in the semantic module, L_V in the contact module), lambda_theta
+    (L_TGC). Paper Sec. 5.1: 2, 0.5, 1. A weight of 0 switches its term off."""
+
+    alpha: float = 2.0
+    beta: float = 0.5
+    theta: float = 1.0
+
+    def __post_init__(self):
+        for name in ("alpha", "beta", "theta"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and v >= 0):
+                raise InputError(f"loss weight lambda_{name} must be a number >= 0 (0 switches the term off), got {v!r}.")
+
+
+def _batch_mean(per: Tensor, reduction: str) -> Tensor:
+    if reduction == "none":
+        return per
+    if reduction == "mean":
+        return per.mean()
+    raise InputError(f"reduction must be 'mean' or 'none', got {reduction!r}.")
+
+
+def reconstruction_loss(pred: Tensor, target: Tensor, *, reduction: str = "mean") -> Tensor:
+    """L_R = ||x~ - x||^2 (paper Eqs. 6-7) as the mean squared error over the non-batch dims.
+
+    pred, target (B, ...) in the same space (heatmap values for the semantic module, standardised MANO params for
+    the contact module) -> scalar, or (B,) with ``reduction="none"``.
+    """
+    if pred.shape != target.shape:
+        raise InputError(f"pred and target must have the same shape, got {tuple(pred.shape)} and {tuple(target.shape)}.")
+    per = ((pred - target.to(pred.dtype)) ** 2).reshape(pred.shape[0], -1).mean(1)
+    return _batch_mean(per, reduction)
+
+
+def contact_map_loss(pred_heatmap: Tensor, binary: Tensor, *, reduction: str = "mean") -> Tensor:
+    """L_C (paper Eqs. 8-9) in the heatmap convention: ``sum_o b_o |1 - C~_o| / sum_o b_o`` per sample.
+
+    pred_heatmap (B, N): the predicted contact heatmap C~ (1 = contact); binary (B, N) in {0, 1}: the ground-truth
+    binary map, 1 = contact (``contact.binary_map(d, TAU_BINARY)``, the paper's ``1 - B``). Only contact points
+    contribute; a sample without contact points contributes 0 (with a zero gradient). See the module docstring for
+    the conversion from the paper's distance-like C. Returns a scalar, or (B,) with ``reduction="none"``.
+    """
+    check_shape("pred_heatmap", pred_heatmap, (None, None), "Pass the (B, N) predicted contact map.")
+    check_shape("binary", binary, tuple(pred_heatmap.shape), "The binary map has the contact map's (B, N) shape.")
+    b = binary.to(pred_heatmap.dtype)
+    total = (b * (1.0 - pred_heatmap).abs()).sum(1)
+    count = b.sum(1)
+    per = torch.where(count > 0, total / count.clamp_min(1.0), total * 0.0)
+    return _batch_mean(per, reduction)
+
+
+def vertex_loss(pred_vertices: Tensor, gt_vertices: Tensor, *, unit: float = DEFAULT_UNIT,
+                reduction: str = "mean") -> Tensor:
+    """L_V = ||V~ - V||^2 (paper Eq. 10): mean over vertices of the squared distance, in ``unit``^2 (cm^2).
+
+    pred_vertices, gt_vertices (B, V, 3) metres (the predicted ones from the hand layer, so the gradient reaches
+    the MANO params). Returns a scalar, or (B,) with ``reduction="none"``.
+    """
+    check_shape("pred_vertices", pred_vertices, (None, None, 3), "Pass hand vertices (B, 778, 3).")
+    check_shape("gt_vertices", gt_vertices, tuple(pred_vertices.shape))
+    if not unit > 0:
+        raise InputError(f"unit must be a positive length in metres (0.01 = cm), got {unit}.")
+    d2 = ((pred_vertices - gt_vertices.to(pred_vertices.dtype)) / unit).pow(2).sum(-1)  # (B, V)
+    return _batch_mean(d2.mean(1), reduction)
+
+
+def tgc_term(pred_vertices: Tensor, obj_points: Tensor, scm: Tensor, pads=None, *, unit: float = DEFAULT_UNIT,
+             reduction: str = "mean") -> Tensor:
+    """L_TGC (paper Eq. 5) of the predicted hand in ``unit`` (cm): ``tgc.tgc_loss(...) / unit``.
+
+    pred_vertices (B, 778, 3) m; obj_points (B, N, 3) m; scm (B, N, 5), 1 = touched; pads: ``tgc.FingerPads``
+    (default: the default hand's). Mean over each sample's touched pairs, then over the batch.
+    """
+    from .tgc import tgc_loss
+
+    if not unit > 0:
+        raise InputError(f"unit must be a positive length in metres (0.01 = cm), got {unit}.")
+    per = tgc_loss(pred_vertices, obj_points, scm, pads, reduction="none") / unit
+    return _batch_mean(per, reduction)
+
+
+def semantic_loss(pred_heatmap: Tensor, gt_heatmap: Tensor, binary: Tensor,
+                  weights: LossWeights = LossWeights()) -> tuple[Tensor, dict[str, Tensor]]:
+    """L_semantic = lambda_alpha L_R + lambda_beta L_C (paper Eq. 11).
+
+    pred_heatmap, gt_heatmap, binary (B, N). Returns (loss, logs) with logs ``L_R``, ``L_C`` (detached) for the
+    terms that are on.
+    """
+    check_shape("pred_heatmap", pred_heatmap, (None, None))
+    total = pred_heatmap.new_zeros(())
+    logs: dict[str, Tensor] = {}
+    if weights.alpha > 0:
+        lr = reconstruction_loss(pred_heatmap, gt_heatmap)
+        total = total + weights.alpha * lr
+        logs["L_R"] = lr.detach()
+    if weights.beta > 0:
+        lc = contact_map_loss(pred_heatmap, binary)
+        total = total + weights.beta * lc
+        logs["L_C"] = lc.detach()
+    return total, logs
+
+
+def contact_loss(pred_params_std: Tensor, gt_params_std: Tensor, weights: LossWeights = LossWeights(), *,
+                 pred_vertices: Optional[Tensor] = None, gt_vertices: Optional[Tensor] = None,
+                 obj_points: Optional[Tensor] = None, scm: Optional[Tensor] = None, pads=None,
+                 unit: float = DEFAULT_UNIT) -> tuple[Tensor, dict[str, Tensor]]:
+    """L_contact = lambda_alpha L_R + lambda_beta L_V + lambda_theta L_TGC (paper Eq. 12).
+
+    pred_params_std, gt_params_std (B, 61): standardised MANO params (L_R). pred_vertices (B, 778, 3): the hand
+    layer's output on the *denormalised* predicted params (needed when lambda_beta or lambda_theta > 0);
+    gt_vertices (B, 778, 3) for L_V; obj_points (B, N, 3) and scm (B, N, 5) for L_TGC. Returns (loss, logs).
+    """
+    total = pred_params_std.new_zeros(())
+    logs: dict[str, Tensor] = {}
+    if weights.alpha > 0:
+        lr = reconstruction_loss(pred_params_std, gt_params_std)
+        total = total + weights.alpha * lr
+        logs["L_R"] = lr.detach()
+    if weights.beta > 0:
+        if pred_vertices is None or gt_vertices is None:
+            raise InputError("L_V (lambda_beta > 0) needs pred_vertices and gt_vertices (B, 778, 3).")
+        lv = vertex_loss(pred_vertices, gt_vertices, unit=unit)
+        total = total + weights.beta * lv
+        logs["L_V"] = lv.detach()
+    if weights.theta > 0:
+        if pred_vertices is None or obj_points is None or scm is None:
+            raise InputError("L_TGC (lambda_theta > 0) needs pred_vertices, obj_points (B, N, 3) and scm (B, N, 5).")
+        lt = tgc_term(pred_vertices, obj_points, scm, pads, unit=unit)
+        total = total + weights.theta * lt
+        logs["L_TGC"] = lt.detach()
+    return total, logs
