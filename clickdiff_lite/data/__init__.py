@@ -1,4 +1,12 @@
-"""Datasets: real GRAB frames (``grab``); later the synthetic grasp generator, ARCTIC and training samples."""
+"""Datasets: the one sample format (``dataset``), its features and cache (``features``), the synthetic grasp
+generator (``synthetic``, ``bundle``) and real GRAB frames (``grab``).
+
+``load_samples(source="synthetic"|"grab", split, n_points=2048, root=None) -> GraspSamples`` is the entry point
+every training and evaluation stage uses.
+"""
 from __future__ import annotations
 
-from .grab import GrabFrames, load_grab_split, load_object_mesh, object_mesh_path, pose_object  # noqa: F401
+from .dataset import GraspBatchSource, GraspSamples, rotate_grasp_z  # noqa: F401
+from .features import FeatureConfig, compute_features, load_samples  # noqa: F401
+from .grab import (GrabFrames, RawSelection, load_grab, load_grab_raw, load_grab_split, load_object_mesh,  # noqa: F401
+                   object_mesh_path, pose_object)

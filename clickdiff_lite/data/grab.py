@@ -17,7 +17,7 @@ Conventions (``../shared/reference/datasets-and-metrics.md`` sections 1.3 and 1.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +41,11 @@ _LAYOUT = (
     "expected GrabNet's layout: <root>/<split>/grabnet_<split>.npz and <root>/<split>/frame_names.npz "
     "(split in train/val/test) and <root>/obj_meshes/<object>.ply"
 )
+_RAW_LAYOUT = (
+    "expected raw GRAB's layout: <root>/grab/s1..s10/<object>_<intent>_<k>.npz (one file per sequence, "
+    "keys obj_name, sbj_id, n_frames, rhand, lhand, object, contact) and "
+    "<root>/tools/object_meshes/contact_meshes/<object>.ply"
+)
 
 
 @dataclass(frozen=True)
@@ -55,6 +60,10 @@ class GrabFrames:
         params: (S, 61) float32 right-hand MANO parameters (axis-angle, metres; betas 0).
         obj_rotmat: (S, 3, 3) float32 object rotation, applied as ``verts @ R`` (row vectors).
         obj_transl: (S, 3) float32 object translation, metres.
+        layout: "grabnet" (preprocessed frames) or "raw" (GRAB sequences, :func:`load_grab_raw`).
+        mesh_dir: folder of the object meshes ``<name>.ply`` (default ``<root>/obj_meshes``).
+        source_files: the files the frames were read from (the features cache hashes them).
+        selection: how frames were selected (raw layout: stride and contact rules), for cache keys and reports.
     """
 
     split: str
@@ -64,9 +73,28 @@ class GrabFrames:
     params: np.ndarray
     obj_rotmat: np.ndarray
     obj_transl: np.ndarray
+    layout: str = "grabnet"
+    mesh_dir: Path | None = None
+    source_files: tuple = ()
+    selection: dict = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.frame_names)
+
+    def mesh_path(self, name: str) -> Path:
+        """Path of object ``name``'s mesh (raises :class:`DataError` naming the expected layout if missing)."""
+        if self.mesh_dir is None:
+            return object_mesh_path(self.root, name)
+        p = Path(self.mesh_dir) / f"{name}.ply"
+        if not p.is_file():
+            raise DataError(f"GRAB object mesh {p} does not exist; {_RAW_LAYOUT if self.layout == 'raw' else _LAYOUT}.")
+        return p
+
+    def load_mesh(self, name: str):
+        """Object ``name`` as a ``trimesh.Trimesh`` (metres, template frame, the file's vertices unchanged)."""
+        import trimesh
+
+        return trimesh.load(self.mesh_path(name), process=False, force="mesh")
 
     def object_vertices(self, i: int, template_vertices) -> np.ndarray:
         """Template vertices ``(N, 3)`` of frame ``i``'s object posed like the frame: ``(N, 3)`` metres."""
@@ -189,4 +217,196 @@ def load_grab_split(root=None, split: str = "train") -> GrabFrames:
         params=params,
         obj_rotmat=arrays["root_orient_obj_rotmat"][:, 0].copy(),
         obj_transl=arrays["trans_obj"].copy(),
+        layout="grabnet",
+        mesh_dir=root / "obj_meshes",
+        source_files=(data_path, names_path),
     )
+
+
+# ------------------------------------------------------------------------------------------ raw GRAB
+#: GRAB's out-of-distribution object split (GRAB preprocessing / GrabNet): the rest of the 51 objects is train.
+RAW_SPLIT_OBJECTS = {
+    "test": ("mug", "wineglass", "camera", "binoculars", "fryingpan", "toothpaste"),
+    "val": ("apple", "toothbrush", "elephant", "hand"),
+}
+
+#: GRAB contact ids (SMPL-X parts) of the right hand's fingers, thumb..pinky (tools/utils.py ``contact_ids``):
+#: 41-43 index, 44-46 middle, 47-49 pinky, 50-52 ring, 53-55 thumb; 22 = right palm.
+RIGHT_FINGER_CONTACT_IDS = ((53, 54, 55), (41, 42, 43), (44, 45, 46), (50, 51, 52), (47, 48, 49))
+RIGHT_HAND_CONTACT_IDS = (22,) + tuple(i for ids in RIGHT_FINGER_CONTACT_IDS for i in ids)
+LEFT_HAND_CONTACT_IDS = (21,) + tuple(range(26, 41))
+
+
+@dataclass(frozen=True)
+class RawSelection:
+    """Which frames of raw GRAB sequences become samples (GrabNet's rules, GRAB#19, with a stride).
+
+    A frame is kept when (every ``frame_step``-th frame): the right hand touches the object, the left hand does not
+    (``right_only``), the object is lifted at least ``min_lift`` metres above its first-frame height along
+    ``up_axis``, and the thumb plus at least one other finger each touch at least ``min_finger_vertices`` object
+    vertices. ``max_per_sequence`` caps the frames per sequence (evenly spaced among the kept ones).
+    """
+
+    frame_step: int = 10
+    min_lift: float = 0.005
+    up_axis: int = 2
+    right_only: bool = True
+    min_finger_vertices: int = 50
+    max_per_sequence: int | None = None
+
+
+def _item(x):
+    """GRAB stores every entry as a 0-d object array: unwrap it (``.item()``); other arrays pass through."""
+    if isinstance(x, np.ndarray) and x.dtype == object and x.ndim == 0:
+        return x.item()
+    return x
+
+
+def _read_sequence(path: Path) -> dict:
+    """One raw GRAB sequence file as a dict of plain Python / numpy values (GRAB's ``parse_npz``)."""
+    try:
+        with np.load(path, allow_pickle=True) as z:  # GRAB's own format pickles dicts: only load files you trust
+            d = {k: _item(z[k]) for k in z.files}
+    except Exception as e:
+        raise DataError(f"cannot read raw GRAB sequence {path} ({e}); {_RAW_LAYOUT}.") from e
+    need = {"rhand": ("params",), "object": ("params",), "contact": ("object",)}
+    for key, sub in need.items():
+        if key not in d or not isinstance(d[key], dict) or any(s not in d[key] for s in sub):
+            raise DataError(f"raw GRAB sequence {path} lacks '{key}' with {list(sub)}; {_RAW_LAYOUT}.")
+    for key, sub in (("rhand", ("global_orient", "transl", "fullpose")), ("object", ("global_orient", "transl"))):
+        missing = [s for s in sub if s not in d[key]["params"]]
+        if missing:
+            raise DataError(f"raw GRAB sequence {path}: '{key}' params lack {missing} (need {list(sub)}); "
+                            f"{_RAW_LAYOUT}.")
+    return d
+
+
+def _raw_dirs(root: Path) -> tuple[Path, Path]:
+    """(sequence folder holding sN/, object mesh folder) of a raw GRAB root."""
+    seq_root = root / "grab"
+    if not seq_root.is_dir():
+        raise DataError(f"raw GRAB folder {seq_root} does not exist; {_RAW_LAYOUT}.")
+    for cand in (root / "tools" / "object_meshes" / "contact_meshes", root / "tools" / "object_meshes"):
+        if cand.is_dir() and any(cand.glob("*.ply")):
+            return seq_root, cand
+    raise DataError(f"raw GRAB object mesh folder {root / 'tools' / 'object_meshes' / 'contact_meshes'} does not "
+                    f"exist or holds no .ply; {_RAW_LAYOUT}.")
+
+
+def raw_split_of(obj_name: str) -> str:
+    """GRAB's split of an object: 'test' (6 unseen objects), 'val' (4) or 'train'."""
+    for split, names in RAW_SPLIT_OBJECTS.items():
+        if obj_name in names:
+            return split
+    return "train"
+
+
+def select_frames(seq: dict, sel: RawSelection) -> np.ndarray:
+    """Indices of the frames of one parsed sequence that pass :class:`RawSelection`'s rules."""
+    contact = np.asarray(seq["contact"]["object"])
+    T = contact.shape[0]
+    idx = np.arange(0, T, max(int(sel.frame_step), 1))
+    c = contact[idx]
+    right = np.isin(c, RIGHT_HAND_CONTACT_IDS).any(1)
+    ok = right.copy()
+    if sel.right_only:
+        ok &= ~np.isin(c, LEFT_HAND_CONTACT_IDS).any(1)
+    z = np.asarray(seq["object"]["params"]["transl"], dtype=np.float64)[:, sel.up_axis]
+    ok &= (z[idx] - z[0]) >= sel.min_lift
+    counts = np.stack([np.isin(c, ids).sum(1) for ids in RIGHT_FINGER_CONTACT_IDS], 1)  # (t, 5) thumb..pinky
+    fingers = counts >= sel.min_finger_vertices
+    ok &= fingers[:, 0] & fingers[:, 1:].any(1)
+    keep = idx[ok]
+    if sel.max_per_sequence is not None and len(keep) > sel.max_per_sequence:
+        keep = keep[np.linspace(0, len(keep) - 1, int(sel.max_per_sequence)).round().astype(int)]
+    return keep
+
+
+def load_grab_raw(root, split: str = "train", selection: RawSelection = RawSelection(), *,
+                  progress: bool | None = None) -> GrabFrames:
+    """Read raw GRAB sequences (``<root>/grab/sN/*.npz``) into :class:`GrabFrames`, the GrabNet reader's format.
+
+    Frames are chosen with ``selection`` (GrabNet's contact and lift rules on GRAB's per-vertex contact labels),
+    the split follows GRAB's object split (:data:`RAW_SPLIT_OBJECTS`). Per frame the right hand's 61 parameters
+    are ``global_orient | fullpose (45, axis-angle, flat_hand_mean=True) | transl - t_obj | betas 0`` and the
+    object pose is ``R = exp(object global_orient)`` applied as ``verts @ R`` with translation 0: the sample is
+    expressed in the object-centred frame, like GrabNet's frames (``trans_obj`` = 0). GRAB's personalised hand
+    templates (``vtemp``) are not used (betas 0, as GrabNet decodes).
+
+    Raises:
+        DataError: missing folders or files, or a sequence without the expected keys (the message names the path).
+    """
+    from tqdm.auto import tqdm
+
+    from ..hand.rotations import axis_angle_to_rotmat
+
+    if split not in SPLITS:
+        raise InputError(f"split must be one of {SPLITS}, got {split!r}.")
+    root = Path(os.fspath(root))
+    _check_dir(root, "dataset")
+    seq_root, mesh_dir = _raw_dirs(root)
+    files = sorted(p for d in sorted(seq_root.glob("s*")) if d.is_dir() for p in d.glob("*.npz"))
+    if not files:
+        raise DataError(f"no sequence files under {seq_root}/s*/; {_RAW_LAYOUT}.")
+    names, objs, params, rots, used = [], [], [], [], []
+    for path in tqdm(files, desc=f"raw GRAB {split}", unit="sequence", disable=None if progress is None else not progress):
+        obj = path.stem.split("_")[0]
+        if raw_split_of(obj) != split:
+            continue
+        seq = _read_sequence(path)
+        obj = str(seq.get("obj_name", obj))
+        if raw_split_of(obj) != split:
+            continue
+        keep = select_frames(seq, selection)
+        used.append(path)
+        if len(keep) == 0:
+            continue
+        hp, op = seq["rhand"]["params"], seq["object"]["params"]
+        p = np.zeros((len(keep), N_MANO), np.float32)
+        p[:, 0:3] = np.asarray(hp["global_orient"], np.float32)[keep]
+        p[:, 3:48] = np.asarray(hp["fullpose"], np.float32)[keep].reshape(len(keep), 45)
+        p[:, 48:51] = np.asarray(hp["transl"], np.float32)[keep] - np.asarray(op["transl"], np.float32)[keep]
+        params.append(p)
+        rots.append(axis_angle_to_rotmat(np.asarray(op["global_orient"], np.float64)[keep]).astype(np.float32))
+        sbj = str(seq.get("sbj_id", path.parent.name))
+        names += [f"{split}/data/{sbj}/{path.stem}/{int(t)}.npz" for t in keep]
+        objs += [obj] * len(keep)
+    if not names:
+        raise DataError(f"no raw GRAB frame of split '{split}' under {seq_root} passes the frame selection "
+                        f"{selection} (objects of this split: {RAW_SPLIT_OBJECTS.get(split, 'all but val/test')}).")
+    S = len(names)
+    return GrabFrames(
+        split=split, root=root, frame_names=tuple(names), obj_names=tuple(objs), params=np.concatenate(params),
+        obj_rotmat=np.concatenate(rots), obj_transl=np.zeros((S, 3), np.float32), layout="raw", mesh_dir=mesh_dir,
+        source_files=tuple(used), selection={"layout": "raw", **selection.__dict__},
+    )
+
+
+def grab_layout(root) -> str:
+    """'grabnet' or 'raw': which GRAB layout the folder ``root`` holds (DataError naming both when neither)."""
+    root = Path(os.fspath(root))
+    _check_dir(root, "dataset")
+    if any((root / s / f"grabnet_{s}.npz").is_file() for s in SPLITS):
+        return "grabnet"
+    if (root / "grab").is_dir():
+        return "raw"
+    raise DataError(f"{root} holds neither GRAB layout: {_LAYOUT}; or {_RAW_LAYOUT}.")
+
+
+def load_grab(root=None, split: str = "train", *, selection: RawSelection = RawSelection(),
+              progress: bool | None = None) -> GrabFrames:
+    """GRAB frames of ``split`` from either layout (:func:`load_grab_split` or :func:`load_grab_raw`).
+
+    ``root`` defaults to ``$CLICKDIFF_GRAB_DIR`` or the shared GrabNet-format subset (``paths.grab_dir()``).
+    """
+    if split not in SPLITS:
+        raise InputError(f"split must be one of {SPLITS}, got {split!r}.")
+    if root is None:
+        from ..paths import grab_dir
+
+        root = grab_dir()
+        if root is None:
+            raise DataError(f"no GRAB folder: set CLICKDIFF_GRAB_DIR or pass root=...; {_LAYOUT}; or {_RAW_LAYOUT}.")
+    if grab_layout(root) == "raw":
+        return load_grab_raw(root, split, selection, progress=progress)
+    return load_grab_split(root, split)
