@@ -1,0 +1,226 @@
+"""The Contact Conditional Module (paper Sec. 4.2, Eq. 3): contact map + object points -> MANO grasp.
+
+``M~0 = CGM(M~n | C~0, O)``: a Gaussian diffusion over the 61 MANO parameters (global_orient | hand_pose |
+transl | betas), standardised per dimension by a :class:`~.denoisers.ParamNormalizer` fitted on the training
+params, whose network (:class:`~.denoisers.ContactDenoiser`) predicts the clean params from the noisy ones, the
+contact heatmap and the object points. Trained with (paper Eq. 12, :mod:`clickdiff_lite.losses`)::
+
+    L_contact = lambda_alpha L_R + lambda_beta L_V + lambda_theta L_TGC
+
+L_R on the standardised params; L_V and L_TGC on the hand that the differentiable hand layer
+(:func:`clickdiff_lite.hand.load_hand`) makes of the *denormalised* x0 estimate, so their gradients reach the
+network through the hand layer; L_TGC uses the sample's ground-truth SCM. ``use_contact=False`` is the single-stage
+unconditioned baseline (the same network fed zeros instead of the contact map).
+
+The hand layer is not a submodule: its buffers stay out of this module's checkpoints, the EMA and DDP (it has no
+trainable parameters of ours). Fit the normaliser (:meth:`ContactModule.fit_normalizer`) before training, and
+before the training loop creates its EMA copy.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import torch
+from torch import Tensor, nn
+
+from ..constants import N_MANO
+from ..errors import CheckpointError, InputError
+from ..losses import DEFAULT_UNIT, LossWeights, contact_loss
+from .denoisers import ContactDenoiser, ContactDenoiserConfig, ParamNormalizer
+from .diffusion import NoiseSchedule, sample as diffusion_sample, x0_prediction_loss
+from .semantic_module import _weights, load_module_state
+
+log = logging.getLogger(__name__)
+
+__all__ = ["ContactModuleConfig", "ContactModule"]
+
+
+@dataclass(frozen=True)
+class ContactModuleConfig:
+    """Everything that defines a Contact Conditional Module (stored in its checkpoints).
+
+    use_contact: condition on the contact map (False: unconditioned baseline). width: denoiser preset
+    "quick" | "paper". n_points: the N it is trained at. timesteps / schedule: the diffusion (must match the
+    semantic module's T for the dual loop). lambda_alpha / lambda_beta / lambda_theta: weights of L_R / L_V /
+    L_TGC (paper 2, 0.5, 1; 0 switches a term off). unit: length unit of L_V and L_TGC in metres (0.01 = cm,
+    see :mod:`clickdiff_lite.losses`). hand_side: "right" | "left". net: overrides of the denoiser config.
+    """
+
+    use_contact: bool = True
+    width: str = "quick"
+    n_points: int = 512
+    timesteps: int = 1000
+    schedule: str = "cosine"
+    lambda_alpha: float = 2.0
+    lambda_beta: float = 0.5
+    lambda_theta: float = 1.0
+    unit: float = DEFAULT_UNIT
+    hand_side: str = "right"
+    net: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        LossWeights(self.lambda_alpha, self.lambda_beta, self.lambda_theta)
+        if not self.unit > 0:
+            raise InputError(f"unit must be a positive length in metres (0.01 = cm), got {self.unit}.")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "ContactModuleConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise InputError(f"unknown ContactModuleConfig field(s) {unknown}; valid: {sorted(known)}.")
+        return cls(**d)
+
+
+class ContactModule(nn.Module):
+    """The Contact Conditional Module: a diffusion over standardised MANO params conditioned on a contact map.
+
+    ``training_loss(batch, generator)`` (batch fields ``obj_points``, ``mano``, ``contact_heatmap``,
+    ``hand_vertices``, ``scm``); ``sample(obj_points, contact)`` -> MANO params (B, 61); ``model_fn(obj_points)``
+    -> the x0 predictor that :class:`~.dual.ClickDiff` interleaves with the semantic module; ``hand_output(params)``
+    -> vertices and joints; ``checkpoint_extra()`` / ``from_checkpoint(path)``.
+    """
+
+    kind = "contact"
+
+    def __init__(self, config: Optional[ContactModuleConfig] = None, *, hand=None, **overrides):
+        super().__init__()
+        config = config or ContactModuleConfig()
+        if overrides:
+            config = dataclasses.replace(config, **overrides)
+        self.config = config
+        c = config
+        self.net_config = ContactDenoiserConfig.preset(c.width, use_contact=c.use_contact, **c.net)
+        self.net = ContactDenoiser(self.net_config)
+        self.normalizer = ParamNormalizer(N_MANO)
+        self.schedule = NoiseSchedule.make(c.schedule, c.timesteps)
+        self.weights = LossWeights(c.lambda_alpha, c.lambda_beta, c.lambda_theta)
+        # not submodules: kept out of state_dict / EMA / DDP (see the module docstring)
+        self.__dict__["_hand_by_device"] = {} if hand is None else {str(hand.device): hand}
+        self.__dict__["_pads"] = None
+
+    # ----------------------------------------------------------------------------------------- construction
+    @classmethod
+    def from_train_config(cls, cfg, hand=None) -> "ContactModule":
+        """Build from a :class:`clickdiff_lite.train.TrainConfig`: ``cfg.condition`` "none" gives the unconditioned
+        baseline (anything else, e.g. "map", conditions on the contact map); ``cfg.width``, ``cfg.n_points``,
+        ``cfg.timesteps``, ``cfg.schedule``, ``cfg.lambda_*``; ``cfg.extra["unit"]``, ``cfg.extra["net"]``."""
+        if cfg.condition not in ("map", "scm", "none"):
+            raise InputError(f"the contact module's condition is 'map' (the contact map) or 'none' (unconditioned "
+                             f"baseline), got {cfg.condition!r}.")
+        return cls(ContactModuleConfig(
+            use_contact=cfg.condition != "none", width=cfg.width, n_points=cfg.n_points, timesteps=cfg.timesteps,
+            schedule=cfg.schedule, lambda_alpha=cfg.lambda_alpha, lambda_beta=cfg.lambda_beta,
+            lambda_theta=cfg.lambda_theta, unit=float(cfg.extra.get("unit", DEFAULT_UNIT)),
+            net=dict(cfg.extra.get("net", {}))), hand=hand)
+
+    def checkpoint_extra(self) -> dict[str, Any]:
+        hand = self.hand()
+        return {"kind": self.kind, "config": self.config.to_dict(), "net_config": self.net_config.to_dict(),
+                "hand": {"side": hand.side, "is_standin": bool(hand.is_standin), "model_path": str(hand.model_path)}}
+
+    @classmethod
+    def from_checkpoint(cls, path_or_state, *, ema: bool = True, map_location="cpu", hand=None) -> "ContactModule":
+        """Rebuild from a checkpoint (EMA weights when present and ``ema``); warns when the checkpoint was trained
+        with another kind of hand (stand-in vs MANO) than the one loaded now."""
+        state, where = load_module_state(path_or_state, cls.kind, map_location)
+        try:
+            module = cls(ContactModuleConfig.from_dict(state["extra"]["config"]), hand=hand)
+            module.load_state_dict(_weights(state, ema))
+        except (KeyError, RuntimeError, InputError) as e:
+            raise CheckpointError(f"checkpoint {where} does not match a ContactModule ({type(e).__name__}: {e}).") from e
+        trained = state["extra"].get("hand", {})
+        if "is_standin" in trained and bool(trained["is_standin"]) != bool(module.hand().is_standin):
+            log.warning("%s was trained with the %s hand but the %s hand is loaded now: grasps will be off", where,
+                        "stand-in" if trained["is_standin"] else "MANO", "stand-in" if module.hand().is_standin else "MANO")
+        return module.to(map_location).eval()
+
+    # ------------------------------------------------------------------------------------------------- hand
+    def hand(self, device=None):
+        """The hand layer on ``device`` (default: the module's device), loaded on first use."""
+        device = torch.device(device) if device is not None else self.normalizer.mean.device
+        cache = self.__dict__["_hand_by_device"]
+        key = str(device)
+        if key not in cache:
+            if cache:
+                cache[key] = next(iter(cache.values())).to(device)
+            else:
+                from ..hand import load_hand
+
+                cache[key] = load_hand(side=self.config.hand_side, device=device)
+        return cache[key]
+
+    def pads(self):
+        """The hand's TGC finger pads (``tgc.compute_pads``), computed once."""
+        if self.__dict__["_pads"] is None:
+            from ..tgc import compute_pads
+
+            self.__dict__["_pads"] = compute_pads(self.hand("cpu"))
+        return self.__dict__["_pads"]
+
+    def hand_output(self, params: Tensor):
+        """MANO params (B, 61) -> HandOutput(vertices (B, 778, 3), joints (B, 21, 3)) metres, differentiable."""
+        return self.hand(params.device)(params)
+
+    # ------------------------------------------------------------------------------------------- normaliser
+    def fit_normalizer(self, mano: Tensor) -> "ContactModule":
+        """Fit the per-dimension mean / std of the MANO params on the training set's ``mano`` (S, 61). Call it
+        before training (the training loop's EMA copies the buffers when it starts)."""
+        self.normalizer.fit(mano.to(self.normalizer.mean.device))
+        return self
+
+    @property
+    def use_contact(self) -> bool:
+        return self.config.use_contact
+
+    @property
+    def n_points(self) -> int:
+        return self.config.n_points
+
+    # ---------------------------------------------------------------------------------------------- network
+    def model_fn(self, obj_points: Tensor):
+        """The x0 predictor ``fn(m_t (B, 61), t (B,), contact (B, N) | None) -> m0_hat (B, 61)`` (standardised)
+        for fixed object points (B, N, 3)."""
+        return lambda m, t, contact=None: self.net(m, t, obj_points, contact if self.use_contact else None)
+
+    def training_loss(self, batch: dict[str, Tensor], generator: torch.Generator) -> tuple[Tensor, dict[str, Tensor]]:
+        """One x0-prediction step on the standardised params; L_V / L_TGC on ``hand(denormalise(x0_hat))``
+        (paper Eq. 12). Every parameter is used (DDP-safe)."""
+        if not bool(self.normalizer.fitted):
+            raise InputError("the contact module's ParamNormalizer is not fitted: call module.fit_normalizer("
+                             "train_samples.mano) before training (before train(), which copies it into the EMA).")
+        pts = batch["obj_points"]
+        contact = batch["contact_heatmap"] if self.use_contact else None
+        fn = self.model_fn(pts)
+        x0 = self.normalizer.normalize(batch["mano"])
+        pred = x0_prediction_loss(self.schedule, lambda m, t: fn(m, t, contact), x0, generator=generator)
+        w = self.weights
+        verts = None
+        if w.beta > 0 or w.theta > 0:
+            params = self.normalizer.denormalize(pred.x0_hat).float()
+            verts = self.hand_output(params).vertices
+        pads = self.pads() if w.theta > 0 else None
+        return contact_loss(pred.x0_hat, x0, w, pred_vertices=verts, gt_vertices=batch.get("hand_vertices"),
+                            obj_points=pts, scm=batch.get("scm"), pads=pads, unit=self.config.unit)
+
+    @torch.no_grad()
+    def sample(self, obj_points: Tensor, contact: Optional[Tensor] = None, *, sampler: str = "ddim",
+               steps: Optional[int] = None, eta: Optional[float] = None, generator: Optional[torch.Generator] = None,
+               seed: Optional[int] = None, progress: bool = False) -> Tensor:
+        """Sample MANO params (B, 61) (physical units) for object points (B, N, 3) and a fixed contact map (B, N)
+        (ignored when ``use_contact=False``), without the semantic module."""
+        if self.use_contact and contact is None:
+            raise InputError("this contact module is conditioned on a contact map: pass contact (B, N) in [0, 1].")
+        if generator is None:
+            generator = torch.Generator().manual_seed(0 if seed is None else int(seed))
+        fn = self.model_fn(obj_points)
+        z = diffusion_sample(self.schedule, lambda m, t: fn(m, t, contact), (obj_points.shape[0], N_MANO),
+                             kind=sampler, steps=steps, eta=eta, generator=generator, device=obj_points.device,
+                             progress=progress)
+        return self.normalizer.denormalize(z)

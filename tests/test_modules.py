@@ -1,0 +1,165 @@
+"""The Semantic and Contact Conditional Modules: training losses, overfitting a small batch, conditions,
+sampling and checkpoints (through the training loop and back)."""
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+from _toy_grasps import toy_samples
+from clickdiff_lite.errors import CheckpointError, InputError
+from clickdiff_lite.hand import load_hand
+from clickdiff_lite.models.contact_module import ContactModule, ContactModuleConfig
+from clickdiff_lite.models.dual import KnnBatchSource, build_module, train_module
+from clickdiff_lite.models.semantic_module import SemanticModule, SemanticModuleConfig, condition_channels
+from clickdiff_lite.train import TensorBatchSource, TrainConfig
+
+torch.set_num_threads(1)
+N = 96
+
+
+@pytest.fixture(scope="module")
+def hand():
+    return load_hand()
+
+
+@pytest.fixture(scope="module")
+def samples(hand):
+    return toy_samples(hand, s=8, n=N, seed=0)
+
+
+def fixed_loss(module, batch, seeds=range(6)):
+    """The module's loss averaged over fixed draws of (t, noise): a deterministic measure of fit."""
+    with torch.no_grad():
+        return sum(float(module.training_loss(batch, torch.Generator().manual_seed(s))[0]) for s in seeds) / len(seeds)
+
+
+def overfit(module, batch, steps, lr=3e-3):
+    opt = torch.optim.Adam(module.parameters(), lr=lr)
+    for k in range(steps):
+        loss, _ = module.training_loss(batch, torch.Generator().manual_seed(100 + k % 8))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return module
+
+
+def test_semantic_module_overfits_a_small_batch(samples):
+    torch.manual_seed(0)
+    sem = SemanticModule(n_points=N)
+    batch = samples.tensors()
+    loss, logs = sem.training_loss(batch, torch.Generator().manual_seed(0))
+    assert set(logs) == {"L_R", "L_C"} and loss.requires_grad
+    before = fixed_loss(sem, batch)
+    after = fixed_loss(overfit(sem, batch, 120), batch)
+    assert after < 0.5 * before, (before, after)
+
+
+def test_contact_module_overfits_a_small_batch(samples, hand):
+    torch.manual_seed(0)
+    con = ContactModule(n_points=N, hand=hand).fit_normalizer(samples.mano)
+    batch = samples.tensors()
+    loss, logs = con.training_loss(batch, torch.Generator().manual_seed(0))
+    assert set(logs) == {"L_R", "L_V", "L_TGC"}
+    before = fixed_loss(con, batch)
+    after = fixed_loss(overfit(con, batch, 120), batch)
+    assert after < 0.5 * before, (before, after)
+
+
+def test_contact_module_needs_a_fitted_normaliser(samples, hand):
+    con = ContactModule(n_points=N, hand=hand)
+    with pytest.raises(InputError, match="fit_normalizer"):
+        con.training_loss(samples.tensors(), torch.Generator().manual_seed(0))
+
+
+def test_loss_weights_switch_terms_off(samples, hand):
+    con = ContactModule(n_points=N, hand=hand, lambda_beta=0.0, lambda_theta=0.0).fit_normalizer(samples.mano)
+    _, logs = con.training_loss(samples.tensors(), torch.Generator().manual_seed(0))
+    assert set(logs) == {"L_R"}
+    sem = SemanticModule(n_points=N, lambda_beta=0.0)
+    _, logs = sem.training_loss(samples.tensors(), torch.Generator().manual_seed(0))
+    assert set(logs) == {"L_R"}
+
+
+@pytest.mark.parametrize("kind", ["scm", "bm", "gm", "none"])
+def test_semantic_conditions(samples, kind):
+    torch.manual_seed(0)
+    sem = SemanticModule(n_points=N, condition=kind)
+    batch = samples.tensors()
+    cond = sem.condition_from_batch(batch)
+    assert (cond is None) == (kind == "none")
+    if cond is not None:
+        assert cond.shape == (len(samples), N, condition_channels(kind))
+    from_scm = sem.condition_from_scm(samples.scm, samples.obj_points)
+    if kind == "bm":
+        assert torch.equal(from_scm[..., 0], samples.scm.amax(-1))
+    heat = sem.sample(samples.obj_points[:2], None if cond is None else cond[:2], steps=4, seed=0)
+    assert heat.shape == (2, N) and float(heat.min()) >= 0 and float(heat.max()) <= 1
+    assert torch.equal(heat, sem.sample(samples.obj_points[:2], None if cond is None else cond[:2], steps=4, seed=0))
+    if kind != "none":
+        with pytest.raises(InputError):
+            sem.condition_from_batch({"obj_points": samples.obj_points})
+    with pytest.raises(InputError, match="condition"):
+        SemanticModuleConfig(condition="clicks")
+
+
+def test_the_condition_changes_the_prediction(samples):
+    torch.manual_seed(0)
+    sem = SemanticModule(n_points=N)
+    batch = samples.tensors()
+    overfit(sem, batch, 30)
+    fn = sem.model_fn(samples.obj_points[:2], samples.scm[:2])
+    fn0 = sem.model_fn(samples.obj_points[:2], torch.zeros_like(samples.scm[:2]))
+    y, t = torch.zeros(2, N), torch.full((2,), 500)
+    assert (fn(y, t) - fn0(y, t)).abs().max() > 1e-3
+    con = ContactModule(n_points=N, use_contact=False).fit_normalizer(samples.mano)
+    f = con.model_fn(samples.obj_points[:2])
+    m = torch.zeros(2, 61)
+    assert torch.equal(f(m, t, samples.contact_heatmap[:2]), f(m, t, torch.zeros(2, N)))  # baseline ignores it
+
+
+def test_knn_batch_source_matches_on_the_fly_neighbours(samples):
+    torch.manual_seed(0)
+    sem = SemanticModule(n_points=N)
+    base = TensorBatchSource(samples.tensors())
+    src = KnnBatchSource(base, samples.obj_points, sem.net_config.local_k, chunk=3)
+    idx = torch.tensor([5, 1, 2])
+    b = src.batch(idx, torch.Generator().manual_seed(0), "cpu")
+    assert b["knn"].shape == (3, N, sem.net_config.local_k) and b["knn"].dtype == torch.long
+    with_knn = sem.training_loss(b, torch.Generator().manual_seed(3))[0]
+    b.pop("knn")
+    assert torch.allclose(with_knn, sem.training_loss(b, torch.Generator().manual_seed(3))[0], atol=1e-6)
+
+
+def test_train_module_and_checkpoint_round_trip(samples, hand, tmp_path):
+    for module, cond in (("semantic", "scm"), ("contact", "map"), ("contact", "none")):
+        cfg = TrainConfig.preset("quick", module=module, condition=cond, n_points=N, batch_size=4, steps=6,
+                                 warmup_steps=2, log_every=2, ckpt_every=3, out_dir=str(tmp_path / f"{module}_{cond}"))
+        res = train_module(cfg, samples, hand=hand, progress=False)
+        assert len(res.history) == 3 and all(torch.isfinite(torch.tensor(r["loss"])) for r in res.history)
+        cls = SemanticModule if module == "semantic" else ContactModule
+        back = cls.from_checkpoint(res.checkpoint)
+        for k, v in res.model.state_dict().items():
+            assert torch.equal(v, back.state_dict()[k]), k
+        if module == "contact":
+            assert back.use_contact == (cond != "none") and bool(back.normalizer.fitted)
+            assert torch.allclose(back.normalizer.mean, samples.mano.mean(0))
+        other = ContactModule if module == "semantic" else SemanticModule
+        with pytest.raises(CheckpointError, match="not a"):
+            other.from_checkpoint(res.checkpoint)
+    with pytest.raises(InputError, match="contact module's condition"):
+        build_module(dataclasses.replace(cfg, condition="bm"))
+    with pytest.raises(InputError, match="N="):
+        train_module(dataclasses.replace(cfg, n_points=64), samples, hand=hand, progress=False)
+
+
+def test_module_configs_round_trip():
+    c = ContactModuleConfig(lambda_theta=0.0, net={"hidden": 32})
+    assert ContactModuleConfig.from_dict(c.to_dict()) == c
+    s = SemanticModuleConfig(condition="gm", denoiser="flat", n_points=64)
+    assert SemanticModuleConfig.from_dict(s.to_dict()) == s
+    with pytest.raises(InputError, match="unknown"):
+        SemanticModuleConfig.from_dict({"conditon": "scm"})
+    flat = SemanticModule(s)
+    assert flat.model_fn(torch.zeros(1, 64, 3), torch.zeros(1, 64, 1))(torch.zeros(1, 64), torch.tensor([3])).shape == (1, 64)
