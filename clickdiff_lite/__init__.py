@@ -9,3 +9,11 @@ from __future__ import annotations
 __version__ = "0.1.0"
 
 from .errors import ClickDiffError, InputError, ModelFileError, DataError, CheckpointError  # noqa: F401
+
+
+def __getattr__(name):  # ClickDiff pulls in torch and the models: import it on first use
+    if name == "ClickDiff":
+        from .models.dual import ClickDiff
+
+        return ClickDiff
+    raise AttributeError(f"module 'clickdiff_lite' has no attribute {name!r}")

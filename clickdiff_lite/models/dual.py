@@ -1,0 +1,487 @@
+"""ClickDiff's Dual Generation Framework (paper Sec. 4.2, Eq. 4): SCM -> contact map -> MANO grasps.
+
+At test time the two modules denoise *together*, one step each per timestep n (paper Eq. 4)::
+
+    C~^{n-1} = CGM_seman(C~^n | SCM, O),     M~^{n-1} = CGM_cont(M~^n | C~^0, O)
+
+where C~^0 is the semantic module's clean estimate *at this step*. In code (:meth:`ClickDiff.sample_batch`), for
+each (t, t_prev) of a DDPM (T steps) or DDIM (k steps) schedule::
+
+    c0 = semantic(c_t, t | cond, O).clamp(-1, 1)       # C~0 = CGM_seman(C~n | SCM, O)
+    c_t = step(c_t, c0, t, t_prev)                       # C~n -> C~n-1
+    m0 = contact(m_t, t | heatmap(c0), O)                # M~0 = CGM_cont(M~n | C~0, O)
+    m_t = step(m_t, m0, t, t_prev)                       # M~n -> M~n-1
+
+Both modules share T (their schedules may differ in kind). ``mode="sequential"`` instead runs the semantic chain
+to the end first and conditions the whole contact chain on its final map (design.md's "in sequence" reading).
+
+Points. The modules are trained at ``n_points`` (the semantic denoiser's kNN reach is k points, so it must sample
+at its training density). :meth:`ClickDiff.generate` takes an object with any N: it draws a seeded random subset of
+``n_points`` (a random subset of area-weighted samples is again area-weighted: the training distribution), pools
+the SCM onto it (each point of the subset takes the maximum over the original points nearest to it, so no clicked
+patch is lost), runs the dual loop there, and interpolates the sampled contact maps back to all N points (inverse
+distance weights of the 3 nearest subset points).
+"""
+from __future__ import annotations
+
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from ..constants import N_FINGERS, N_MANO
+from ..errors import CheckpointError, InputError
+from .contact_module import ContactModule, ContactModuleConfig
+from .diffusion import randn
+from .semantic_module import CONDITIONS, SemanticModule, SemanticModuleConfig
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Grasps", "ClickDiff", "export_checkpoint", "bundled_checkpoint_dir", "subsample_indices",
+           "pool_to_subset", "interpolate_from_subset", "build_module", "train_module",
+           "load_training_samples", "KnnBatchSource", "DEFAULT_DDIM_STEPS"]
+
+#: Default DDIM steps of :meth:`ClickDiff.generate` (benchmarks/bench_sampling.py compares it with DDPM-1000).
+DEFAULT_DDIM_STEPS = 50
+
+
+def bundled_checkpoint_dir(name: str = "synthetic") -> Path:
+    """``data_samples/checkpoints/<name>`` (``paths.data_samples_dir()``)."""
+    from ..paths import data_samples_dir
+
+    return data_samples_dir() / "checkpoints" / name
+
+
+@dataclass
+class Grasps:
+    """What :meth:`ClickDiff.generate` returns for one object (S = n_samples), metres, object frame.
+
+    contact_maps (S, N) in [0, 1] on the given object points (None for the unconditioned baseline, which makes
+    none); mano (S, 61); vertices (S, 778, 3); joints (S, 21, 3);
+    obj_points (N, 3); scm (N, 5) or None; subset (n,) the indices of the points the modules ran on; info: sampler,
+    steps, seed, mode, seconds, hand kind.
+    """
+
+    contact_maps: Optional[Tensor]
+    mano: Tensor
+    vertices: Tensor
+    joints: Tensor
+    obj_points: Tensor
+    scm: Optional[Tensor]
+    subset: Tensor
+    info: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.mano.shape[0])
+
+
+# ------------------------------------------------------------------------------------------- point subsets
+def subsample_indices(n_total: int, n: int, seed: int = 0) -> Tensor:
+    """(n,) int64: all points (``arange``) when ``n >= n_total``, else a seeded random subset, sorted."""
+    if n >= n_total:
+        return torch.arange(n_total)
+    g = torch.Generator().manual_seed(int(seed))
+    return torch.randperm(n_total, generator=g)[:n].sort().values
+
+
+def _exact_cdist(a: Tensor, b: Tensor) -> Tensor:
+    """(N, 3), (n, 3) -> (N, n) distances computed directly (not via the matrix-product expansion, whose roundoff
+    gives a point a distance of ~1e-5 m to itself)."""
+    return torch.cdist(a.float(), b.float(), compute_mode="donot_use_mm_for_euclid_dist")
+
+
+def pool_to_subset(values: Tensor, points: Tensor, subset: Tensor) -> Tensor:
+    """values (N, K) on points (N, 3) -> (n, K) on ``points[subset]``: each subset point takes the maximum over
+    the original points whose nearest subset point it is (itself included), so a touched patch always survives."""
+    sub = points[subset]
+    owner = _exact_cdist(points, sub).argmin(1)  # (N,)
+    out = values.new_zeros(len(subset), values.shape[1])
+    return out.scatter_reduce(0, owner[:, None].expand_as(values), values, reduce="amax", include_self=True)
+
+
+def interpolate_from_subset(values: Tensor, points: Tensor, subset: Tensor, k: int = 3) -> Tensor:
+    """values (S, n) on ``points[subset]`` -> (S, N) on all points: inverse-distance weights of the k nearest subset
+    points (exact on the subset points themselves)."""
+    if len(subset) == points.shape[0]:
+        return values
+    d = _exact_cdist(points, points[subset])  # (N, n)
+    dk, ik = d.topk(min(k, len(subset)), dim=1, largest=False)
+    w = 1.0 / dk.clamp_min(1e-6)
+    w = torch.where(dk[:, :1] < 1e-6, (dk < 1e-6).float(), w)  # a subset point keeps its own value
+    w = w / w.sum(1, keepdim=True)
+    return (values[:, ik] * w[None]).sum(-1)
+
+
+def _points_tensor(name: str, x) -> Tensor:
+    t = x.detach() if isinstance(x, Tensor) else torch.as_tensor(np.asarray(x))
+    t = t.float().cpu()
+    if t.dim() == 3 and t.shape[0] == 1:
+        t = t[0]
+    if t.dim() != 2 or t.shape[-1] != 3:
+        raise InputError(f"{name} must have shape (N, 3) (one object's points, metres, object frame), got "
+                         f"{tuple(t.shape)}.")
+    if t.shape[0] < 8 or not bool(torch.isfinite(t).all()):
+        raise InputError(f"{name} needs at least 8 finite points, got {t.shape[0]} (or NaN/inf values).")
+    return t
+
+
+# ---------------------------------------------------------------------------------------------- the framework
+class ClickDiff(nn.Module):
+    """The Dual Generation Framework: a :class:`SemanticModule` and a :class:`ContactModule` sampled together.
+
+    Build with :meth:`from_pretrained` (the bundled checkpoint or a folder of module checkpoints) or from two
+    modules. :meth:`generate` (object points + SCM) and :meth:`generate_from_clicks` (object + clicks) return
+    :class:`Grasps`; :meth:`sample_batch` is the Eq. 4 loop on a batch of conditions at the modules' N.
+
+    The unconditioned single-stage baseline (paper Table 2, "without any conditions") is
+    ``ClickDiff(None, contact)`` with a contact module trained with ``use_contact=False``: no semantic module,
+    no contact map, grasps from the object points alone, with the same sampling code.
+    """
+
+    def __init__(self, semantic: Optional[SemanticModule], contact: ContactModule):
+        super().__init__()
+        if not isinstance(contact, ContactModule) or not (semantic is None or isinstance(semantic, SemanticModule)):
+            raise InputError("ClickDiff needs a SemanticModule (or None for the unconditioned baseline) and a "
+                             f"ContactModule, got {type(semantic).__name__} and {type(contact).__name__}.")
+        if semantic is None and contact.use_contact:
+            raise InputError("this contact module is conditioned on a contact map, so ClickDiff needs the semantic "
+                             "module that generates it; only a use_contact=False module runs without one.")
+        if semantic is not None and semantic.schedule.T != contact.schedule.T:
+            raise InputError(f"the two modules must share the number of diffusion steps T for the dual loop, got "
+                             f"semantic T={semantic.schedule.T} and contact T={contact.schedule.T}.")
+        self.semantic = semantic
+        self.contact = contact
+        self.sources: dict[str, str] = {}
+
+    # ------------------------------------------------------------------------------------------ loading
+    @classmethod
+    def from_pretrained(cls, path=None, *, condition: str = "scm", device="cpu", contact: Optional[str] = None,
+                        hand=None) -> "ClickDiff":
+        """Load a ClickDiff from a folder of module checkpoints.
+
+        path: None = the bundled checkpoint ``data_samples/checkpoints/synthetic``; a name such as "grab" =
+        ``data_samples/checkpoints/<name>``; or any folder. The folder holds ``semantic_<condition>.pt`` (condition
+        "scm" | "bm" | "gm" | "none") and ``contact.pt`` (or the file named by ``contact``).
+        ``contact="contact_none.pt"`` (a contact module trained without the contact map) loads the unconditioned
+        single-stage baseline, which needs no semantic module. Raises :class:`CheckpointError` naming the
+        missing path.
+        """
+        if condition not in CONDITIONS:
+            raise InputError(f"condition must be one of {sorted(CONDITIONS)}, got {condition!r}.")
+        if path is None:
+            folder = bundled_checkpoint_dir()
+        else:
+            p = Path(os.fspath(path)).expanduser()
+            folder = p if (p.exists() or os.sep in str(path) or "/" in str(path)) else bundled_checkpoint_dir(str(path))
+        if folder.is_file():
+            raise CheckpointError(f"{folder} is a file; ClickDiff.from_pretrained expects a folder holding "
+                                  f"semantic_{condition}.pt and contact.pt (load one module with "
+                                  "SemanticModule.from_checkpoint / ContactModule.from_checkpoint).")
+        sem_path, con_path = folder / f"semantic_{condition}.pt", folder / (contact or "contact.pt")
+        con = None
+        if con_path.is_file():
+            con = ContactModule.from_checkpoint(con_path, map_location=device, hand=hand)
+            if not con.use_contact:  # the unconditioned baseline: no semantic module
+                model = cls(None, con).to(device).eval()
+                model.sources = {"contact": str(con_path)}
+                return model
+        missing = [str(p) for p in (sem_path, con_path) if not p.is_file()]
+        if missing:
+            have = sorted(x.name for x in folder.glob("*.pt")) if folder.is_dir() else []
+            raise CheckpointError(
+                f"no ClickDiff checkpoint at {folder}: missing {', '.join(missing)}"
+                + (f" (the folder has {have})" if folder.is_dir() else " (the folder does not exist)")
+                + ". Train the modules with `clickdiff-lite train --module semantic --condition "
+                f"{condition} --out DIR` and `clickdiff-lite train --module contact --out DIR`, then pass path=DIR.")
+        sem = SemanticModule.from_checkpoint(sem_path, map_location=device)
+        model = cls(sem, con).to(device).eval()
+        model.sources = {"semantic": str(sem_path), "contact": str(con_path)}
+        return model
+
+    @property
+    def n_points(self) -> int:
+        """The number of object points the modules sample at (the semantic module's training N)."""
+        return self.semantic.n_points if self.semantic is not None else self.contact.n_points
+
+    @property
+    def condition(self) -> str:
+        """The semantic module's condition ("scm" | "bm" | "gm" | "none"); "none" for the baseline."""
+        return self.semantic.condition if self.semantic is not None else "none"
+
+    @property
+    def T(self) -> int:
+        return self.contact.schedule.T
+
+    @property
+    def device(self) -> torch.device:
+        return self.contact.normalizer.mean.device
+
+    def hand(self):
+        return self.contact.hand(self.device)
+
+    # ------------------------------------------------------------------------------------------ sampling
+    @torch.no_grad()
+    def sample_batch(self, obj_points: Tensor, cond: Optional[Tensor] = None, *, sampler: str = "ddim",
+                     steps: Optional[int] = None, eta: Optional[float] = None, spacing: str = "trailing",
+                     generator: Optional[torch.Generator] = None, mode: str = "interleaved",
+                     progress: bool = False, trace: Optional[list] = None) -> tuple[Optional[Tensor], Tensor]:
+        """The dual loop (paper Eq. 4) on a batch: obj_points (B, n, 3) at the modules' N, cond (B, n, K) of the
+        semantic module's kind (None for "none") -> (heatmaps (B, n) in [0, 1], MANO params (B, 61)).
+        The unconditioned baseline (no semantic module) runs the contact chain alone and returns heatmaps None.
+
+        sampler "ddpm": all T steps, eta = 1 (paper); "ddim": ``steps`` (default 50) steps, eta = 0. All noise (the
+        two initial draws, then per step the semantic and the contact step noise) comes from ``generator`` in
+        that order. ``trace``: a list that receives ``(module, t, tensor)`` records in call order (for tests).
+        """
+        if sampler not in ("ddpm", "ddim"):
+            raise InputError(f"sampler must be 'ddpm' (T steps) or 'ddim' (k steps), got {sampler!r}.")
+        if mode not in ("interleaved", "sequential"):
+            raise InputError(f"mode must be 'interleaved' (paper Eq. 4) or 'sequential', got {mode!r}.")
+        if steps is None and sampler == "ddim":
+            steps = DEFAULT_DDIM_STEPS
+        sem, con = self.semantic, self.contact
+        dev = self.device
+        obj_points = obj_points.to(dev)
+        cond = cond.to(dev) if cond is not None else None
+        B, n = obj_points.shape[:2]
+        g = generator if generator is not None else torch.Generator().manual_seed(0)
+        eta = con.schedule.default_eta(sampler) if eta is None else float(eta)
+        pairs = con.schedule.sampling_timesteps(sampler, steps, spacing)
+        sem_fn = sem.model_fn(obj_points, cond) if sem is not None else None
+        con_fn = con.model_fn(obj_points)
+        c = randn((B, n), g, device=dev) if sem is not None else None
+        m = randn((B, N_MANO), g, device=dev)
+        try:
+            from tqdm.auto import tqdm
+            it = tqdm(pairs, desc=f"ClickDiff {sampler}", disable=not progress, leave=False)
+        except ImportError:  # pragma: no cover
+            it = pairs
+
+        def sem_step(c, t, tp):
+            tb = torch.full((B,), t, dtype=torch.long, device=dev)
+            c0 = sem_fn(c, tb).clamp(-1.0, 1.0)                     # C~0 = CGM_seman(C~n | SCM, O)
+            if trace is not None:
+                trace.append(("semantic", t, c0))
+            return sem.schedule.step(c, c0, t, tp, eta=eta, generator=g), c0
+
+        def con_step(m, t, tp, c0):
+            tb = torch.full((B,), t, dtype=torch.long, device=dev)
+            heat0 = sem.to_heatmap(c0) if c0 is not None else None
+            if trace is not None:
+                trace.append(("contact", t, heat0))
+            m0 = con_fn(m, tb, heat0)                                 # M~0 = CGM_cont(M~n | C~0, O)
+            return con.schedule.step(m, m0, t, tp, eta=eta, generator=g)
+
+        if sem is None:                                               # unconditioned single-stage baseline
+            for t, tp in it:
+                m = con_step(m, t, tp, None)
+            return None, con.normalizer.denormalize(m)
+        if mode == "interleaved":
+            for t, tp in it:
+                c, c0 = sem_step(c, t, tp)
+                m = con_step(m, t, tp, c0)
+        else:
+            for t, tp in it:
+                c, c0 = sem_step(c, t, tp)
+            c_final = c.clamp(-1.0, 1.0)
+            for t, tp in pairs:
+                m = con_step(m, t, tp, c_final)
+        heat = sem.to_heatmap(c).clamp(0.0, 1.0)
+        return heat, con.normalizer.denormalize(m)
+
+    @torch.no_grad()
+    def generate(self, obj_points, scm=None, n_samples: int = 8, *, sampler: str = "ddim",
+                 steps: Optional[int] = None, seed: int = 0, eta: Optional[float] = None, mode: str = "interleaved",
+                 progress: bool = False) -> Grasps:
+        """Generate ``n_samples`` grasps of one object for one SCM.
+
+        obj_points (N, 3) metres. The modules work in the object frame centred on the object (training data): the
+        points are centred on their centroid for sampling and the grasps moved back, so the outputs are always in
+        the frame of the given points (and shifting the points shifts the grasps alike). scm (N, 5) in {0, 1}, 1 = touched (or click weights in
+        [0, 1], thresholded at 0); not needed by an unconditioned model. sampler "ddim" (default,
+        ``steps`` default 50) | "ddpm" (T = 1000 steps, the paper's). ``seed`` fixes the point subset and all
+        noise. Returns :class:`Grasps` with the contact maps on all N given points.
+        """
+        t0 = time.perf_counter()
+        pts = _points_tensor("obj_points", obj_points)
+        N = pts.shape[0]
+        scm_t = None
+        if scm is not None:
+            scm_t = scm.detach().float().cpu() if isinstance(scm, Tensor) else torch.as_tensor(np.asarray(scm)).float()
+            if scm_t.dim() == 3 and scm_t.shape[0] == 1:
+                scm_t = scm_t[0]
+            if tuple(scm_t.shape) != (N, N_FINGERS):
+                raise InputError(f"scm must have shape (N, 5) = ({N}, 5) to match obj_points, got {tuple(scm_t.shape)}.")
+            scm_t = (scm_t > 0).float()
+            if self.condition != "none" and not bool(scm_t.any()):
+                raise InputError("the SCM touches no point: click on the object first (or use an unconditioned model).")
+        elif self.condition != "none":
+            raise InputError(f"this ClickDiff is conditioned on {self.condition!r}: pass scm (N, 5), e.g. ClickSCM.scm.")
+        if not isinstance(n_samples, int) or n_samples < 1:
+            raise InputError(f"n_samples must be a positive int, got {n_samples!r}.")
+        centre = pts.mean(0)
+        subset = subsample_indices(N, self.n_points, seed)
+        sub_pts = pts[subset] - centre
+        sub_scm = pool_to_subset(scm_t, pts, subset) if (scm_t is not None and len(subset) < N) else scm_t
+        cond = (self.semantic.condition_from_scm(sub_scm[None] if sub_scm is not None else None, sub_pts[None])
+                if self.semantic is not None else None)
+        S = n_samples
+        batch_pts = sub_pts[None].expand(S, -1, -1).contiguous()
+        batch_cond = cond.expand(S, *cond.shape[1:]).contiguous() if cond is not None else None
+        g = torch.Generator().manual_seed(int(seed))
+        heat, params = self.sample_batch(batch_pts, batch_cond, sampler=sampler, steps=steps, eta=eta, generator=g,
+                                         mode=mode, progress=progress)
+        params = params.cpu()
+        params[:, 48:51] += centre  # MANO's transl moves every vertex and joint alike
+        out = self.hand()(params.to(self.device))
+        maps = interpolate_from_subset(heat.cpu(), pts, subset) if heat is not None else None
+        hand = self.hand()
+        info = {"sampler": sampler, "steps": steps if steps is not None else
+                (DEFAULT_DDIM_STEPS if sampler == "ddim" else self.T), "seed": seed, "mode": mode,
+                "n_points_model": int(len(subset)), "condition": self.condition, "centre": centre.tolist(),
+                "hand": "stand-in (not MANO)" if hand.is_standin else "MANO", "seconds": time.perf_counter() - t0}
+        return Grasps(contact_maps=maps, mano=params, vertices=out.vertices.cpu(), joints=out.joints.cpu(),
+                      obj_points=pts, scm=scm_t, subset=subset, info=info)
+
+    def generate_from_clicks(self, mesh_or_points, clicks: Sequence, n_samples: int = 8, *, n_points: int = 2048,
+                             normals=None, sample_seed: int = 0, **kwargs) -> Grasps:
+        """Generate grasps from clicks: ``clicks = [(point_or_index, finger[, radius]), ...]`` (point = 3 floats in
+        metres on the surface, or an object point index; finger 0..4 or a name; radius in metres, default 1 cm),
+        turned into an SCM by :class:`clickdiff_lite.contact.ClickSCM`.
+
+        mesh_or_points: a ``trimesh.Trimesh`` (``n_points`` surface points are sampled with normals, seeded by
+        ``sample_seed``) or object points (N, 3) (with optional ``normals``), metres. Other keyword arguments go to
+        :meth:`generate`. The returned ``info`` holds the clicks and their weights.
+        """
+        from ..contact import ClickSCM
+
+        if hasattr(mesh_or_points, "vertices") and hasattr(mesh_or_points, "faces"):
+            from ..objects import sample_points
+
+            pts, nrm = sample_points(mesh_or_points, n_points, seed=sample_seed)
+        else:
+            pts, nrm = _points_tensor("mesh_or_points", mesh_or_points).numpy(), normals
+        if not clicks:
+            raise InputError("clicks is empty: give at least one (point_or_index, finger[, radius]) click.")
+        cs = ClickSCM(pts, nrm)
+        for k, c in enumerate(clicks):
+            if not isinstance(c, (tuple, list)) or len(c) not in (2, 3):
+                raise InputError(f"click {k} must be (point_or_index, finger) or (point_or_index, finger, radius), "
+                                 f"got {c!r}.")
+            cs.click(*c)
+        grasps = self.generate(torch.as_tensor(np.asarray(pts), dtype=torch.float32), cs.scm, n_samples, **kwargs)
+        grasps.info["clicks"] = [dict(index=c.index, finger=c.finger_name, radius=c.radius, point=c.point)
+                                 for c in cs.clicks]
+        grasps.info["click_weights"] = cs.weights
+        return grasps
+
+
+# -------------------------------------------------------------------------------------------------- training glue
+def build_module(cfg, samples=None, hand=None) -> nn.Module:
+    """The module a :class:`clickdiff_lite.train.TrainConfig` describes (``cfg.module`` "semantic" | "contact");
+    a contact module's normaliser is fitted on ``samples.mano`` (the training split) when given."""
+    if cfg.module == "semantic":
+        return SemanticModule.from_train_config(cfg)
+    if cfg.module == "contact":
+        module = ContactModule.from_train_config(cfg, hand=hand)
+        if samples is not None:
+            module.fit_normalizer(samples.mano)
+        return module
+    raise InputError(f"module must be 'semantic' or 'contact', got {cfg.module!r}.")
+
+
+#: Batch fields each module reads (the batch source sends only these, plus ``mano`` for the augmentation).
+MODULE_FIELDS = {
+    "semantic": ["obj_points", "contact_heatmap", "binary"],
+    "contact": ["obj_points", "mano", "contact_heatmap", "hand_vertices", "scm"],
+}
+
+
+def load_training_samples(data: str, split: str, n_points: int, root=None):
+    """``clickdiff_lite.data.load_samples(data, split, n_points, root)`` with a clear error when it is missing."""
+    try:
+        from ..data import load_samples
+    except ImportError as e:
+        from ..errors import DataError
+
+        raise DataError(f"clickdiff_lite.data.load_samples is not available in this checkout ({e}); it reads the "
+                        "bundled synthetic data (data_samples/) and the GRAB subset.") from e
+    return load_samples(data, split=split, n_points=n_points, root=root)
+
+
+def train_module(cfg, samples=None, *, hand=None, progress: bool = True, resume: bool = True, stop_after=None,
+                 on_log=None):
+    """Train the module ``cfg`` describes with :func:`clickdiff_lite.train.train` and return its ``TrainResult``.
+
+    samples: the training :class:`~clickdiff_lite.data.dataset.GraspSamples` (default: ``load_samples(cfg.data,
+    "train", cfg.n_points)``). The batch source applies the z-rotation augmentation when ``cfg.augment``.
+    """
+    from ..data.dataset import GraspBatchSource
+    from ..train import train
+
+    if samples is None:
+        samples = load_training_samples(cfg.data, "train", cfg.n_points)
+    if samples.n_points != cfg.n_points:
+        raise InputError(f"the samples have N={samples.n_points} points but the config says n_points={cfg.n_points}; "
+                         "load the samples with the config's n_points.")
+    if hand is None and (cfg.augment or cfg.module == "contact"):
+        from ..hand import load_hand
+
+        hand = load_hand()
+    module = build_module(cfg, samples, hand=hand)
+    fields = list(MODULE_FIELDS[cfg.module])
+    if cfg.module == "semantic":
+        cond_field = CONDITIONS[module.condition][0]
+        if cond_field is not None:
+            fields.append(cond_field)
+    source = GraspBatchSource(samples, augment=cfg.augment, hand=hand, fields=fields)
+    if isinstance(module, SemanticModule) and getattr(module.net_config, "local_k", 0) > 0:
+        source = KnnBatchSource(source, samples.obj_points, module.net_config.local_k)
+    return train(cfg, module, source, resume=resume, progress=progress, stop_after=stop_after, on_log=on_log)
+
+
+class KnnBatchSource:
+    """A batch source that adds ``knn`` (B, N, k) int64, each sample's k-nearest-neighbour indices computed once
+    for all samples (rotation augmentation keeps them), to the batches of ``source``. It saves the semantic
+    denoiser's per-step kNN search (about a quarter of a CPU training step at N = 512)."""
+
+    def __init__(self, source, obj_points: Tensor, k: int, chunk: int = 64):
+        from .pointnet import knn_indices
+
+        self.source = source
+        self.knn = torch.cat([knn_indices(obj_points[i:i + chunk], k).to(torch.int32)
+                              for i in range(0, obj_points.shape[0], chunk)])
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    def batch(self, indices: Tensor, generator: torch.Generator, device) -> dict[str, Tensor]:
+        out = self.source.batch(indices, generator, device)
+        out["knn"] = self.knn[indices].to(device=device, dtype=torch.long)
+        return out
+
+
+def export_checkpoint(src, dst, *, extra_meta: Optional[dict[str, Any]] = None) -> Path:
+    """Write a small inference checkpoint from a training checkpoint: the EMA weights as ``model``, no optimiser or
+    EMA copy, the loss history and config kept (loadable by ``*.from_checkpoint``). ``extra_meta`` is stored
+    under ``extra["meta"]`` (e.g. the command that trained it)."""
+    from .._io import atomic_torch_save
+    from ..train import load_checkpoint
+
+    state = load_checkpoint(src)
+    if not (state.get("extra") or {}).get("kind"):
+        raise CheckpointError(f"{src} is not a SemanticModule / ContactModule checkpoint (no extra['kind']).")
+    out = dict(state)
+    out["model"] = state["ema"] if state.get("ema") is not None else state["model"]
+    out["ema"] = None
+    out["optimizer"] = None
+    out["extra"] = dict(state["extra"])
+    if extra_meta:
+        out["extra"]["meta"] = dict(extra_meta)
+    return atomic_torch_save(out, dst)
