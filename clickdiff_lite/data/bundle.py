@@ -11,6 +11,7 @@ params              (S, 61)      MANO parameters in the object frame (design.md 
 object              (S,)         object name (library name), str
 split               (S,)         "train" | "val" | "test"
 chosen, touching    (S, 5)       fingers asked to touch / fingers with a pad vertex within 2 mm (bool)
+scm_touching        (S, 5)       fingers whose fingertip region is within 5 mm (non-empty SCM column)
 finger_distance_mm  (S, 5)       nearest pad vertex to the surface per finger (mm, negative inside)
 penetration_mm      (S,)         deepest hand vertex inside the object (mm)
 self_overlap_mm     (S,)         largest finger sphere-chain overlap (mm)
@@ -45,23 +46,24 @@ log = logging.getLogger(__name__)
 BUNDLE_FORMAT = "clickdiff_lite.synthetic_grasps/1"
 FILE_NAME = "grasps.npz"
 
-#: Synthesis settings of the bundled dataset: at least 3 touching fingers per kept grasp (the issue's bar is 2),
-#: and mostly 3-5 chosen fingers.
-BUNDLE_SYNTHESIS = SynthesisConfig(min_touching=3, finger_count_probs=(0.02, 0.28, 0.30, 0.40))
+#: Synthesis settings of the bundled dataset: the quality bar (>= 2 fingers with a pad vertex within 2 mm, ...)
+#: plus at least 3 fingers touching in the SCM's sense (fingertip region within tau = 5 mm: 3+ non-empty SCM
+#: columns), and mostly 3-5 chosen fingers.
+BUNDLE_SYNTHESIS = SynthesisConfig(min_touching=2, min_scm_fingers=3, finger_count_probs=(0.02, 0.28, 0.30, 0.40))
 
 
 @dataclass(frozen=True)
 class BundleSpec:
     """What to make: grasps per training / test object, validation fraction, seed, synthesis settings."""
 
-    per_train_object: int = 112
-    per_test_object: int = 84
+    per_train_object: int = 125
+    per_test_object: int = 95
     val_fraction: float = 0.1
     seed: int = 0
     synthesis: SynthesisConfig = BUNDLE_SYNTHESIS
     objects_train: tuple = ()
     objects_test: tuple = ()
-    attempts_per_grasp: int = 30
+    max_attempts_per_object: int = 1600
 
     def resolved(self) -> "BundleSpec":
         from ..objects import list_objects
@@ -97,10 +99,10 @@ def _make_part(args) -> Path:
     if part.is_file():
         return part
     res = synthesize_grasps(name, n, seed=_object_seed(spec.seed, name), config=spec.synthesis,
-                            max_attempts=spec.attempts_per_grasp * n, object_name=name, progress=False)
+                            max_attempts=spec.max_attempts_per_object, object_name=name, progress=False)
     if len(res) < n:
         log.warning("%s: only %d of %d grasps passed within %d attempts", name, len(res), n, res.report.attempted)
-    atomic_save_npz(part, params=res.params, chosen=res.chosen, touching=res.touching,
+    atomic_save_npz(part, params=res.params, chosen=res.chosen, touching=res.touching, scm_touching=res.scm_touching,
                     finger_distance_mm=res.finger_distance_mm, penetration_mm=res.penetration_mm,
                     self_overlap_mm=res.self_overlap_mm, attempt=res.attempt,
                     report=np.asarray(json.dumps(res.report.as_dict())))
@@ -122,8 +124,13 @@ def make_bundle(spec: BundleSpec = BundleSpec(), out_dir=None, *, workers: int =
         raise InputError(f"objects {sorted(overlap)} are in both the training and the test list.")
     out_dir = Path(out_dir) if out_dir is not None else default_dir()
     parts_dir = cache_dir() / "synthetic_parts" / spec.key()
-    jobs = [(o, spec.per_train_object, spec, parts_dir / f"{o}.npz") for o in spec.objects_train]
-    jobs += [(o, spec.per_test_object, spec, parts_dir / f"{o}.npz") for o in spec.objects_test]
+    train_jobs = [(o, spec.per_train_object, spec, parts_dir / f"{o}.npz") for o in spec.objects_train]
+    test_jobs = [(o, spec.per_test_object, spec, parts_dir / f"{o}.npz") for o in spec.objects_test]
+    jobs = []  # interleaved (one test object after every few training objects): partial runs cover both splits
+    step = max(1, len(train_jobs) // max(1, len(test_jobs)))
+    while train_jobs or test_jobs:
+        jobs += train_jobs[:step] + test_jobs[:1]
+        train_jobs, test_jobs = train_jobs[step:], test_jobs[1:]
     t0 = time.perf_counter()
     bar = tqdm(total=len(jobs), desc="objects", unit="object", disable=not progress)
     if workers > 1:
@@ -143,7 +150,7 @@ def make_bundle(spec: BundleSpec = BundleSpec(), out_dir=None, *, workers: int =
 
 def assemble(spec: BundleSpec, parts_dir: Path, out_dir: Path, seconds: float = float("nan")) -> Path:
     """Join the per-object part files into one ``grasps.npz`` with splits and metadata."""
-    cols = {k: [] for k in ("params", "chosen", "touching", "finger_distance_mm", "penetration_mm",
+    cols = {k: [] for k in ("params", "chosen", "touching", "scm_touching", "finger_distance_mm", "penetration_mm",
                             "self_overlap_mm", "attempt")}
     objects, splits, reports = [], [], []
     for name in list(spec.objects_train) + list(spec.objects_test):

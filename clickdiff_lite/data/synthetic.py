@@ -94,8 +94,10 @@ class SynthesisConfig:
         betas_zero_prob: fraction of attempts with betas = 0; the others draw N(0, betas_std^2) clipped to +-1.
         w_contact, w_pen, w_self, w_prior, w_limit: energy weights (w_pen ramps from ``w_pen_start`` to w_pen).
         contact_tol: quality bar, a touching finger has a pad vertex within this of the surface (m).
-        min_touching: quality bar, at least this many touching fingers (2 = the issue's bar; the bundled
-            dataset asks for 3, see :mod:`clickdiff_lite.data.bundle`).
+        min_touching: quality bar, at least this many touching fingers (pad vertex within ``contact_tol``).
+        min_scm_fingers: optional extra bar: at least this many fingers touch in the SCM's sense (a fingertip
+            vertex, ``HandModel.scm_labels``, within ``scm_tau`` of the surface: the finger has a non-empty SCM
+            column). 0 = off; the bundled dataset asks for 3 (:mod:`clickdiff_lite.data.bundle`).
         max_penetration: quality bar, deepest hand vertex inside the object (m).
         max_limit_excess: quality bar, largest joint excess beyond a limit before clamping (rad).
         max_self_overlap: quality bar, finger sphere-chain overlap (m).
@@ -122,6 +124,8 @@ class SynthesisConfig:
     limit_margin: float = 0.02
     contact_tol: float = 0.002
     min_touching: int = 2
+    min_scm_fingers: int = 0
+    scm_tau: float = 0.005
     max_penetration: float = 0.005
     max_limit_excess: float = 0.1
     max_self_overlap: float = 0.004
@@ -138,6 +142,8 @@ class SynthesisConfig:
                              f"got {self.finger_count_probs}.")
         if self.batch_size < 1 or self.steps < 0:
             raise InputError(f"batch_size must be >= 1 and steps >= 0, got {self.batch_size}, {self.steps}.")
+        if not 0 <= self.min_scm_fingers <= 5:
+            raise InputError(f"min_scm_fingers must be in 0..5, got {self.min_scm_fingers}.")
         if not 2 <= self.min_touching <= 5:
             raise InputError(f"min_touching must be in 2..5 (touching fingers a kept grasp needs), got {self.min_touching}.")
         if not 1 <= self.n_components <= 45:
@@ -210,6 +216,8 @@ class SynthesisResult:
         self_overlap_mm: (K,) float32, largest finger sphere-chain overlap (mm).
         attempt: (K,) int64, index of the attempt (seeded: batch b, slot i -> b * batch_size + i).
         report: :class:`SynthesisReport`.
+        scm_touching: (K, 5) bool, fingers whose fingertip region (``scm_labels``) is within ``scm_tau`` of the
+            surface (the fingers with a non-empty SCM column).
     """
 
     params: np.ndarray
@@ -221,6 +229,7 @@ class SynthesisResult:
     attempt: np.ndarray
     report: SynthesisReport
     trace: list | None = None
+    scm_touching: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.params)
@@ -386,7 +395,8 @@ def _choose_fingers(g: torch.Generator, B: int, cfg: SynthesisConfig) -> torch.T
 
 
 # ----------------------------------------------------------------------------------------- quality check
-def grasp_quality(hand_vertices, mesh, pads_ids, pads_w=None, *, sdf=None, near: float = 0.006) -> dict:
+def grasp_quality(hand_vertices, mesh, pads_ids, pads_w=None, *, sdf=None, near: float = 0.006,
+                  region_labels=None) -> dict:
     """Exact quality numbers of grasps of one object.
 
     Args:
@@ -395,9 +405,12 @@ def grasp_quality(hand_vertices, mesh, pads_ids, pads_w=None, *, sdf=None, near:
         pads_ids: (5, K) pad vertex ids (``tgc.FingerPads.ids``); pads_w (5, K) weights (0 = padding).
         sdf: optional grid; vertices whose grid value exceeds ``near`` keep the grid value (they are far from
             the surface either way), the rest get the exact distance.
+        region_labels: optional (778,) finger id per vertex (-1 = none), e.g. ``HandModel.scm_labels``.
     Returns:
         dict of numpy arrays: ``finger_distance`` (B, 5) m, nearest pad vertex to the surface per finger (negative
-        inside); ``penetration`` (B,) m, deepest vertex inside (>= 0).
+        inside); ``penetration`` (B,) m, deepest vertex inside (>= 0); with ``region_labels`` also
+        ``region_distance`` (B, 5) m, the smallest signed distance of finger f's labelled vertices (a finger
+        "touches" in the SCM's sense when this is <= tau: some fingertip vertex is within tau of the surface).
     """
     from ..objects import signed_distance
 
@@ -419,7 +432,13 @@ def grasp_quality(hand_vertices, mesh, pads_ids, pads_w=None, *, sdf=None, near:
     mask = torch.ones_like(ids, dtype=torch.bool) if pads_w is None else torch.as_tensor(pads_w) > 0
     pad_d = d[:, ids]  # (B, 5, K)
     pad_d = torch.where(mask[None], pad_d, torch.full_like(pad_d, float("inf")))
-    return {"finger_distance": pad_d.amin(-1).numpy(), "penetration": (-d.amin(1)).clamp_min(0).numpy()}
+    out = {"finger_distance": pad_d.amin(-1).numpy(), "penetration": (-d.amin(1)).clamp_min(0).numpy()}
+    if region_labels is not None:
+        lab = torch.as_tensor(np.asarray(region_labels))
+        out["region_distance"] = torch.stack(
+            [d[:, lab == f].amin(1) if bool((lab == f).any()) else torch.full((B,), float("inf"), dtype=d.dtype)
+             for f in range(N_FINGERS)], 1).numpy()
+    return out
 
 
 # --------------------------------------------------------------------------------------------- generator
@@ -602,7 +621,7 @@ def synthesize_grasps(mesh, n: int, seed: int = 0, *, hand=None, config: Synthes
     pts, nrm = torch.as_tensor(pts), torch.as_tensor(nrm)
     max_attempts = int(max_attempts) if max_attempts is not None else 6 * int(n) + cfg.batch_size
     report = SynthesisReport(name)
-    kept: dict[str, list] = {k: [] for k in ("params", "chosen", "touching", "fd", "pen", "self", "attempt")}
+    kept: dict[str, list] = {k: [] for k in ("params", "chosen", "touching", "scm", "fd", "pen", "self", "attempt")}
     trace = None
     t0 = time.perf_counter()
     from tqdm.auto import tqdm
@@ -634,6 +653,7 @@ def synthesize_grasps(mesh, n: int, seed: int = 0, *, hand=None, config: Synthes
             kept["params"].append(verdict["params"][i])
             kept["chosen"].append(init["chosen"][i].numpy())
             kept["touching"].append(verdict["touching"][i])
+            kept["scm"].append(verdict["scm_touching"][i])
             kept["fd"].append(verdict["finger_distance"][i] * 1000.0)
             kept["pen"].append(verdict["penetration"][i] * 1000.0)
             kept["self"].append(verdict["self_overlap"][i] * 1000.0)
@@ -652,6 +672,7 @@ def synthesize_grasps(mesh, n: int, seed: int = 0, *, hand=None, config: Synthes
         touching=stack("touching", (5,), bool), finger_distance_mm=stack("fd", (5,), np.float32),
         penetration_mm=np.asarray(kept["pen"], np.float32), self_overlap_mm=np.asarray(kept["self"], np.float32),
         attempt=np.asarray(kept["attempt"], np.int64), report=report, trace=trace,
+        scm_touching=stack("scm", (5,), bool),
     )
 
 
@@ -666,13 +687,15 @@ def _judge(kit: _HandKit, sdf, mesh, params: torch.Tensor, cfg: SynthesisConfig)
     with torch.no_grad():
         out = kit.hand(safe)
         ov = self_overlap(kit, out.joints).amax((1, 2)).numpy()
-    q = grasp_quality(out.vertices, mesh, kit.pads_ids, kit.pads_w, sdf=sdf)
+    q = grasp_quality(out.vertices, mesh, kit.pads_ids, kit.pads_w, sdf=sdf,
+                      region_labels=np.asarray(kit.hand.scm_labels))
     touching = q["finger_distance"] <= cfg.contact_tol
+    scm_touching = q["region_distance"] <= cfg.scm_tau
     reasons = []
     for i in range(len(final)):
         if not finite[i]:
             reasons.append("nonfinite")
-        elif touching[i].sum() < cfg.min_touching:
+        elif touching[i].sum() < cfg.min_touching or scm_touching[i].sum() < cfg.min_scm_fingers:
             reasons.append("contact")
         elif q["penetration"][i] > cfg.max_penetration:
             reasons.append("penetration")
@@ -682,7 +705,7 @@ def _judge(kit: _HandKit, sdf, mesh, params: torch.Tensor, cfg: SynthesisConfig)
             reasons.append("self_collision")
         else:
             reasons.append(None)
-    return {"params": final.numpy(), "reason": reasons, "touching": touching,
+    return {"params": final.numpy(), "reason": reasons, "touching": touching, "scm_touching": scm_touching,
             "finger_distance": q["finger_distance"], "penetration": q["penetration"], "self_overlap": ov}
 
 
