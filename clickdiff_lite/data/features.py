@@ -214,11 +214,16 @@ def grab_records(split: str, root=None) -> GraspRecords:
 
 # ------------------------------------------------------------------------------------------ computing
 def _kernel_rows(points: torch.Tensor, sigma: float, rows: int = 1024):
-    """Yield (slice, K block (r, N)) of the Gaussian kernel ``exp(-|p_i - p_j|^2 / (2 sigma^2))``."""
+    """Yield (slice, K block (r, N)) of the Gaussian kernel ``exp(-|p_i - p_j|^2 / (2 sigma^2))``.
+
+    The exponent is clamped at -40 (K < 5e-18, far below float32 resolution next to K_ii = 1): ``exp`` of very
+    negative numbers is several times slower on CPUs (subnormal results) and changes nothing here.
+    """
     N = points.shape[0]
+    p = points - points.mean(0, keepdim=True)
     for r0 in range(0, N, rows):
-        d2 = ((points[r0:r0 + rows, None, :] - points[None, :, :]) ** 2).sum(-1)
-        yield slice(r0, r0 + rows), torch.exp(-d2 / (2.0 * sigma * sigma))
+        d2 = torch.cdist(p[r0:r0 + rows], p).square_()
+        yield slice(r0, r0 + rows), torch.exp((d2 / (-2.0 * sigma * sigma)).clamp_(min=-40.0))
 
 
 def gaussian_map_shared(points: torch.Tensor, binary: torch.Tensor, sigma: float) -> torch.Tensor:
