@@ -46,10 +46,10 @@ log = logging.getLogger(__name__)
 BUNDLE_FORMAT = "clickdiff_lite.synthetic_grasps/1"
 FILE_NAME = "grasps.npz"
 
-#: Synthesis settings of the bundled dataset: the quality bar (>= 2 fingers with a pad vertex within 2 mm, ...)
-#: plus at least 3 fingers touching in the SCM's sense (fingertip region within tau = 5 mm: 3+ non-empty SCM
+#: Synthesis settings of the bundled dataset: the quality bar tightened to >= 3 fingers with a pad vertex within
+#: 2 mm, plus >= 3 fingers touching in the SCM's sense (fingertip region within tau = 5 mm: 3+ non-empty SCM
 #: columns), and mostly 3-5 chosen fingers.
-BUNDLE_SYNTHESIS = SynthesisConfig(min_touching=2, min_scm_fingers=3, finger_count_probs=(0.02, 0.28, 0.30, 0.40))
+BUNDLE_SYNTHESIS = SynthesisConfig(min_touching=3, min_scm_fingers=3, finger_count_probs=(0.02, 0.28, 0.30, 0.40))
 
 
 @dataclass(frozen=True)

@@ -557,7 +557,10 @@ def _optimise(kit: _HandKit, sdf, init: dict, cfg: SynthesisConfig, trace_every:
         {"params": [orient], "lr": cfg.lr_orient},
         {"params": [coeffs], "lr": cfg.lr_pose},
     ])
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(cfg.steps, 1), eta_min=0.05)
+    # cosine decay of every group's step size to 5 % of its own start (a factor: CosineAnnealingLR's eta_min
+    # is an absolute rate and would *raise* the small translation rate at the end)
+    T = max(cfg.steps, 1)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(k, T) / T)))
     trace = []
 
     def assemble():
