@@ -1,0 +1,101 @@
+"""The synthetic grasp generator: kept grasps pass the quality bar (checked here with an independent signed
+distance), rejections are counted, and the same seed gives the same grasps (generator and bundle writer).
+
+Small and fast: one object, a batch of 8 attempts. The test sets a constant penetration weight
+(``w_pen = w_pen_start = 1``), at which most attempts of this size pass, so that the bar is checked on several
+kept grasps; what is checked holds for any setting.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from clickdiff_lite.data.synthetic import REJECTION_REASONS, SynthesisConfig, synthesize_grasps
+from clickdiff_lite.hand import load_hand
+from clickdiff_lite.hand.meshtools import SurfaceDistance
+from clickdiff_lite.hand.prior import load_grasp_prior
+from clickdiff_lite.objects import load_object
+from clickdiff_lite.tgc import compute_pads
+
+OBJECT = "bowl"
+FAST = dict(batch_size=8, steps=100, w_pen=1.0, w_pen_start=1.0)
+
+
+@pytest.fixture(scope="module")
+def hand():
+    return load_hand()
+
+
+@pytest.fixture(scope="module")
+def result(hand):
+    torch.set_num_threads(1)
+    return synthesize_grasps(OBJECT, 4, seed=0, hand=hand, max_attempts=8, progress=False, **FAST)
+
+
+def test_kept_grasps_pass_the_quality_bar(result, hand):
+    r, rep = result, result.report
+    print(f"\n{rep}")
+    assert rep.attempted == 8 and rep.batches == 1
+    assert rep.attempted == rep.kept + rep.surplus + sum(rep.rejected[k] for k in REJECTION_REASONS)
+    assert len(r) == rep.kept == min(4, rep.passed) and rep.kept >= 2, "too few kept grasps to check the bar"
+    K = len(r)
+    assert r.params.shape == (K, 61) and r.params.dtype == np.float32
+    assert r.touching.shape == r.chosen.shape == r.finger_distance_mm.shape == (K, 5) and r.attempt.shape == (K,)
+    assert np.isfinite(r.params).all()
+    # an independent exact signed distance (KD-tree + pseudo-normals, positive outside)
+    mesh = load_object(OBJECT)
+    sdist = SurfaceDistance(mesh.vertices, mesh.faces)
+    with torch.no_grad():
+        verts = hand(torch.as_tensor(r.params)).vertices.double().numpy()
+    sd = np.stack([sdist(v)[0] for v in verts])  # (K, 778) m
+    pads = compute_pads(hand)
+    ids, w = pads.ids.numpy(), pads.weights.numpy()
+    pad_d = np.where(w[None] > 0, sd[:, ids], np.inf).min(-1)  # (K, 5)
+    touching = pad_d <= 0.002 + 1e-5
+    assert (touching.sum(1) >= 2).all(), f"fewer than 2 fingers with a pad vertex within 2 mm: {pad_d * 1000}"
+    assert (touching.sum(1) >= SynthesisConfig().min_touching).all()
+    unsure = np.abs(pad_d - 0.002) < 1e-4
+    assert ((touching == r.touching) | unsure).all(), "the reported touching fingers are the measured ones"
+    pen = np.maximum(-sd.min(1), 0.0)
+    assert (pen <= 0.005 + 1e-5).all(), f"penetration beyond 5 mm: {pen * 1000} mm"
+    assert np.allclose(pen * 1000, r.penetration_mm, atol=0.1)
+    prior = load_grasp_prior()
+    pose = r.params[:, 3:48]
+    assert (pose >= prior.lower - 1e-6).all() and (pose <= prior.upper + 1e-6).all(), "a joint beyond its limit"
+
+
+def test_same_seed_same_grasps(hand):
+    kw = dict(hand=hand, max_attempts=4, progress=False, trace_every=10, batch_size=4, steps=20)
+    a = synthesize_grasps(OBJECT, 2, seed=5, **kw)
+    b = synthesize_grasps(OBJECT, 2, seed=5, **kw)
+    c = synthesize_grasps(OBJECT, 2, seed=6, **kw)
+    final = lambda res: res.trace["steps"][-1][1]  # every attempt's final parameters, kept or not  # noqa: E731
+    assert torch.equal(final(a), final(b)) and not torch.allclose(final(a), final(c))
+    assert np.array_equal(a.params, b.params) and np.array_equal(a.attempt, b.attempt)
+    assert a.report.rejected == b.report.rejected
+
+
+def test_bundle_is_reproducible(tmp_path, monkeypatch):
+    """make_bundle twice with the same spec (separate caches, so nothing is reused) writes the same grasps."""
+    from clickdiff_lite.data.bundle import BundleSpec, make_bundle, read_bundle
+
+    spec = BundleSpec(per_train_object=2, per_test_object=1, objects_train=(OBJECT,), objects_test=("box_small",),
+                      synthesis=SynthesisConfig(**{**FAST, "batch_size": 4}))
+    cap = {f.name: 4 for f in dataclasses.fields(BundleSpec) if f.name in ("max_attempts_per_object",)}
+    if not cap and "attempts_per_grasp" in {f.name for f in dataclasses.fields(BundleSpec)}:
+        cap = {"attempts_per_grasp": 2}
+    spec = dataclasses.replace(spec, **cap)
+    out = []
+    for run in ("a", "b"):
+        monkeypatch.setenv("CLICKDIFF_CACHE_DIR", str(tmp_path / f"cache_{run}"))
+        out.append(read_bundle(make_bundle(spec, tmp_path / run, workers=1, progress=False)))
+    a, b = out
+    assert len(a["params"]) >= 1
+    for k in a:
+        if k != "meta":
+            assert np.array_equal(a[k], b[k]), k
+    assert a["meta"]["key"] == b["meta"]["key"] and a["meta"]["counts"] == b["meta"]["counts"]
+    assert set(a["split"]) <= {"train", "val", "test"} and (a["split"][a["object"] == "box_small"] == "test").all()
