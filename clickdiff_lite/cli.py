@@ -124,6 +124,30 @@ cmd_make_data.configure = _configure_make_data
 command("make-data", "synthesise the bundled grasp dataset (data_samples/synthetic) and its datasheet")(cmd_make_data)
 
 
+# ------------------------------------------------------------------------------------------ train / sample / eval
+def _model_command(name: str):
+    """The model subcommands live in :mod:`.model_commands` (imported on use, so ``info`` stays fast)."""
+
+    def run(args: argparse.Namespace) -> int:
+        from . import model_commands
+
+        return getattr(model_commands, f"cmd_{name}")(args)
+
+    def configure(p: argparse.ArgumentParser) -> None:
+        from . import model_commands
+
+        getattr(model_commands, f"configure_{name}")(p)
+
+    run.configure = configure
+    return run
+
+
+command("train", "train the Semantic or Contact Conditional Module (quick | paper preset)")(_model_command("train"))
+command("sample", "generate grasps from clicks on an object or a test grasp's SCM")(_model_command("sample"))
+command("eval", "evaluate ClickDiff (SCM) against the unconditioned model on a test split: one table")(
+    _model_command("eval"))
+
+
 # ----------------------------------------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="clickdiff-lite", description=__doc__.split("\n\n")[0])

@@ -38,4 +38,5 @@ def toy_samples(hand, s: int = 8, n: int = 128, seed: int = 0, n_objects: int = 
         obj_points=pts, obj_normals=dirs, mano=mano, hand_vertices=out.vertices, hand_joints=out.joints,
         contact_distance=d, contact_heatmap=contact_heatmap(d), binary=b, gaussian=gaussian_map(pts, b).float(),
         scm=semantic_contact_map(pts, out.vertices, hand.scm_labels, tau=0.01).float(),
-        object_names=[f"sphere{i % n_objects}" for i in range(s)], split="train", source="toy")
+        object_names=[f"sphere{i % n_objects}" for i in range(s)], split="train", source="toy",
+        meta={"radius": radius.tolist()})

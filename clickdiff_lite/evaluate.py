@@ -1,0 +1,443 @@
+"""Evaluation of trained models on held-out grasps: one table, SCM taken from the ground-truth grasps.
+
+Protocol (``clickdiff-lite eval --data synthetic|grab --split test``). For each ground-truth test grasp g (object
+points O, its SCM, its hand), every method generates ``n_per_condition`` grasps of O (ClickDiff from g's SCM; the
+unconditioned baseline from O alone), and each generated grasp is scored against g (paper Sec. 5.1):
+
+=====================  ====================================================================================
+MPJPE (mm)             21 joints, wrist-relative (:func:`clickdiff_lite.metrics.mpjpe`)
+CDev (mm)              g's hand vertices within 3 mm of the object, paired with their nearest object point;
+                       mean distance of the generated hand's same vertices to those points
+                       (:func:`~clickdiff_lite.metrics.cdev`, on ``metric_points`` = 2048 surface points)
+Success Rate (%)       ``|A ∩ B| / |A|`` (mode "precision", design.md Sec. 7): A = generated-hand vertices inside the
+                       object or within 3 mm (object SDF), B = the same for g; the IoU mode is reported too
+Penetration (mm)       deepest generated-hand vertex inside the object (SDF)
+Contact ratio (%)      grasps with a vertex inside or within 5 mm of the object
+Diversity (mm)         mean pairwise joint distance among the grasps generated for one condition
+=====================  ====================================================================================
+
+Methods are rows of :class:`EvalReport`; :func:`default_methods` loads the bundled checkpoints of a dataset
+(``data_samples/checkpoints/<data>``): ClickDiff with SCM (dual) and the same architecture trained without any
+contact condition (single stage, the contact module without the contact map). The modules are conditioned on
+test samples at their training N (the SCM of g on those points), the metrics use denser points of the same
+objects. Generation runs batched (:meth:`ClickDiff.sample_batch`, many conditions per call) with seeds fixed by
+the chunk, so a table is reproducible.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+import torch
+
+from .errors import DataError, InputError
+
+__all__ = ["available_data", "plot_training_curves", "checkpoint_summary", "EvalConfig", "EvalReport", "ObjectSDFs", "evaluate_model", "evaluate", "default_methods",
+           "format_table", "select_conditions", "PAPER_GRAB", "METRIC_KEYS"]
+
+#: The paper's GRAB averages (Table 1, "Dual" with SCM): MPJPE, CDev (mm), Success Rate (%).
+PAPER_GRAB = {"mpjpe_mm": 40.57, "cdev_mm": 52.05, "sr_precision_pct": 72.85}
+PAPER_NOTE = "not comparable one to one (stand-in hand, 903-frame GRAB subset)"
+
+#: Table rows: key -> label (the SR mode is in the label).
+METRIC_KEYS = {
+    "mpjpe_mm": "MPJPE (mm)",
+    "cdev_mm": "CDev (mm)",
+    "sr_precision_pct": "Success Rate, |A∩B|/|A| (%)",
+    "sr_iou_pct": "Success Rate, IoU (%)",
+    "penetration_mm": "Penetration depth (mm)",
+    "contact_ratio_pct": "Contact ratio (%)",
+    "diversity_mm": "Diversity (mm)",
+}
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """n_per_condition: grasps generated per ground-truth grasp (>= 2 for diversity). max_per_object: at most this
+    many ground-truth grasps per object (evenly spaced; None = all). sampler / steps: "ddim" (default steps of
+    :data:`~clickdiff_lite.models.dual.DEFAULT_DDIM_STEPS`) or "ddpm". batch: rows per sampling call.
+    metric_points: object points of the metrics. seed: the generation seed (chunk k uses seed + k)."""
+
+    n_per_condition: int = 4
+    max_per_object: Optional[int] = 30
+    sampler: str = "ddim"
+    steps: Optional[int] = None
+    batch: int = 64
+    metric_points: int = 2048
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.n_per_condition < 1 or self.batch < 1:
+            raise InputError(f"n_per_condition and batch must be >= 1, got {self.n_per_condition}, {self.batch}.")
+        if self.max_per_object is not None and self.max_per_object < 1:
+            raise InputError(f"max_per_object must be >= 1 or None (all), got {self.max_per_object}.")
+
+
+@dataclass
+class EvalReport:
+    """What :func:`evaluate` returns: ``methods`` name -> metrics dict (the keys of :data:`METRIC_KEYS`, plus
+    ``seconds``, ``n_conditions``, ``n_grasps``, ``per_object``), and how it was measured."""
+
+    data: str
+    split: str
+    methods: dict[str, dict[str, Any]]
+    config: dict[str, Any]
+    notes: list[str] = field(default_factory=list)
+    reference: dict[str, float] = field(default_factory=dict)
+
+    def to_json(self) -> str:
+        return json.dumps(_jsonable(asdict(self)), indent=2)
+
+    def write_json(self, path) -> Path:
+        from ._io import atomic_write_text
+
+        return atomic_write_text(Path(path), self.to_json())
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, (np.floating, np.integer)):
+        return _jsonable(x.item())
+    return x
+
+
+# ------------------------------------------------------------------------------------------ objects
+class ObjectSDFs:
+    """Signed distance of points to the objects of a batch of samples (negative inside, metres).
+
+    ``sdf_of(name)`` -> the object's SDF in its template frame (anything with ``.query(points (..., 3))``, e.g.
+    ``objects.sdf_grid(mesh)``, built once per name); a sample's object is posed as ``p @ R + t`` (``rotmat``
+    (S, 3, 3), ``transl`` (S, 3); identity for synthetic data), so points are mapped back with ``(p - t) @ R^T``
+    before the query. ``for_rows(rows)`` gives an object with the ``.query(points (B, V, 3))`` that
+    :mod:`clickdiff_lite.metrics` accepts, for samples of one object. :meth:`from_meshes` wraps ``mesh_of``.
+    """
+
+    def __init__(self, names: list[str], sdf_of, rotmat: Optional[np.ndarray] = None,
+                 transl: Optional[np.ndarray] = None):
+        self.names = list(names)
+        S = len(self.names)
+        self.rotmat = torch.as_tensor(np.array(rotmat if rotmat is not None else np.broadcast_to(np.eye(3), (S, 3, 3))),
+                                      dtype=torch.float32)
+        self.transl = torch.as_tensor(np.array(transl if transl is not None else np.zeros((S, 3))), dtype=torch.float32)
+        self._sdf_of = sdf_of
+        self._grids: dict[str, Any] = {}
+
+    @classmethod
+    def from_meshes(cls, names: list[str], mesh_of, rotmat=None, transl=None) -> "ObjectSDFs":
+        """SDF grids (``objects.sdf_grid``, cached on disk) of the meshes ``mesh_of(name)``."""
+        from .objects import sdf_grid
+
+        return cls(names, lambda n: sdf_grid(mesh_of(n)), rotmat, transl)
+
+    def grid(self, name: str):
+        if name not in self._grids:
+            self._grids[name] = self._sdf_of(name)
+        return self._grids[name]
+
+    def for_rows(self, rows: torch.Tensor) -> "_RowsSDF":
+        names = {self.names[int(i)] for i in rows}
+        if len(names) != 1:
+            raise InputError(f"for_rows expects samples of one object, got {sorted(names)}.")
+        return _RowsSDF(self.grid(names.pop()), self.rotmat[rows], self.transl[rows])
+
+    @classmethod
+    def for_samples(cls, data: str, split: str, samples, root=None) -> "ObjectSDFs":
+        """The SDFs of ``load_samples(data, split, ...)``'s objects (library meshes for synthetic data, GRAB meshes
+        posed per frame for GRAB)."""
+        if data == "synthetic":
+            from .objects import load_object
+
+            return cls.from_meshes(samples.object_names, load_object)
+        if data == "grab":
+            from .data.features import grab_records
+
+            rec = grab_records(split, root)
+            if list(rec.object_names) != list(samples.object_names):
+                raise DataError("the GRAB records and the samples are not in the same order; clear the features cache.")
+            return cls.from_meshes(rec.object_names, rec.mesh, rec.obj_rotmat, rec.obj_transl)
+        raise InputError(f"data must be 'synthetic' or 'grab', got {data!r}.")
+
+
+class _RowsSDF:
+    def __init__(self, grid, R: torch.Tensor, t: torch.Tensor):
+        self.grid, self.R, self.t = grid, R, t
+
+    def query(self, points: torch.Tensor) -> torch.Tensor:
+        p = points.float()
+        if p.shape[0] != self.R.shape[0]:
+            raise InputError(f"expected {self.R.shape[0]} point sets, got {p.shape[0]}.")
+        local = (p - self.t[:, None, :]) @ self.R.transpose(1, 2)
+        return self.grid.query(local)
+
+
+# ------------------------------------------------------------------------------------------ selection
+def select_conditions(object_names: list[str], max_per_object: Optional[int]) -> torch.Tensor:
+    """Indices of at most ``max_per_object`` samples per object, evenly spaced through each object's samples."""
+    idx: list[int] = []
+    by: dict[str, list[int]] = {}
+    for i, n in enumerate(object_names):
+        by.setdefault(n, []).append(i)
+    for rows in by.values():
+        if max_per_object is None or len(rows) <= max_per_object:
+            idx += rows
+        else:
+            pick = np.linspace(0, len(rows) - 1, max_per_object).round().astype(int)
+            idx += [rows[j] for j in pick]
+    return torch.tensor(sorted(idx), dtype=torch.long)
+
+
+# ------------------------------------------------------------------------------------------ one method
+@torch.no_grad()
+def generate_for_conditions(model, cond_samples, rows: torch.Tensor, cfg: EvalConfig, progress: bool = False):
+    """Generate ``cfg.n_per_condition`` grasps for each sample in ``rows`` of ``cond_samples`` (at the model's N):
+    returns (mano (R, K, 61), vertices (R, K, 778, 3), joints (R, K, 21, 3), seconds)."""
+    from tqdm.auto import tqdm
+
+    K = cfg.n_per_condition
+    per_call = max(1, cfg.batch // K)
+    manos = []
+    t0 = time.perf_counter()
+    chunks = [rows[i:i + per_call] for i in range(0, len(rows), per_call)]
+    for k, r in enumerate(tqdm(chunks, desc="generating", disable=not progress, leave=False)):
+        rep = r.repeat_interleave(K)
+        pts = cond_samples.obj_points[rep]
+        cond = None
+        if model.semantic is not None:
+            cond = model.semantic.condition_from_batch({f: getattr(cond_samples, f)[rep]
+                                                        for f in ("scm", "binary", "gaussian")})
+        g = torch.Generator().manual_seed(cfg.seed + k)
+        _, params = model.sample_batch(pts, cond, sampler=cfg.sampler, steps=cfg.steps, generator=g)
+        manos.append(params.cpu().reshape(len(r), K, -1))
+    seconds = time.perf_counter() - t0
+    mano = torch.cat(manos)
+    out = model.hand()(mano.reshape(-1, mano.shape[-1]).to(model.device))
+    R = len(rows)
+    return (mano, out.vertices.cpu().reshape(R, K, -1, 3), out.joints.cpu().reshape(R, K, -1, 3), seconds)
+
+
+def score(vertices: torch.Tensor, joints: torch.Tensor, metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs
+          ) -> dict[str, Any]:
+    """Metrics of generated grasps (R, K, ...) against the ground truth of ``metric_samples[rows]``: means over all
+    R*K grasps (diversity: over the R conditions), plus ``per_object``."""
+    from .metrics import CONTACT_RATIO_TOL, cdev, contact_vertices, diversity, mpjpe, penetration_depth, success_rate
+
+    R, K = vertices.shape[:2]
+    per: dict[str, list] = {k: [] for k in ("mpjpe_mm", "cdev_mm", "sr_precision_pct", "sr_iou_pct",
+                                            "penetration_mm", "contact")}
+    names = [metric_samples.object_names[int(i)] for i in rows]
+    by_obj: dict[str, list[int]] = {}
+    for j, n in enumerate(names):
+        by_obj.setdefault(n, []).append(j)
+    per_object = {}
+    for name, js in by_obj.items():
+        js_t = torch.tensor(js)
+        r = rows[js_t].repeat_interleave(K)
+        pv = vertices[js_t].reshape(-1, *vertices.shape[2:])
+        pj = joints[js_t].reshape(-1, *joints.shape[2:])
+        gv, gj = metric_samples.hand_vertices[r], metric_samples.hand_joints[r]
+        obj = sdfs.for_rows(r)
+        m = {
+            "mpjpe_mm": mpjpe(pj, gj, reduction="none"),
+            "cdev_mm": cdev(pv, gv, metric_samples.obj_points[r], reduction="none"),
+            "sr_precision_pct": success_rate(pv, gv, obj, mode="precision", reduction="none"),
+            "sr_iou_pct": success_rate(pv, gv, obj, mode="iou", reduction="none"),
+            "penetration_mm": penetration_depth(pv, obj, reduction="none"),
+        }
+        # contact ratio (metrics.contact_ratio) kept per grasp, for the per-object means
+        m["contact"] = contact_vertices(pv, obj, CONTACT_RATIO_TOL).any(1).double() * 100.0
+        for k, v in m.items():
+            per[k].append(torch.as_tensor(v, dtype=torch.float64).reshape(-1))
+        per_object[name] = {k: float(torch.nanmean(torch.as_tensor(v, dtype=torch.float64))) for k, v in m.items()}
+        per_object[name]["n_conditions"] = len(js)
+    out = {k: float(torch.nanmean(torch.cat(v))) for k, v in per.items()}
+    out["contact_ratio_pct"] = out.pop("contact")
+    for d in per_object.values():
+        d["contact_ratio_pct"] = d.pop("contact")
+    out["diversity_mm"] = (float(np.mean([diversity(joints[j]) for j in range(R)])) if K >= 2 else float("nan"))
+    out["n_conditions"], out["n_grasps"] = int(R), int(R * K)
+    out["per_object"] = per_object
+    return out
+
+
+def evaluate_model(model, cond_samples, metric_samples, sdfs: ObjectSDFs, cfg: EvalConfig = EvalConfig(), *,
+                   rows: Optional[torch.Tensor] = None, progress: bool = False) -> dict[str, Any]:
+    """Generate for and score the test conditions ``rows`` (default :func:`select_conditions`) with one model."""
+    if cond_samples.n_points != model.n_points:
+        raise InputError(f"the conditioning samples have N={cond_samples.n_points} points but the model samples at "
+                         f"N={model.n_points}: load them with load_samples(..., n_points={model.n_points}).")
+    if rows is None:
+        rows = select_conditions(cond_samples.object_names, cfg.max_per_object)
+    _, v, j, seconds = generate_for_conditions(model, cond_samples, rows, cfg, progress)
+    out = score(v, j, metric_samples, rows, sdfs)
+    out["seconds"] = seconds
+    return out
+
+
+def ground_truth_row(metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs) -> dict[str, Any]:
+    """Penetration and contact ratio of the ground-truth grasps themselves (the data's own level)."""
+    v = metric_samples.hand_vertices[rows][:, None]
+    j = metric_samples.hand_joints[rows][:, None]
+    out = score(v, j, metric_samples, rows, sdfs)
+    return {k: out[k] for k in ("penetration_mm", "contact_ratio_pct", "n_conditions")}
+
+
+# ------------------------------------------------------------------------------------------ methods
+def default_methods(data: str = "synthetic", folder=None, device="cpu") -> dict[str, Any]:
+    """The methods of the table, loaded from ``folder`` (default ``data_samples/checkpoints/<data>``):
+    "ClickDiff (SCM, dual)" and "No contact condition (single stage)"; also "Dual, unconditioned semantic module"
+    when ``semantic_none.pt`` is there."""
+    from .models.dual import ClickDiff, bundled_checkpoint_dir
+
+    folder = Path(folder) if folder is not None else bundled_checkpoint_dir(data)
+    methods = {"ClickDiff (SCM, dual)": ClickDiff.from_pretrained(folder, condition="scm", device=device)}
+    if (folder / "semantic_none.pt").is_file():
+        methods["Dual, no SCM (unconditioned semantic)"] = ClickDiff.from_pretrained(folder, condition="none",
+                                                                                      device=device)
+    methods["No contact condition (single stage)"] = ClickDiff.from_pretrained(
+        folder, condition="none", contact="contact_none.pt", device=device)
+    return methods
+
+
+def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[dict] = None, folder=None,
+             cfg: EvalConfig = EvalConfig(), root=None, progress: bool = True, reference: bool = True) -> EvalReport:
+    """Evaluate ``methods`` (default :func:`default_methods`) on ``split`` of ``data`` and return the report."""
+    from .data import load_samples
+
+    if data not in ("synthetic", "grab"):
+        raise InputError(f"data must be 'synthetic' or 'grab', got {data!r}.")
+    methods = methods if methods is not None else default_methods(data, folder)
+    metric = load_samples(data, split, cfg.metric_points, root)
+    sdfs = ObjectSDFs.for_samples(data, split, metric, root)
+    rows = select_conditions(metric.object_names, cfg.max_per_object)
+    by_n: dict[int, Any] = {}
+    results: dict[str, dict] = {}
+    hand_kind = "stand-in" if bool(metric.meta.get("hand_is_standin", True)) else "MANO"
+    for name, model in methods.items():
+        n = model.n_points
+        if n not in by_n:
+            by_n[n] = metric if n == cfg.metric_points else load_samples(data, split, n, root)
+            if by_n[n].object_names != metric.object_names or not torch.equal(by_n[n].mano, metric.mano):
+                raise DataError(f"the {data} {split} samples at N={n} and N={cfg.metric_points} are not the same "
+                                "grasps in the same order; clear the features cache (cache_dir()/features).")
+        results[name] = evaluate_model(model, by_n[n], metric, sdfs, cfg, rows=rows, progress=progress)
+        results[name]["condition"] = model.condition
+    if reference:
+        results["Ground-truth grasps (reference)"] = ground_truth_row(metric, rows, sdfs)
+    notes = [f"SCM from the ground-truth test grasps; {cfg.n_per_condition} grasps generated per condition, "
+             f"{len(rows)} conditions on {len(set(metric.object_names[int(i)] for i in rows))} objects; "
+             f"sampler {cfg.sampler} ({cfg.steps or 'default'} steps); hand: {hand_kind}.",
+             "Success Rate = |A∩B|/|A| (precision mode, design.md Sec. 7); IoU mode also shown."]
+    ref = {}
+    if data == "grab":
+        ref = dict(PAPER_GRAB)
+        notes.append(f"Paper (GRAB, Table 1): MPJPE 40.57 mm, CDev 52.05 mm, SR 72.85 % - {PAPER_NOTE}.")
+    return EvalReport(data=data, split=split, methods=results, config=asdict(cfg), notes=notes, reference=ref)
+
+
+def format_table(report: EvalReport) -> str:
+    """One plain-text table: a column per method (and the paper's GRAB figures for GRAB)."""
+    cols = list(report.methods)
+    heads = cols + (["Paper, GRAB (not comparable 1:1)"] if report.reference else [])
+    label_w = max(len(v) for v in METRIC_KEYS.values())
+    col_w = [max(12, len(h)) for h in heads]
+
+    def cell(v, w):
+        if v is None or (isinstance(v, float) and not math.isfinite(v)):
+            return f"{'-':>{w}}"
+        return f"{v:>{w}.2f}"
+
+    lines = [f"{report.data} / {report.split}".ljust(label_w) + "  " + "  ".join(h.rjust(w) for h, w in zip(heads, col_w))]
+    lines.append("-" * len(lines[0]))
+    for key, label in METRIC_KEYS.items():
+        vals = [report.methods[c].get(key) for c in cols] + ([report.reference.get(key)] if report.reference else [])
+        lines.append(label.ljust(label_w) + "  " + "  ".join(cell(v, w) for v, w in zip(vals, col_w)))
+    secs = [report.methods[c].get("seconds") for c in cols] + ([None] if report.reference else [])
+    lines.append("Generation time (s)".ljust(label_w) + "  " + "  ".join(cell(v, w) for v, w in zip(secs, col_w)))
+    return "\n".join(lines + [""] + [f"* {n}" for n in report.notes])
+
+
+def available_data(root=None) -> Optional[str]:
+    """The data source the notebooks train on: "synthetic" when the bundled ``data_samples/synthetic/grasps.npz``
+    exists, else "grab" when the GRAB subset (``../shared`` or ``$CLICKDIFF_GRAB_DIR``) is there, else None."""
+    from .data.bundle import FILE_NAME, default_dir
+    from .paths import grab_dir
+
+    if (default_dir() / FILE_NAME).is_file():
+        return "synthetic"
+    g = grab_dir()
+    return "grab" if g is not None and Path(g).exists() else None
+
+
+# ------------------------------------------------------------------------------------------ training report
+def plot_training_curves(checkpoints: dict, path, title: str = "") -> Path:
+    """PNG of the logged training loss (and its terms) of each checkpoint in ``checkpoints`` (name -> .pt path),
+    one panel per checkpoint, log-scale loss against the step. Returns the path (written atomically)."""
+    from matplotlib.figure import Figure
+
+    from .train import load_checkpoint
+    from .viz.figures import save_png
+
+    items = list(checkpoints.items())
+    fig = Figure(figsize=(4.2 * len(items), 3.4))
+    axes = fig.subplots(1, len(items), squeeze=False)[0]
+    for ax, (name, p) in zip(axes, items):
+        hist = load_checkpoint(p)["history"]
+        steps = [r["step"] for r in hist]
+        ax.plot(steps, [r["loss"] for r in hist], color="k", lw=1.5, label="total")
+        for key in ("L_R", "L_C", "L_V", "L_TGC"):
+            if hist and key in hist[0]:
+                ax.plot(steps, [r[key] for r in hist], lw=1, label=key)
+        ax.set_yscale("log")
+        ax.set_xlabel("step")
+        ax.set_title(name, fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return save_png(fig, path)
+
+
+def checkpoint_summary(folder) -> str:
+    """Markdown lines describing every ``*.pt`` in ``folder``: size, steps, final loss, training time, command."""
+    from .train import load_checkpoint
+
+    lines = ["| file | size (MB) | steps | final loss | train time (s) | command |", "|---|---|---|---|---|---|"]
+    for p in sorted(Path(folder).glob("*.pt")):
+        st = load_checkpoint(p)
+        meta = (st.get("extra") or {}).get("meta", {})
+        hist = st.get("history") or [{}]
+        lines.append(f"| {p.name} | {p.stat().st_size / 1e6:.2f} | {st.get('step')} | {hist[-1].get('loss', float('nan')):.4f} "
+                     f"| {meta.get('seconds', float('nan')):.0f} | `{meta.get('command', '?')}` |")
+    return "\n".join(lines)
+
+
+def _main(argv=None) -> int:
+    """``python -m clickdiff_lite.evaluate curves DIR``: write DIR/training_curves.png and print the summary."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m clickdiff_lite.evaluate")
+    ap.add_argument("what", choices=["curves"])
+    ap.add_argument("folder")
+    a = ap.parse_args(argv)
+    folder = Path(a.folder)
+    cks = {p.stem: p for p in sorted(folder.glob("*.pt"))}
+    if not cks:
+        raise SystemExit(f"no .pt checkpoints in {folder}")
+    print(f"wrote {plot_training_curves(cks, folder / 'training_curves.png', title=f'training loss, {folder.name}')}")
+    print(checkpoint_summary(folder))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(_main())

@@ -1,0 +1,233 @@
+"""The model subcommands of ``clickdiff-lite``: ``train``, ``sample`` and ``eval`` (registered in :mod:`.cli`).
+
+Each is a thin wrapper over library functions (:func:`clickdiff_lite.models.dual.train_module`,
+:meth:`clickdiff_lite.ClickDiff.generate`, :func:`clickdiff_lite.evaluate.evaluate`), so the notebooks and the
+command line share one code path::
+
+    clickdiff-lite train --module semantic|contact --preset quick|paper --data synthetic|grab
+                         [--condition scm|bm|gm|none] [--steps K] [--out RUN_DIR] [--export FILE.pt]
+    clickdiff-lite sample [--checkpoint DIR] (--object NAME --click I:FINGER ... | --data synthetic --index I)
+                          [--n 8] [--steps K] [--out DIR]
+    clickdiff-lite eval --data synthetic|grab --split test [--json FILE]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+import time
+from pathlib import Path
+
+
+def _threads(n) -> None:
+    if n:
+        import torch
+
+        torch.set_num_threads(int(n))
+
+
+# ------------------------------------------------------------------------------------------------------ train
+def configure_train(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--module", required=True, choices=["semantic", "contact"],
+                   help="semantic: SCM -> contact map; contact: contact map -> MANO grasp")
+    p.add_argument("--preset", default=os.environ.get("CLICKDIFF_PRESET", "quick"), choices=["quick", "paper"],
+                   help="quick: CPU minutes (N=512, small nets); paper: Adam 1e-5, batch 256, 600k steps, N=2048")
+    p.add_argument("--data", default="synthetic", choices=["synthetic", "grab"], help="training data (train split)")
+    p.add_argument("--root", default=None, help="data location (default: data_samples/ or ../shared GRAB subset)")
+    p.add_argument("--condition", default="scm",
+                   help="semantic: scm | bm | gm | none; contact: scm (conditioned on the contact map, the dual "
+                        "model's) | none (the unconditioned single-stage baseline)")
+    p.add_argument("--out", default=None, help="run folder for last.pt / config.json (default runs/<data>_<module>_<condition>)")
+    p.add_argument("--export", default=None, help="also write the EMA-only inference checkpoint here (.pt)")
+    p.add_argument("--steps", type=int, default=None, help="training steps (overrides the preset)")
+    p.add_argument("--batch-size", type=int, default=None)
+    p.add_argument("--n-points", type=int, default=None)
+    p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--warmup-steps", type=int, default=None)
+    p.add_argument("--ema-decay", type=float, default=None)
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--device", default=None, help="auto | cpu | cuda | cuda:1 ...")
+    p.add_argument("--precision", default=None, choices=["fp32", "bf16", "fp16"])
+    p.add_argument("--width", default=None, choices=["quick", "paper"], help="network size (default: the preset's)")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--fresh", action="store_true", help="start over instead of resuming from <out>/last.pt")
+    p.add_argument("--no-augment", action="store_true", help="no random z-rotation of the training grasps")
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    """Train one module; resumes from ``<out>/last.pt``; optionally exports the EMA weights."""
+    from .models.dual import export_checkpoint, train_module
+    from .train import TrainConfig
+
+    _threads(args.threads)
+    over = {k: v for k, v in dict(steps=args.steps, batch_size=args.batch_size, n_points=args.n_points, lr=args.lr,
+                                  warmup_steps=args.warmup_steps, ema_decay=args.ema_decay, seed=args.seed,
+                                  device=args.device, precision=args.precision, width=args.width).items()
+            if v is not None}
+    cond = args.condition
+    out = args.out or str(Path("runs") / f"{args.data}_{args.module}_{cond}")
+    cfg = TrainConfig.preset(args.preset, module=args.module, data=args.data, condition=cond, out_dir=out,
+                             augment=not args.no_augment, **over)
+    from .models.dual import load_training_samples
+
+    samples = load_training_samples(cfg.data, "train", cfg.n_points, args.root)
+    print(f"train {cfg.module} (condition {cond}) on {cfg.data} train: {len(samples)} grasps, N={cfg.n_points}, "
+          f"{cfg.steps} steps of batch {cfg.batch_size}, preset {cfg.preset}, out {out}")
+    res = train_module(cfg, samples, resume=not args.fresh)
+    last = res.history[-1] if res.history else {}
+    print(f"done in {res.seconds:.0f} s; last logged loss {last.get('loss', float('nan')):.4f} at step "
+          f"{last.get('step', 0)}; checkpoint {res.checkpoint}")
+    if args.export:
+        command = "clickdiff-lite " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv else ""
+        path = export_checkpoint(res.checkpoint, args.export,
+                                 extra_meta={"command": command, "seconds": res.seconds, "n_train": len(samples)})
+        print(f"exported EMA weights to {path} ({path.stat().st_size / 1e6:.2f} MB)")
+    return 0
+
+
+cmd_train.configure = configure_train
+
+
+# ------------------------------------------------------------------------------------------------------ sample
+def configure_sample(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--checkpoint", default=None, help="checkpoint folder (default: the bundled synthetic one)")
+    p.add_argument("--baseline", action="store_true", help="use the unconditioned baseline (contact_none.pt)")
+    p.add_argument("--object", default=None, help="a library object name (with --click)")
+    p.add_argument("--click", action="append", default=[],
+                   help="INDEX:FINGER[:RADIUS] or X,Y,Z:FINGER[:RADIUS] (metres; finger 0-4 or thumb..pinky); repeat")
+    p.add_argument("--data", default=None, choices=["synthetic", "grab"], help="or: take a test grasp's SCM")
+    p.add_argument("--index", type=int, default=0, help="which test grasp (with --data)")
+    p.add_argument("--n", type=int, default=8, help="grasps to generate")
+    p.add_argument("--n-points", type=int, default=2048, help="object points sampled from --object")
+    p.add_argument("--sampler", default="ddim", choices=["ddim", "ddpm"])
+    p.add_argument("--steps", type=int, default=None)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None, help="folder for grasps.npz and grasps.png")
+    p.add_argument("--threads", type=int, default=None)
+
+
+def _parse_click(text: str):
+    parts = text.split(":")
+    if len(parts) not in (2, 3):
+        from .errors import InputError
+
+        raise InputError(f"--click {text!r}: expected INDEX:FINGER[:RADIUS] or X,Y,Z:FINGER[:RADIUS].")
+    where = [float(x) for x in parts[0].split(",")] if "," in parts[0] else int(parts[0])
+    finger = int(parts[1]) if parts[1].isdigit() else parts[1]
+    return (where, finger) if len(parts) == 2 else (where, finger, float(parts[2]))
+
+
+def cmd_sample(args: argparse.Namespace) -> int:
+    """Generate grasps for clicks on a library object, or for a test grasp's SCM; print time and contact facts."""
+    import numpy as np
+    import torch
+
+    from .errors import InputError
+    from .models.dual import ClickDiff
+
+    _threads(args.threads)
+    kw = dict(condition="none", contact="contact_none.pt") if args.baseline else {}
+    model = ClickDiff.from_pretrained(args.checkpoint, **kw)
+    mesh = None
+    if args.data is not None:
+        from .data import load_samples
+
+        s = load_samples(args.data, "test", model.n_points)
+        if not 0 <= args.index < len(s):
+            raise InputError(f"--index must be in [0, {len(s)}), got {args.index}.")
+        name = s.object_names[args.index]
+        t0 = time.perf_counter()
+        g = model.generate(s.obj_points[args.index], s.scm[args.index], args.n, sampler=args.sampler,
+                           steps=args.steps, seed=args.seed)
+        if args.data == "synthetic":
+            from .objects import load_object
+
+            mesh = load_object(name)
+    elif args.object is not None:
+        from .objects import load_object
+
+        name = args.object
+        mesh = load_object(name)
+        if not args.click and not args.baseline:
+            raise InputError("--object needs at least one --click INDEX:FINGER (or use --data synthetic --index I).")
+        t0 = time.perf_counter()
+        if args.click:
+            g = model.generate_from_clicks(mesh, [_parse_click(c) for c in args.click], args.n,
+                                           n_points=args.n_points, sampler=args.sampler, steps=args.steps,
+                                           seed=args.seed)
+        else:
+            from .objects import sample_points
+
+            pts, _ = sample_points(mesh, args.n_points, seed=0)
+            g = model.generate(torch.as_tensor(pts), None, args.n, sampler=args.sampler, steps=args.steps,
+                               seed=args.seed)
+    else:
+        raise InputError("give --object NAME with --click ..., or --data synthetic|grab --index I.")
+    seconds = time.perf_counter() - t0
+    print(f"{len(g)} grasps of {name} in {seconds:.2f} s ({g.info['sampler']}, {g.info['steps']} steps, "
+          f"model N={g.info['n_points_model']}, hand: {g.info['hand']})")
+    if mesh is not None:
+        from .metrics import contact_ratio, penetration_depth
+        from .objects import sdf_grid
+
+        sdf = sdf_grid(mesh)
+        print(f"contact ratio {contact_ratio(g.vertices, sdf):.0f} %, mean max penetration "
+              f"{penetration_depth(g.vertices, sdf):.1f} mm")
+    if args.out:
+        from ._io import atomic_save_npz
+        from .viz.figures import grasp_figure, save_png
+
+        out = Path(args.out)
+        maps = g.contact_maps.numpy() if g.contact_maps is not None else np.zeros((0, len(g.obj_points)))
+        atomic_save_npz(out / "grasps.npz", mano=g.mano.numpy(), vertices=g.vertices.numpy(),
+                        joints=g.joints.numpy(), contact_maps=maps, obj_points=g.obj_points.numpy(),
+                        scm=(g.scm.numpy() if g.scm is not None else np.zeros((0, 5))))
+        hand = model.hand()
+        fig = grasp_figure(mesh if mesh is not None else g.obj_points.numpy(), g.vertices[0].numpy(), hand.faces,
+                           obj_points=g.obj_points.numpy(), scm=None if g.scm is None else g.scm.numpy(),
+                           finger_labels=np.asarray(hand.finger_labels),
+                           title=f"ClickDiff grasp of {name} ({g.info['hand']})")
+        save_png(fig, out / "grasps.png")
+        print(f"wrote {out / 'grasps.npz'} and {out / 'grasps.png'}")
+    return 0
+
+
+cmd_sample.configure = configure_sample
+
+
+# ------------------------------------------------------------------------------------------------------ eval
+def configure_eval(p: argparse.ArgumentParser) -> None:
+    from .evaluate import EvalConfig
+
+    d = EvalConfig()
+    p.add_argument("--data", default="synthetic", choices=["synthetic", "grab"])
+    p.add_argument("--split", default="test", choices=["train", "val", "test"])
+    p.add_argument("--checkpoint", default=None, help="checkpoint folder (default data_samples/checkpoints/<data>)")
+    p.add_argument("--root", default=None, help="data location")
+    p.add_argument("--json", default=None, help="write every method's metrics to this JSON file")
+    p.add_argument("--n-per-condition", type=int, default=d.n_per_condition, help="grasps per test grasp's SCM")
+    p.add_argument("--max-per-object", type=int, default=d.max_per_object,
+                   help="test grasps per object (0 = all)")
+    p.add_argument("--sampler", default=d.sampler, choices=["ddim", "ddpm"])
+    p.add_argument("--steps", type=int, default=None)
+    p.add_argument("--batch", type=int, default=d.batch, help="rows per sampling call")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--threads", type=int, default=None)
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    """Print the evaluation table (and write the JSON)."""
+    from .evaluate import EvalConfig, evaluate, format_table
+
+    _threads(args.threads)
+    cfg = EvalConfig(n_per_condition=args.n_per_condition, max_per_object=args.max_per_object or None,
+                     sampler=args.sampler, steps=args.steps, batch=args.batch, seed=args.seed)
+    report = evaluate(args.data, args.split, folder=args.checkpoint, cfg=cfg, root=args.root)
+    print(format_table(report))
+    if args.json:
+        print(f"wrote {report.write_json(args.json)}")
+    return 0
+
+
+cmd_eval.configure = configure_eval

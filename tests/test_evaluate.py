@@ -1,0 +1,130 @@
+"""The evaluation protocol (clickdiff_lite.evaluate): metrics of known grasps, posed-object SDFs, condition
+selection, batched generation with a model, the table and its JSON, the training-curve helpers."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from _toy_grasps import toy_samples
+from clickdiff_lite.evaluate import (EvalConfig, EvalReport, ObjectSDFs, PAPER_GRAB, checkpoint_summary,
+                                     evaluate_model, format_table, ground_truth_row, plot_training_curves, score,
+                                     select_conditions)
+from clickdiff_lite.errors import InputError
+from clickdiff_lite.hand import load_hand
+from clickdiff_lite.models.contact_module import ContactModule
+from clickdiff_lite.models.dual import ClickDiff
+from clickdiff_lite.models.semantic_module import SemanticModule
+
+torch.set_num_threads(1)
+N = 256
+
+
+@pytest.fixture(scope="module")
+def hand():
+    return load_hand()
+
+
+@pytest.fixture(scope="module")
+def samples(hand):
+    return toy_samples(hand, s=4, n=N, seed=2, n_objects=4)  # one sphere per sample
+
+
+class SphereSDF:
+    def __init__(self, r):
+        self.r = r
+
+    def query(self, p):
+        return p.norm(dim=-1) - self.r
+
+
+@pytest.fixture(scope="module")
+def sdfs(samples):
+    radius = dict(zip(samples.object_names, samples.meta["radius"]))
+    return ObjectSDFs(samples.object_names, lambda n: SphereSDF(radius[n]))
+
+
+def test_ground_truth_scores_perfectly_and_a_moved_hand_does_not(samples, sdfs):
+    rows = torch.arange(len(samples))
+    v, j = samples.hand_vertices[:, None], samples.hand_joints[:, None]
+    m = score(v, j, samples, rows, sdfs)
+    assert m["mpjpe_mm"] == pytest.approx(0.0, abs=1e-6)
+    assert m["sr_precision_pct"] == pytest.approx(100.0) and m["sr_iou_pct"] == pytest.approx(100.0)
+    assert m["cdev_mm"] < 3.0  # GT contact vertices are within 3 mm of the sampled surface
+    assert m["contact_ratio_pct"] == pytest.approx(100.0)
+    assert np.isnan(m["diversity_mm"]) and m["n_grasps"] == 4 and set(m["per_object"]) == set(samples.object_names)
+    shift = torch.tensor([0.05, 0.0, 0.0])  # 5 cm away: no longer where the real hand touched
+    moved = score(v + shift, j + shift, samples, rows, sdfs)
+    assert moved["mpjpe_mm"] == pytest.approx(0.0, abs=1e-3)  # root-relative: a rigid shift keeps MPJPE
+    assert moved["cdev_mm"] > 30.0 and moved["sr_precision_pct"] < 90.0 and moved["sr_iou_pct"] < 50.0
+    two = score(torch.cat([v, v + shift], 1), torch.cat([j, j + shift], 1), samples, rows, sdfs)
+    assert two["diversity_mm"] == pytest.approx(50.0, rel=1e-4)  # mean pairwise joint distance of the pair
+    gt = ground_truth_row(samples, rows, sdfs)
+    assert gt["contact_ratio_pct"] == pytest.approx(100.0) and gt["n_conditions"] == 4
+
+
+def test_posed_object_sdf_maps_points_back():
+    box = trimesh.creation.box(extents=(0.1, 0.04, 0.02))
+    from clickdiff_lite.objects import sdf_grid
+
+    grid = sdf_grid(box, resolution=24, cache=False)
+    ang = 0.7
+    R = np.array([[np.cos(ang), -np.sin(ang), 0], [np.sin(ang), np.cos(ang), 0], [0, 0, 1]], np.float32)
+    t = np.array([0.01, -0.02, 0.03], np.float32)
+    sd = ObjectSDFs(["box", "box"], lambda n: grid, rotmat=np.stack([np.eye(3), R]), transl=np.stack([0 * t, t]))
+    p = torch.tensor([[0.0, 0.0, 0.0], [0.045, 0.0, 0.0], [0.0, 0.03, 0.0]])
+    posed = torch.stack([p, p @ torch.as_tensor(R) + torch.as_tensor(t)])  # the object frame is p @ R + t
+    d = sd.for_rows(torch.tensor([0, 1])).query(posed)
+    assert torch.allclose(d[0], d[1], atol=1e-4)
+    assert d[0, 0] < -0.005 and d[0, 1] < 0 and d[0, 2] > 0.005  # centre and near-end inside, above outside
+    with pytest.raises(InputError, match="one object"):
+        ObjectSDFs(["a", "b"], lambda n: grid).for_rows(torch.tensor([0, 1]))
+
+
+def test_select_conditions_spreads_over_each_object():
+    names = ["a"] * 10 + ["b"] * 3 + ["a"] * 2
+    idx = select_conditions(names, 4)
+    assert [names[i] for i in idx].count("a") == 4 and [names[i] for i in idx].count("b") == 3
+    assert idx[0] == 0 and 14 in idx.tolist()  # first and last of "a"
+    assert len(select_conditions(names, None)) == len(names)
+
+
+def test_evaluate_model_and_the_table(samples, sdfs, hand):
+    torch.manual_seed(0)
+    sem = SemanticModule(n_points=N, timesteps=20).eval()
+    con = ContactModule(n_points=N, timesteps=20, hand=hand).fit_normalizer(samples.mano).eval()
+    base = ContactModule(n_points=N, timesteps=20, hand=hand, use_contact=False).fit_normalizer(samples.mano).eval()
+    cfg = EvalConfig(n_per_condition=3, steps=3, batch=6)
+    methods = {}
+    for name, model in (("ClickDiff (SCM, dual)", ClickDiff(sem, con)), ("No contact condition", ClickDiff(None, base))):
+        m = evaluate_model(model, samples, samples, sdfs, cfg)
+        assert m["n_conditions"] == 4 and m["n_grasps"] == 12 and m["seconds"] > 0
+        assert np.isfinite(m["mpjpe_mm"]) and m["diversity_mm"] > 0
+        methods[name] = m
+    again = evaluate_model(ClickDiff(sem, con), samples, samples, sdfs, cfg)
+    assert again["cdev_mm"] == pytest.approx(methods["ClickDiff (SCM, dual)"]["cdev_mm"])  # seeded
+    with pytest.raises(InputError, match="n_points"):
+        evaluate_model(ClickDiff(SemanticModule(n_points=N + 1, timesteps=20), con), samples, samples, sdfs, cfg)
+    report = EvalReport("grab", "test", methods, config={}, notes=["note"], reference=dict(PAPER_GRAB))
+    table = format_table(report)
+    assert "CDev (mm)" in table and "|A∩B|/|A|" in table and "52.05" in table and "not comparable" in table
+    assert all(name in table for name in methods)
+    back = json.loads(report.to_json())
+    assert set(back["methods"]) == set(methods) and back["reference"]["cdev_mm"] == 52.05
+
+
+def test_training_curve_and_summary(tmp_path, samples, hand):
+    from clickdiff_lite.models.dual import export_checkpoint, train_module
+    from clickdiff_lite.train import TrainConfig
+
+    cfg = TrainConfig.preset("quick", module="semantic", n_points=N, batch_size=2, steps=4, warmup_steps=1,
+                             log_every=1, timesteps=20, out_dir=str(tmp_path / "run"), augment=False)
+    res = train_module(cfg, samples, progress=False)
+    ck = export_checkpoint(res.checkpoint, tmp_path / "ck" / "semantic_scm.pt", extra_meta={"command": "x", "seconds": 1})
+    png = plot_training_curves({"semantic_scm": ck}, tmp_path / "curve.png")
+    assert png.stat().st_size > 1000
+    text = checkpoint_summary(tmp_path / "ck")
+    assert "semantic_scm.pt" in text and "`x`" in text

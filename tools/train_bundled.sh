@@ -1,0 +1,63 @@
+#!/usr/bin/env bash
+# Train the bundled ClickDiff checkpoints of one dataset and write them to data_samples/checkpoints/<data>/:
+#   semantic_scm.pt   Semantic Conditional Module conditioned on the SCM
+#   contact.pt        Contact Conditional Module conditioned on the contact map (the dual model's second stage)
+#   contact_none.pt   the same contact architecture trained without any contact condition (unconditioned baseline)
+#   semantic_none.pt  (only with WITH_SEMANTIC_NONE=1) the semantic module without a condition
+#   training_curves.png, README.md (sizes, steps, times and the exact command of each checkpoint)
+#
+# Usage:  bash tools/train_bundled.sh synthetic|grab
+# The step counts and batch sizes below are the ones the bundled checkpoints were trained with (override them
+# with the environment variables). Two trainings run at a time with one torch thread each (a 2-core machine);
+# every run resumes from runs/bundled_<data>/<name>/last.pt when interrupted.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+DATA=${1:-synthetic}
+PY=${PY:-.venv/bin/python}
+OUT=${OUT:-data_samples/checkpoints/$DATA}
+RUNS=${RUNS:-runs/bundled_$DATA}
+SEM_STEPS=${SEM_STEPS:-1500}
+SEM_BATCH=${SEM_BATCH:-32}
+CON_STEPS=${CON_STEPS:-2000}
+CON_BATCH=${CON_BATCH:-64}
+EMA=${EMA:-0.995}
+THREADS=${THREADS:-1}
+mkdir -p "$OUT" "$RUNS"
+
+train() {  # name, then clickdiff-lite train arguments
+  local name=$1; shift
+  local t0=$(date +%s)
+  nice -n 10 "$PY" -m clickdiff_lite.cli train --data "$DATA" --preset quick --ema-decay "$EMA" --threads "$THREADS" \
+    --out "$RUNS/$name" --export "$OUT/$name.pt" "$@" > "$RUNS/$name.log" 2>&1
+  echo "$name: $(( $(date +%s) - t0 )) s wall ($(tail -n 2 "$RUNS/$name.log" | head -n 1))"
+}
+
+echo "training the bundled $DATA checkpoints into $OUT (logs in $RUNS/)"
+start=$(date +%s)
+train semantic_scm --module semantic --condition scm --steps "$SEM_STEPS" --batch-size "$SEM_BATCH" &
+p1=$!
+train contact --module contact --condition scm --steps "$CON_STEPS" --batch-size "$CON_BATCH" &
+p2=$!
+wait $p2
+train contact_none --module contact --condition none --steps "$CON_STEPS" --batch-size "$CON_BATCH" &
+p3=$!
+wait $p1
+if [ "${WITH_SEMANTIC_NONE:-0}" = "1" ]; then
+  train semantic_none --module semantic --condition none --steps "$SEM_STEPS" --batch-size "$SEM_BATCH"
+fi
+wait $p3
+echo "all trainings: $(( $(date +%s) - start )) s wall"
+"$PY" -m clickdiff_lite.evaluate curves "$OUT" | tee "$RUNS/summary.md"
+{
+  echo "# Bundled ClickDiff checkpoints ($DATA)"
+  echo
+  echo "EMA weights only (\`clickdiff_lite.models.dual.export_checkpoint\`). Stand-in hand (not MANO)."
+  echo "Trained with \`bash tools/train_bundled.sh $DATA\` (SEM_STEPS=$SEM_STEPS SEM_BATCH=$SEM_BATCH"
+  echo "CON_STEPS=$CON_STEPS CON_BATCH=$CON_BATCH EMA=$EMA, two runs at a time, $THREADS torch thread each);"
+  echo "the exact command of each file is below. Evaluate with \`clickdiff-lite eval --data $DATA --split test\`."
+  echo
+  tail -n +2 "$RUNS/summary.md"
+  echo
+  echo "![training curves](training_curves.png)"
+} > "$OUT/README.md"
+echo "wrote $OUT/README.md"
