@@ -2,6 +2,7 @@
 point subsets, the unconditioned baseline, checkpoints (export_checkpoint, from_pretrained) and input errors."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
@@ -119,6 +120,13 @@ def test_generate_from_clicks(model, samples):
         model.generate_from_clicks(pts, [])
     with pytest.raises(InputError, match="click 0"):
         model.generate_from_clicks(pts, [5])
+
+
+def test_widget_generate_fn(model, samples, hand):
+    fn = model.widget_generate_fn(steps=3)
+    out = fn(samples.obj_points[0].numpy(), samples.scm[0].numpy(), 2, 1)
+    assert out["vertices"].shape == (2, 778, 3) and out["faces"].shape == (1538, 3) and "ClickDiff" in out["label"]
+    assert out["contact_maps"].shape == (2, N) and np.allclose(out["vertices"], hand(torch.as_tensor(out["mano"])).vertices)
 
 
 def test_generate_input_errors(model, samples):

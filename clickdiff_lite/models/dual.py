@@ -349,6 +349,27 @@ class ClickDiff(nn.Module):
         return Grasps(contact_maps=maps, mano=params, vertices=out.vertices.cpu(), joints=out.joints.cpu(),
                       obj_points=pts, scm=scm_t, subset=subset, info=info)
 
+    def widget_generate_fn(self, **kwargs):
+        """A ``generate_fn(obj_points (N, 3), scm (N, 5), n_samples, seed) -> dict`` for
+        :class:`clickdiff_lite.viz.widget.ClickWidget` (keys ``vertices`` (S, 778, 3), ``faces``, ``finger_labels``,
+        ``scm_labels``, ``label``, ``mano``, ``joints``, ``contact_maps``, ``seconds``); ``kwargs`` go to
+        :meth:`generate` (e.g. ``steps``)."""
+        hand = self.hand()
+        label = (f"ClickDiff ({self.condition}, {'stand-in hand, not MANO' if hand.is_standin else 'MANO'})")
+
+        def generate(obj_points, scm, n_samples: int = 4, seed: int = 0) -> dict:
+            g = self.generate(torch.as_tensor(np.asarray(obj_points), dtype=torch.float32),
+                              None if scm is None else torch.as_tensor(np.asarray(scm), dtype=torch.float32),
+                              int(n_samples), seed=int(seed), **kwargs)
+            return {"vertices": g.vertices.numpy(), "faces": np.asarray(hand.faces),
+                    "finger_labels": np.asarray(hand.finger_labels), "scm_labels": np.asarray(hand.scm_labels),
+                    "label": label, "mano": g.mano.numpy(), "joints": g.joints.numpy(),
+                    "contact_maps": None if g.contact_maps is None else g.contact_maps.numpy(),
+                    "seconds": g.info["seconds"]}
+
+        generate.label = label
+        return generate
+
     def generate_from_clicks(self, mesh_or_points, clicks: Sequence, n_samples: int = 8, *, n_points: int = 2048,
                              normals=None, sample_seed: int = 0, **kwargs) -> Grasps:
         """Generate grasps from clicks: ``clicks = [(point_or_index, finger[, radius]), ...]`` (point = 3 floats in
