@@ -56,6 +56,8 @@ __all__ = [
 
 #: Largest intermediate tensor a chunk may hold, in elements (2**24 float32 = 64 MiB).
 DEFAULT_CHUNK_ELEMENTS = 1 << 24
+#: Largest vertex cluster of a finger region in the pruned finger distances / SCM (a speed knob, not a result knob).
+CLUSTER_SIZE = 16
 
 
 # --------------------------------------------------------------------------------------------- helpers
@@ -202,9 +204,11 @@ def finger_distance(obj_points, hand_vertices, labels, *, cutoff: float | None =
     Args:
         obj_points: (B, N, 3) metres.  hand_vertices: (B, V, 3) metres.
         labels: (V,) int finger id per vertex (0 thumb .. 4 pinky, -1 = none), e.g. ``HandModel.scm_labels``.
-        cutoff: if given, only pairs that can be closer than ``cutoff`` are evaluated (an axis-aligned
-            bounding-sphere test per finger prunes the rest) and every distance ``>= cutoff`` may come back as +inf.
-            This is what makes the SCM fast: most object points are far from every fingertip.
+        cutoff: if given, only pairs that can be closer than ``cutoff`` are evaluated and every distance
+            ``>= cutoff`` may come back as +inf. Bounding spheres prune the pairs that cannot be that close: one
+            batched test per finger region, then one per compact cluster of at most ``CLUSTER_SIZE`` of its vertices
+            (``_finger_clusters``); exact distances are computed for the surviving clusters only. This is what
+            makes the SCM fast: most object points are far from every fingertip.
         chunk_elements: bound on the elements of one intermediate block.
 
     Returns:
@@ -214,11 +218,11 @@ def finger_distance(obj_points, hand_vertices, labels, *, cutoff: float | None =
     x, y = _pair(obj_points, hand_vertices)
     B, N, _ = x.shape
     lab = _labels_tensor(labels, y.shape[1], y.device)
-    table, present = _finger_table(lab)
-    K = table.shape[1]
-    fv = y[:, table]  # (B, 5, K, 3) vertices of each finger region (padded with duplicates)
-    inf = torch.tensor(float("inf"), dtype=x.dtype, device=x.device)
     if cutoff is None:
+        table, present = _finger_table(lab)
+        K = table.shape[1]
+        fv = y[:, table]  # (B, 5, K, 3) vertices of each finger region (padded with duplicates)
+        inf = torch.tensor(float("inf"), dtype=x.dtype, device=x.device)
         out = []
         bs = _chunk(B, N * N_FINGERS * K * 3, chunk_elements)
         ns = _chunk(N, bs * N_FINGERS * K * 3, chunk_elements)
@@ -233,36 +237,145 @@ def finger_distance(obj_points, hand_vertices, labels, *, cutoff: float | None =
     cutoff = float(cutoff)
     if not cutoff > 0:
         raise InputError(f"cutoff must be a positive distance in metres, got {cutoff}.")
-    # 1) candidate (b, i, f) triples: object point inside finger f's bounding sphere grown by the cutoff. The
-    #    sphere test is one batched matrix product (|x|^2 - 2 x.c + |c|^2); its float rounding (~1e-8 m^2) is
-    #    covered by a 0.1 mm margin, and it only prunes: distances are computed exactly in step 2.
-    fvd = fv.detach()
-    centre = 0.5 * (fvd.amin(2) + fvd.amax(2))  # (B, 5, 3)
-    reach = (fvd - centre[:, :, None]).norm(dim=-1).amax(2) + cutoff + 1e-4  # (B, 5)
-    reach2 = torch.where(present, reach * reach, torch.full_like(reach, -1.0))
-    xd = x.detach()
-    x2 = (xd * xd).sum(-1, keepdim=True)  # (B, N, 1)
-    c2 = (centre * centre).sum(-1)[:, None, :]  # (B, 1, 5)
+    pt, fi, val = _near_pairs(x, y, lab, cutoff, chunk_elements)
+    out = torch.full((B * N * N_FINGERS,), float("inf"), dtype=x.dtype, device=x.device)
+    out = out.scatter_reduce_(0, pt * N_FINGERS + fi, val, reduce="amin", include_self=True)
+    return out.reshape(B, N, N_FINGERS)
+
+
+def _near_pairs(x: torch.Tensor, y: torch.Tensor, lab: torch.Tensor, cutoff: float,
+                chunk_elements: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Every (object point, finger cluster) pair that can lie within ``cutoff``, with its exact distance.
+
+    Args: x (B, N, 3) object points, y (B, V, 3) hand vertices (same dtype/device), lab (V,) labels in -1..4.
+    Returns ``(pt, finger, dist)``: flat point index ``b * N + i``, finger id and the exact distance (m, coordinate
+    differences, differentiable) from point i to the nearest vertex of one cluster of that finger's region. A
+    (point, finger) pair can appear once per cluster; every pair closer than ``cutoff`` appears at least once.
+
+    Three levels, each conservative: (1) a bounding sphere per finger region, tested for all points with one
+    batched matrix product, ``|x|^2 - 2 x.c + |c|^2 - r^2 <= 0``; (2) a bounding sphere per compact cluster
+    (<= ``CLUSTER_SIZE`` vertices, ``_finger_clusters``) of the region, by direct differences; (3) exact
+    distances to the surviving clusters' vertices. The clusters partition each region, so exactness does not
+    depend on how good they are (only speed does). The matrix-product test's float32 rounding (<~1e-8 m^2 with
+    coordinates within 0.2 m of the origin; otherwise both sets are first centred on the hand) is covered by a
+    0.1 mm margin on every radius (>= 1e-8 + 2e-4 * cutoff m^2 of slack). Gathers are row-wise ``index_select``
+    on flat tables (much faster than element-wise advanced indexing on CPU); products are written per component
+    (torch's reductions over a last axis of 3 are slow on CPU).
+    """
+    B, N, _ = x.shape
+    empty = (x.new_zeros(0, dtype=torch.long), x.new_zeros(0, dtype=torch.long), x.new_zeros(0))
+    if not bool((lab >= 0).any()):
+        return empty
+    ctable, cfinger = _finger_clusters(lab, y[0].detach(), CLUSTER_SIZE)
+    C, M = ctable.shape
+    per_f = torch.bincount(cfinger, minlength=N_FINGERS)
+    F = int(per_f.max())
+    fcl = torch.full((N_FINGERS, F), -1, dtype=torch.long, device=y.device)  # cluster ids of each finger (-1 pad)
+    for f in range(N_FINGERS):
+        ids = torch.nonzero(cfinger == f).flatten()
+        fcl[f, : ids.numel()] = ids
+    fmask = fcl >= 0  # (5, F)
+    margin = 1e-4
+    yd = y.detach()
+    # centre on the hand only when coordinates are large (|x|^2 rounding); library frames are object-centred
+    hc = yd.mean(1, keepdim=True) if float(yd.abs().amax()) > 0.1 or float(x.detach().abs().amax()) > 0.2 else None
+    xd = x.detach() if hc is None else x.detach() - hc
+    yc = y.index_select(1, ctable.flatten()).view(B, C, M, 3)  # (B, C, M, 3) cluster vertices
+    cv = yc.detach() if hc is None else yc.detach() - hc[:, :, None]
+    ccent = 0.5 * (cv.amin(2) + cv.amax(2))  # (B, C, 3)
+    creach = (cv - ccent[:, :, None]).norm(dim=-1).amax(2) + cutoff + margin  # (B, C)
+    fcl0 = fcl.clamp_min(0).flatten()
+    fcv = cv.index_select(1, fcl0).view(B, N_FINGERS, F, M, 3)
+    big = torch.finfo(cv.dtype).max
+    keep = fmask[None, :, :, None, None]
+    lo = torch.where(keep, fcv, torch.full_like(fcv, big)).amin((2, 3))
+    hi = torch.where(keep, fcv, torch.full_like(fcv, -big)).amax((2, 3))
+    fcent = 0.5 * (lo + hi)  # (B, 5, 3)
+    fdist = (fcv - fcent[:, :, None, None]).norm(dim=-1).amax(3)  # (B, 5, F)
+    freach = torch.where(fmask[None], fdist, torch.zeros_like(fdist)).amax(2) + cutoff + margin  # (B, 5)
+    # level 1: |x|^2 - 2 x.c + (|c|^2 - r^2) <= 0  <=>  |x - c| <= r, points as columns (B, 5, N); a finger
+    # without vertices gets a constant that never passes
+    const = torch.where(per_f[None] > 0, (fcent * fcent).sum(-1) - freach * freach, torch.full_like(freach, big))
     cand = []
-    bs = _chunk(B, N * N_FINGERS, chunk_elements)
+    bs = _chunk(B, N * N_FINGERS * 2, chunk_elements)
     for b0 in range(0, B, bs):
-        sl = slice(b0, b0 + bs)
-        d2 = torch.baddbmm(x2[sl] + c2[sl], xd[sl], centre[sl].transpose(1, 2), alpha=-2.0)  # (b, N, 5)
-        bi, ni, fi = torch.nonzero(d2 <= reach2[sl, None, :], as_tuple=True)
-        cand.append((bi + b0, ni, fi))
-    bi = torch.cat([c[0] for c in cand])
-    ni = torch.cat([c[1] for c in cand])
-    fi = torch.cat([c[2] for c in cand])
-    # 2) exact distances for the candidates only, in chunks of pairs
-    ps = _chunk(bi.numel(), K * 3, chunk_elements)
-    vals = []
-    for p0 in range(0, bi.numel(), ps):
+        xb = xd[b0:b0 + bs]
+        x2 = torch.addcmul(torch.addcmul(xb[..., 0] * xb[..., 0], xb[..., 1], xb[..., 1]), xb[..., 2], xb[..., 2])
+        test = torch.bmm(-2.0 * fcent[b0:b0 + bs], xb.transpose(1, 2)).add_(const[b0:b0 + bs, :, None])  # (b, 5, N)
+        cand.append(torch.nonzero((test <= x2.neg_()[:, None, :]).flatten()).flatten() + b0 * N_FINGERS * N)
+    flat = torch.cat(cand)  # (b * 5 + f) * N + i
+    bf, ii = flat // N, flat % N
+    bi, fi = bf // N_FINGERS, bf % N_FINGERS
+    pt = bi * N + ii  # flat point index b * N + i
+    # level 2: the clusters of finger f whose sphere holds point i (direct differences on (p, F) blocks, chunked).
+    # Table rows per (b, f), structure-of-arrays: [cx (F), cy (F), cz (F), r^2 (F)]; padding has r^2 = -1 (never).
+    xs = xd.reshape(B * N, 3)
+    cc = ccent.index_select(1, fcl0).view(B, N_FINGERS, F, 3)
+    r2 = (creach * creach).index_select(1, fcl0).view(B, N_FINGERS, F)
+    r2 = torch.where(fmask[None], r2, torch.full_like(r2, -1.0))
+    ftab = torch.cat([cc.permute(0, 1, 3, 2), r2[:, :, None, :]], 2).reshape(B * N_FINGERS, 4 * F)
+    ps = _chunk(pt.numel(), F * 8, chunk_elements)
+    keep_pt, keep_c = [], []
+    for p0 in range(0, pt.numel(), ps):
         sl = slice(p0, p0 + ps)
-        diff = x[bi[sl], ni[sl]][:, None, :] - fv[bi[sl], fi[sl]]  # (p, K, 3)
-        vals.append((diff * diff).sum(-1).amin(-1).clamp_min(1e-30).sqrt())
-    val = torch.cat(vals) if vals else x.new_zeros(0)
-    out = torch.full((B, N, N_FINGERS), float("inf"), dtype=x.dtype, device=x.device)
-    return out.index_put((bi, ni, fi), val)
+        row = ftab.index_select(0, bf[sl])  # (p, 4F)
+        q = xs.index_select(0, pt[sl])  # (p, 3)
+        dx, dy, dz = (row[:, k * F:(k + 1) * F] - q[:, k:k + 1] for k in range(3))
+        dd = torch.addcmul(torch.addcmul(dx * dx, dy, dy), dz, dz)  # (p, F)
+        pi, si = torch.nonzero(dd <= row[:, 3 * F:], as_tuple=True)
+        keep_pt.append(pt[sl][pi])
+        keep_c.append(fcl[fi[sl][pi], si])
+    if not keep_pt:
+        return empty
+    pt, ci = torch.cat(keep_pt), torch.cat(keep_c)
+    bi = pt // N
+    # level 3: exact distances (coordinate differences, full precision, differentiable) to the clusters' vertices;
+    # cluster rows structure-of-arrays [vx (M), vy (M), vz (M)]
+    xrows = x.reshape(B * N, 3)
+    vrows = yc.permute(0, 1, 3, 2).reshape(B * C, 3 * M)
+    ps = _chunk(pt.numel(), M * 8, chunk_elements)
+    vals = []
+    for p0 in range(0, pt.numel(), ps):
+        sl = slice(p0, p0 + ps)
+        row = vrows.index_select(0, bi[sl] * C + ci[sl])  # (p, 3M)
+        q = xrows.index_select(0, pt[sl])  # (p, 3)
+        dx, dy, dz = (row[:, k * M:(k + 1) * M] - q[:, k:k + 1] for k in range(3))
+        d2 = torch.addcmul(torch.addcmul(dx * dx, dy, dy), dz, dz)  # (p, M)
+        vals.append(d2.amin(-1).clamp_min(1e-30).sqrt())
+    return pt, cfinger[ci], (torch.cat(vals) if vals else x.new_zeros(0))
+
+
+def _finger_clusters(lab: torch.Tensor, ref: torch.Tensor, size: int = 10) -> tuple[torch.Tensor, torch.Tensor]:
+    """Partition each finger's labelled vertices into compact clusters of at most ``size`` vertices.
+
+    Recursive median splits along the longest extent of ``ref`` (V, 3) (one posed hand, e.g. the batch's first: a
+    finger region deforms little across poses), so clusters hold between ``size / 2`` and ``size`` vertices.
+    Returns ``(table (C, M), finger (C,))``: the vertex ids of each cluster padded by repeating its first id
+    (keeps minima exact), and the finger each cluster belongs to. Fingers without vertices have no cluster.
+    """
+    p_all = ref.detach().double().cpu()
+    lab_c = lab.cpu()
+    rows, fingers = [], []
+
+    def split(ids: torch.Tensor, f: int) -> None:
+        if ids.numel() <= size:
+            rows.append(ids)
+            fingers.append(f)
+            return
+        p = p_all[ids]
+        axis = int((p.amax(0) - p.amin(0)).argmax())
+        order = ids[torch.argsort(p[:, axis], stable=True)]
+        half = order.numel() // 2
+        split(order[:half], f)
+        split(order[half:], f)
+
+    for f in range(N_FINGERS):
+        ids = torch.nonzero(lab_c == f).flatten()
+        if ids.numel():
+            split(ids, f)
+    m = max(r.numel() for r in rows)
+    table = torch.stack([torch.cat([r, r[:1].expand(m - r.numel())]) for r in rows]).to(lab.device)
+    return table, torch.tensor(fingers, dtype=torch.long, device=lab.device)
 
 
 # ------------------------------------------------------------------------------------------------ maps
@@ -336,8 +449,15 @@ def semantic_contact_map(obj_points, hand_vertices, labels, tau: float = TAU_SCM
     """
     if not tau > 0:
         raise InputError(f"tau must be a positive distance in metres, got {tau}.")
-    d = finger_distance(obj_points, hand_vertices, labels, cutoff=tau, chunk_elements=chunk_elements)
-    return (d < tau).to(d.dtype)
+    x, y = _pair(obj_points, hand_vertices)
+    B, N, _ = x.shape
+    lab = _labels_tensor(labels, y.shape[1], y.device)
+    with torch.no_grad():  # a {0,1} map has no useful gradient
+        pt, fi, val = _near_pairs(x, y, lab, float(tau), chunk_elements)
+        hit = val < tau
+        out = torch.zeros(B * N * N_FINGERS, dtype=x.dtype, device=x.device)
+        out[pt[hit] * N_FINGERS + fi[hit]] = 1.0
+    return out.reshape(B, N, N_FINGERS)
 
 
 def scm_from_official(scm_official) -> torch.Tensor:

@@ -243,3 +243,41 @@ def test_finger_labels_from_joints_on_grab_poses(grab_subset):
           f"min {agree.min():.4f}")
     assert (agree.mean(0) >= 0.95).all()
     assert (agree < 0.95).any(1).mean() <= 0.02
+
+
+def test_scm_edge_cases_far_object_missing_finger_and_large_coordinates():
+    """No contact -> all zeros; a finger without labelled vertices -> its column is 0 and its distance +inf;
+    the same grasp 3 m from the origin gives the same SCM (the pruning's rounding is coordinate-independent)."""
+    obj, hand, labels = _grasp_like(B=2, N=300, seed=7)
+    far = contact.semantic_contact_map(obj + 1.0, hand, labels)
+    assert far.shape == (2, 300, 5) and far.sum() == 0
+    lab = labels.clone()
+    lab[lab == 2] = -1
+    scm = contact.semantic_contact_map(obj, hand, lab)
+    assert scm[..., 2].sum() == 0 and scm.sum() > 0
+    assert torch.isinf(contact.finger_distance(obj, hand, lab, cutoff=0.01)[..., 2]).all()
+    assert contact.semantic_contact_map(obj, hand, torch.full_like(labels, -1)).sum() == 0
+    ref = contact.semantic_contact_map(obj.double(), hand.double(), labels)
+    shift = torch.tensor([3.0, -2.0, 1.5], dtype=torch.float64)
+    moved = contact.semantic_contact_map(obj.double() + shift, hand.double() + shift, labels)
+    d = _ref_finger_distance(obj, hand, labels)
+    clear = np.abs(d - TAU_SCM) > TOL
+    assert (moved.numpy()[clear] == ref.numpy()[clear]).all() and (ref.numpy()[clear] == (d[clear] < TAU_SCM)).all()
+    # a small scene near the origin (|coordinates| < 0.1 m) takes the uncentred path of the pruning: same answer
+    small = contact.semantic_contact_map(0.3 * obj, 0.3 * hand, labels, tau=0.3 * TAU_SCM)
+    assert float((0.3 * hand).abs().max()) < 0.1
+    clear4 = np.abs(0.3 * d - 0.3 * TAU_SCM) > TOL
+    assert (small.numpy()[clear4] == (0.3 * d[clear4] < 0.3 * TAU_SCM)).all() and small.sum() > 20
+
+
+def test_finger_distance_pruned_gradcheck():
+    """The pruned path (used by the SCM) keeps exact, differentiable distances where finite."""
+    obj, hand, labels = _grasp_like(B=2, N=40, V=120, seed=2, dtype=torch.float64)
+    x, y = obj.clone().requires_grad_(True), hand.clone().requires_grad_(True)
+
+    def finite(a, b):
+        d = contact.finger_distance(a, b, labels, cutoff=0.02)
+        return torch.where(torch.isfinite(d), d, torch.zeros_like(d))
+
+    assert torch.isfinite(contact.finger_distance(obj, hand, labels, cutoff=0.02)).sum() > 20
+    assert torch.autograd.gradcheck(finite, (x, y))
