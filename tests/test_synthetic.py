@@ -1,9 +1,7 @@
 """The synthetic grasp generator: kept grasps pass the quality bar (checked here with an independent signed
 distance), rejections are counted, and the same seed gives the same grasps (generator and bundle writer).
 
-Small and fast: one object, a batch of 8 attempts. The test sets a constant penetration weight
-(``w_pen = w_pen_start = 1``), at which most attempts of this size pass, so that the bar is checked on several
-kept grasps; what is checked holds for any setting.
+Small and fast: one object, one batch of 8 attempts with 100 Adam steps (the default settings otherwise).
 """
 from __future__ import annotations
 
@@ -21,7 +19,7 @@ from clickdiff_lite.objects import load_object
 from clickdiff_lite.tgc import compute_pads
 
 OBJECT = "bowl"
-FAST = dict(batch_size=8, steps=100, w_pen=1.0, w_pen_start=1.0)
+FAST = dict(batch_size=8, steps=100)
 
 
 @pytest.fixture(scope="module")
