@@ -162,3 +162,21 @@ def test_grab_subset_loads_with_its_frame_counts(grab_subset, hand):
         assert len(s) == count and s.n_points == 2048 and len(s.meta["frame_names"]) == count
         assert nonempty >= 0.9
     assert set(s.objects) == {"binoculars", "camera", "fryingpan", "mug", "toothpaste", "wineglass"}
+
+
+def test_torch_dataset_rotates_consistently(bundle, hand):
+    from clickdiff_lite.data.dataset import GraspDataset
+
+    s = load_samples("synthetic", "train", n_points=N, root=bundle, hand=hand)
+    ds = GraspDataset(s, augment=True, hand=hand, fields=["obj_points", "mano", "hand_vertices", "scm"], seed=1)
+    a, b = ds[2], ds[2]
+    assert set(a) == {"obj_points", "mano", "hand_vertices", "scm"} and a["obj_points"].shape == (N, 3)
+    assert torch.equal(a["obj_points"], b["obj_points"]) and torch.equal(a["scm"], s.scm[2])
+    ds.set_epoch(1)
+    assert not torch.allclose(ds[2]["obj_points"], a["obj_points"])
+    with torch.no_grad():
+        assert (hand(a["mano"][None]).vertices[0] - a["hand_vertices"]).abs().max() < 1e-5
+    batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=3)))
+    assert batch["obj_points"].shape == (3, N, 3)
+    with pytest.raises(IndexError):
+        ds[len(ds)]

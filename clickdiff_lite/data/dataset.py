@@ -227,3 +227,33 @@ def wrist_rest_joint(hand, betas: torch.Tensor) -> torch.Tensor:
     params[:, BETAS] = betas.float()
     out = hand(params.to(hand.device))
     return out.joints[:, 0].detach().cpu()
+
+
+class GraspDataset(torch.utils.data.Dataset):
+    """A ``torch.utils.data.Dataset`` over :class:`GraspSamples` (one dict of tensors per sample), with the same
+    z-rotation augmentation as :class:`GraspBatchSource`: object and hand rotate together about the object frame's
+    vertical axis, so distances, maps and the SCM stay valid.
+
+    The rotation of item ``i`` is seeded by ``(seed, epoch, i)``: reproducible, different every epoch
+    (:meth:`set_epoch`), independent of worker processes. ``fields`` limits the returned tensors (default: all).
+    Works with ``torch.utils.data.DataLoader`` (default collation stacks the dicts).
+    """
+
+    def __init__(self, samples: GraspSamples, *, augment: bool = True, hand=None, fields: list[str] | None = None,
+                 seed: int = 0):
+        self.source = GraspBatchSource(samples, augment=augment, hand=hand, fields=fields)
+        self.seed, self.epoch = int(seed), 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        if not -len(self) <= int(i) < len(self):
+            raise IndexError(f"sample index {i} out of range for {len(self)} samples")
+        i = int(i) % len(self)
+        g = torch.Generator().manual_seed(hash((self.seed, self.epoch, i)) & 0x7FFFFFFFFFFFFFFF)
+        b = self.source.batch(torch.tensor([i]), g, "cpu")
+        return {k: v[0] for k, v in b.items()}

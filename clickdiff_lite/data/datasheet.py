@@ -176,8 +176,8 @@ def _bars(st: dict) -> list:
 
 # ---------------------------------------------------------------------------------------------- gallery
 def _pick(objects: np.ndarray, split: np.ndarray, score: np.ndarray, n_objects: int, per_object: int, seed: int):
-    """(object, [indices]) for a spread of objects (training and test alternating), best-scored grasps first
-    among a seeded shuffle."""
+    """(object, [indices]) for a spread of objects (training and test), the highest-scored grasps of a seeded shuffle
+    (equal scores: the shuffle's order)."""
     rng = np.random.default_rng(seed)
     names = list(dict.fromkeys(objects.tolist()))
     test = [n for n in names if (split[objects == n] == "test").all()]
@@ -207,7 +207,7 @@ def _view_for(hand_vertices: np.ndarray) -> tuple:
 def render_gallery(npz_path, path, *, n_objects: int = 8, per_object: int = 1, columns: int = 4, seed: int = 0,
                    hand=None, dpi: int = 90) -> Path:
     """PNG of ``per_object`` grasps on each of ``n_objects`` objects (training and unseen test objects), the hand
-    coloured by finger; returns the path. Seeded choice among each object's grasps with the most touching fingers."""
+    coloured by finger; returns the path. The grasps are a seeded random choice (not the best ones)."""
     import torch
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
@@ -220,7 +220,7 @@ def render_gallery(npz_path, path, *, n_objects: int = 8, per_object: int = 1, c
     b = read_bundle(npz_path)
     objects, split = np.asarray(b["object"]).astype(str), np.asarray(b["split"]).astype(str)
     key = "scm_touching" if "scm_touching" in b else "touching"
-    score = np.asarray(b[key], bool).sum(1).astype(float) - 0.01 * np.asarray(b["penetration_mm"], float)
+    score = np.zeros(len(objects))  # no ranking: seeded random grasps, so the gallery shows typical ones
     if hand is None:
         from ..hand import load_hand
 
@@ -240,7 +240,7 @@ def render_gallery(npz_path, path, *, n_objects: int = 8, per_object: int = 1, c
     handles = [Patch(color=C.FINGER_RGB[f], label=nm) for f, nm in enumerate(FINGERS)] + [Patch(color=C.PALM_RGB, label="palm")]
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
     label = "stand-in hand (not MANO)" if getattr(hand, "is_standin", True) else "MANO hand"
-    fig.suptitle(f"Bundled synthetic grasps ({label}); letters = touching fingers", fontsize=10)
+    fig.suptitle(f"Bundled synthetic grasps, seeded random picks ({label}); letters = touching fingers", fontsize=10)
     fig.tight_layout(rect=(0, 0.05, 1, 0.95))
     return save_png(fig, path, dpi=dpi)
 
