@@ -76,8 +76,12 @@ def test_same_seed_same_grasps(hand):
     assert a.report.rejected == b.report.rejected
 
 
-def test_bundle_is_reproducible(tmp_path, monkeypatch):
-    """make_bundle twice with the same spec (separate caches, so nothing is reused) writes the same grasps."""
+def test_bundle_is_reproducible(tmp_path):
+    """make_bundle twice with the same spec writes the same grasps (the resumable part files of the first run are
+    deleted before the second, so nothing is reused)."""
+    import shutil
+
+    from clickdiff_lite._io import cache_dir
     from clickdiff_lite.data.bundle import BundleSpec, make_bundle, read_bundle
 
     spec = BundleSpec(per_train_object=2, per_test_object=1, objects_train=(OBJECT,), objects_test=("box_small",),
@@ -87,9 +91,12 @@ def test_bundle_is_reproducible(tmp_path, monkeypatch):
         cap = {"attempts_per_grasp": 2}
     spec = dataclasses.replace(spec, **cap)
     out = []
+    parts = cache_dir() / "synthetic_parts" / spec.key()
     for run in ("a", "b"):
-        monkeypatch.setenv("CLICKDIFF_CACHE_DIR", str(tmp_path / f"cache_{run}"))
+        shutil.rmtree(parts, ignore_errors=True)
         out.append(read_bundle(make_bundle(spec, tmp_path / run, workers=1, progress=False)))
+        assert parts.is_dir()
+    shutil.rmtree(parts, ignore_errors=True)
     a, b = out
     assert len(a["params"]) >= 1
     for k in a:
