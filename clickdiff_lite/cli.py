@@ -148,6 +148,24 @@ command("eval", "evaluate ClickDiff (SCM) against the unconditioned model on a t
     _model_command("eval"))
 
 
+# ----------------------------------------------------------------------------------------------------------- demo
+def cmd_demo(args: argparse.Namespace) -> int:
+    """Clicks on a built-in object -> ClickDiff grasps -> HTML + PNG + metrics (:mod:`.demo`)."""
+    from .demo import main
+
+    return main(args)
+
+
+def _configure_demo(p: argparse.ArgumentParser) -> None:
+    from .demo import configure_parser
+
+    configure_parser(p)
+
+
+cmd_demo.configure = _configure_demo
+command("demo", "the main job: clicks on a built-in object -> ClickDiff grasps (HTML view, PNG, metrics)")(cmd_demo)
+
+
 # ----------------------------------------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="clickdiff-lite", description=__doc__.split("\n\n")[0])

@@ -1,0 +1,363 @@
+"""``clickdiff-lite demo``: the README's main job. Clicks on a built-in object -> ClickDiff grasps -> HTML + PNG.
+
+What it does (:func:`run_demo`):
+
+1. loads the bundled ClickDiff checkpoint (``data_samples/checkpoints/synthetic``: ``semantic_scm.pt`` and
+   ``contact.pt``; any other folder with ``checkpoint=``). No checkpoint is an error that names the missing file
+   and the command that trains it; there is no silent fallback.
+2. samples ``n_points`` surface points of the object (a library name such as ``"mug"``, or a mesh file, centred),
+3. places the default clicks (:func:`default_clicks`: a tripod, thumb on one side of the object, index and middle
+   fingers on the other) and turns them into a Semantic Contact Map with :class:`clickdiff_lite.contact.ClickSCM`,
+4. generates ``samples`` grasps with :meth:`ClickDiff.generate_from_clicks` (Dual Generation Framework, paper
+   Eq. 4; DDIM, seeded),
+5. measures them (:func:`grasp_report`) and writes into ``out``:
+
+   ``demo.html``          meshcat view (the viewer inlined: opens offline), grasp 1 shown, the others in its
+                          "Scene" menu (tick ``hands/k`` to see grasp k+1)
+   ``demo.png``           grasp 1 from three views, the SCM painted on the object, the clicks as dots
+   ``demo_grasps.png``    every grasp, one panel each
+   ``grasps.npz``         MANO parameters (S, 61), vertices (S, 778, 3), joints, contact maps (S, N), object
+                          points (N, 3), SCM (N, 5), click points / fingers / radii
+   ``metrics.json``       the numbers printed
+
+Metrics (all per grasp, then the mean over grasps):
+
+- **click deviation** (mm): for each click, the distance from the clicked point to the nearest vertex of the
+  clicked finger's fingertip region (its distal segment, ``hand.scm_labels``). It is the click-time analogue of
+  the paper's CDev, which needs a ground-truth hand (there is none for clicks): CDev averages the distance of
+  ground-truth contact vertices to their object points; here the "contacts" are the clicks.
+- **penetration** (mm, %, cm^3): deepest hand vertex inside the object (SDF grid,
+  :func:`clickdiff_lite.metrics.penetration_depth`) and the share of hand vertices inside it; with ``volume=True``
+  (``--volume``) also the hand/object intersection volume on 2 mm voxels
+  (:func:`clickdiff_lite.metrics.intersection_volume`; several CPU seconds per grasp, so off by default; NaN
+  for a grasp with more than 20 % of its vertices inside the object, which is not grasping it).
+- **contact ratio** (%): grasps with a hand vertex inside or within 5 mm of the object
+  (:func:`clickdiff_lite.metrics.contact_ratio`).
+- **diversity** (mm): mean pairwise joint distance between the grasps (:func:`clickdiff_lite.metrics.diversity`).
+"""
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .constants import FINGERS
+from .errors import CheckpointError, InputError
+
+log = logging.getLogger(__name__)
+
+__all__ = ["DEFAULT_OBJECT", "DEFAULT_SAMPLES", "TRAIN_COMMAND", "DemoResult", "default_clicks", "grasp_report",
+           "load_demo_model", "run_demo", "format_report"]
+
+#: The object of the demo: an unseen test object (its family never appears in the training data).
+DEFAULT_OBJECT = "mug"
+DEFAULT_SAMPLES = 4
+#: Where the demo's model comes from, and how it is made.
+CHECKPOINT_NAME = "synthetic"
+TRAIN_COMMAND = "bash tools/train_bundled.sh synthetic"
+#: Click radius of the default clicks (m), about a finger pad.
+CLICK_RADIUS = 0.01
+#: Voxel size of the intersection volume (m), and the share of hand vertices inside the object (%) above which
+#: a grasp's volume is not computed (reported as NaN: such a hand is inside the object, not grasping it).
+VOLUME_PITCH = 0.002
+MAX_INSIDE_FOR_VOLUME = 20.0
+#: Vertical offset of the index (+) and middle (-) clicks from the thumb's height (m).
+FINGER_SPACING = 0.012
+
+
+# ------------------------------------------------------------------------------------------------ the clicks
+def default_clicks(points, radius: float = CLICK_RADIUS, spacing: float = FINGER_SPACING, band: float = 0.006):
+    """A tripod grasp's clicks on an object: ``[(point (3,), finger name, radius), ...]`` (metres).
+
+    Across the object's narrowest horizontal width (the horizontal direction ``d`` of least spread of the points,
+    so a mug is gripped across its body, not along its handle), at the middle of its height ``z_c``: the thumb
+    on the far side along ``-d`` at ``z_c``, the index finger on the far side along ``+d`` at ``z_c + spacing``
+    and the middle finger there at ``z_c - spacing``. "Far side" = the object point within ``band`` of that
+    height that lies farthest along the direction (the outer surface).
+
+    Args: points (N, 3) object points, metres, object frame (+Z up).
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or len(p) < 16:
+        raise InputError(f"default_clicks needs object points (N, 3) with N >= 16, got shape {p.shape}.")
+    xy = p[:, :2] - p[:, :2].mean(0)
+    w, v = np.linalg.eigh(xy.T @ xy)
+    d = v[:, 0]  # least spread
+    d = d if d[1] >= 0 or abs(d[1]) < 1e-9 and d[0] >= 0 else -d  # a fixed sign (+y-ish) for reproducibility
+    lo, hi = p[:, 2].min(), p[:, 2].max()
+    zc = 0.5 * (lo + hi)
+    spacing = min(spacing, 0.3 * (hi - lo))
+
+    def far(direction, z):
+        idx = np.flatnonzero(np.abs(p[:, 2] - z) < band)
+        if len(idx) == 0:
+            idx = np.argsort(np.abs(p[:, 2] - z))[:16]
+        return p[idx[np.argmax(p[idx, :2] @ direction)]]
+
+    return [(far(-d, zc), "thumb", radius), (far(d, zc + spacing), "index", radius),
+            (far(d, zc - spacing), "middle", radius)]
+
+
+# ------------------------------------------------------------------------------------------------ the model
+def load_demo_model(checkpoint=None, device: str = "cpu"):
+    """``ClickDiff.from_pretrained(checkpoint)``; the bundled one by default. A missing checkpoint raises
+    :class:`CheckpointError` naming the missing file(s) and the command that trains the bundled one."""
+    from .models.dual import ClickDiff, bundled_checkpoint_dir
+
+    if checkpoint is None:
+        folder = bundled_checkpoint_dir(CHECKPOINT_NAME)
+        missing = [str(folder / f) for f in ("semantic_scm.pt", "contact.pt") if not (folder / f).is_file()]
+        if missing:
+            raise CheckpointError(
+                f"clickdiff-lite demo needs the bundled ClickDiff checkpoint; missing {' and '.join(missing)}"
+                + ("" if folder.is_dir() else " (the folder does not exist)")
+                + f". Train it with `{TRAIN_COMMAND}` (writes semantic_scm.pt and contact.pt there), or pass "
+                "--checkpoint DIR: a folder holding semantic_scm.pt and contact.pt, or a name under "
+                "data_samples/checkpoints/ such as 'grab'.")
+    try:
+        return ClickDiff.from_pretrained(checkpoint, device=device)
+    except CheckpointError as e:
+        raise CheckpointError(f"clickdiff-lite demo could not load the checkpoint {checkpoint!r}: {e}") from e
+
+
+# ------------------------------------------------------------------------------------------------ metrics
+def click_deviation(vertices, clicks, scm_labels) -> np.ndarray:
+    """(S, K) mm: for grasp s and click k, the distance from the clicked point to the nearest vertex of the
+    clicked finger's fingertip region (``scm_labels == finger``) of grasp s. vertices (S, 778, 3) m;
+    clicks: dicts or tuples with ``point`` (3,) and ``finger`` (0..4 or name)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    lab = np.asarray(scm_labels)
+    out = np.zeros((len(v), len(clicks)))
+    for k, c in enumerate(clicks):
+        point, finger = (c["point"], c["finger"]) if isinstance(c, dict) else (c[0], c[1])
+        f = FINGERS.index(finger) if isinstance(finger, str) else int(finger)
+        region = v[:, lab == f]  # (S, R, 3)
+        out[:, k] = np.linalg.norm(region - np.asarray(point, dtype=np.float64), axis=-1).min(1) * 1000.0
+    return out
+
+
+def grasp_report(vertices, joints, mesh, clicks, hand, *, sdf=None, volume: bool = False) -> dict:
+    """The demo's numbers for S grasps of one object (see the module docstring): a dict of floats (means over
+    grasps) and ``per_grasp`` lists. vertices (S, 778, 3), joints (S, 21, 3) metres, object frame. ``volume``: also
+    the intersection volume (seconds of CPU per grasp; NaN when not computed)."""
+    import torch
+
+    from . import metrics
+    from .objects import sdf_grid
+
+    v = torch.as_tensor(np.asarray(vertices), dtype=torch.float32)
+    j = torch.as_tensor(np.asarray(joints), dtype=torch.float32)
+    sdf = sdf if sdf is not None else sdf_grid(mesh)
+    dev = click_deviation(v.numpy(), clicks, hand.scm_labels)
+    with torch.no_grad():
+        inside = (sdf.query(v) < 0).double().mean(1).numpy() * 100.0  # (S,) % of hand vertices in the object
+    depth = metrics.penetration_depth(v, sdf, reduction="none")
+    # intersection volume (voxels at VOLUME_PITCH inside both meshes); its cost grows with the overlap, so a hand
+    # that is mostly inside the object (a failed grasp: the depth already says so) is not voxelised
+    vol = np.array([metrics.intersection_volume(v[s:s + 1], hand.faces_closed, sdf, pitch=VOLUME_PITCH)
+                    if volume and inside[s] <= MAX_INSIDE_FOR_VOLUME else float("nan") for s in range(len(v))])
+    out = {
+        "n_grasps": int(len(v)),
+        "click_deviation_mm": float(dev.mean()),
+        "click_deviation_max_mm": float(dev.max()),
+        "penetration_depth_mm": float(depth.double().mean()),
+        "intersection_volume_cm3": float(np.nanmean(vol)) if np.isfinite(vol).any() else float("nan"),
+        "volume_pitch_mm": VOLUME_PITCH * 1000.0,
+        "inside_vertices_pct": float(inside.mean()),
+        "contact_ratio_pct": metrics.contact_ratio(v, sdf),
+        "diversity_mm": metrics.diversity(j) if len(v) > 1 else float("nan"),
+        "per_grasp": {
+            "click_deviation_mm": dev.round(2).tolist(),
+            "penetration_depth_mm": [round(float(x), 2) for x in depth],
+            "intersection_volume_cm3": [None if not np.isfinite(x) else round(float(x), 3) for x in vol],
+            "inside_vertices_pct": [round(float(x), 1) for x in inside],
+        },
+    }
+    return out
+
+
+def format_report(r: dict) -> str:
+    """The metrics as printed lines."""
+    dev = np.asarray(r["per_grasp"]["click_deviation_mm"])
+    lines = [
+        f"  click deviation (CDev to the clicked points): {r['click_deviation_mm']:.1f} mm mean, "
+        f"{r['click_deviation_max_mm']:.1f} mm worst click",
+        "      per click (mean over grasps): " + ", ".join(f"{x:.1f}" for x in dev.mean(0)) + " mm",
+        f"  penetration: deepest hand vertex {r['penetration_depth_mm']:.1f} mm inside the object, "
+        f"{r['inside_vertices_pct']:.1f} % of hand vertices inside"
+        + (f", intersection volume {r['intersection_volume_cm3']:.2f} cm^3 ({r['volume_pitch_mm']:.0f} mm voxels)"
+           if np.isfinite(r["intersection_volume_cm3"]) else "") + " (means over grasps)",
+        f"  contact ratio: {r['contact_ratio_pct']:.0f} % of grasps touch the object (<= 5 mm)",
+    ]
+    if np.isfinite(r.get("diversity_mm", float("nan"))):
+        lines.append(f"  diversity: {r['diversity_mm']:.1f} mm mean pairwise joint distance")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------------ the job
+@dataclass
+class DemoResult:
+    """What :func:`run_demo` made: the output files, the grasps, the numbers."""
+
+    out_dir: Path
+    files: dict
+    report: dict
+    grasps: object
+    clicks: list
+    object_name: str
+    seconds: float
+    timings: dict = field(default_factory=dict)
+
+
+def _figures(mesh, pts, scm, clicks, verts, hand, title: str, out_dir: Path) -> tuple[Path, Path]:
+    from matplotlib.figure import Figure
+
+    from .viz import grasp_figure, plot_grasp, save_png
+
+    cp = [c["point"] for c in clicks]
+    cf = [c["finger"] for c in clicks]
+    fig = grasp_figure(mesh, verts[0], hand.faces, scm=scm, obj_points=pts, finger_labels=hand.finger_labels,
+                       click_points=cp, click_fingers=cf, title=f"grasp 1 of {len(verts)}: {title}")
+    png = save_png(fig, out_dir / "demo.png")
+    S = len(verts)
+    cols = min(S, 4)
+    rows = int(np.ceil(S / cols))
+    fig = Figure(figsize=(3.0 * cols, 3.0 * rows + 0.4))
+    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).reshape(-1)
+    for s, ax in enumerate(axes):
+        if s >= S:
+            ax.set_axis_off()
+            continue
+        plot_grasp(ax, mesh, verts[s], hand.faces, scm=scm, obj_points=pts, finger_labels=hand.finger_labels,
+                   click_points=cp, click_fingers=cf, title=f"grasp {s + 1}", triad=s == 0)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    all_png = save_png(fig, out_dir / "demo_grasps.png", dpi=100)
+    return png, all_png
+
+
+def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, samples: int = DEFAULT_SAMPLES,
+             seed: int = 0, *, checkpoint=None, clicks: Optional[Sequence] = None, n_points: int = 2048,
+             steps: Optional[int] = None, volume: bool = False, progress: bool = False, model=None) -> DemoResult:
+    """Run the demo (module docstring) and write its files into ``out_dir``. Returns :class:`DemoResult`.
+
+    Args:
+        object_name: a library object (``clickdiff_lite.objects.list_objects()``) or a mesh file (centred).
+        samples: grasps to generate (>= 1). seed: the point sampling, the model's point subset and all noise.
+        checkpoint: None (bundled ``data_samples/checkpoints/synthetic``), a name under
+            ``data_samples/checkpoints/`` or a folder; ``model``: an already loaded ClickDiff instead.
+        clicks: ``[(point (3,) or index, finger, radius), ...]``; default :func:`default_clicks`.
+        steps: DDIM steps (default: ClickDiff's). volume: also the intersection volume (slower).
+    """
+    from ._io import atomic_save_npz, atomic_write_text
+    from .objects import load_object, sample_points, sdf_grid
+    from .viz import show_grasp
+
+    t0 = time.perf_counter()
+    timings = {}
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
+        raise InputError(f"samples must be a positive int (grasps to generate), got {samples!r}.")
+    model = model if model is not None else load_demo_model(checkpoint)
+    hand = model.hand()
+    timings["load_model_s"] = time.perf_counter() - t0
+    mesh = load_object(object_name, center=True)
+    name = str(mesh.metadata.get("name", object_name))
+    pts, nrm = sample_points(mesh, n_points, seed=seed)
+    clicks = list(clicks) if clicks is not None else default_clicks(pts)
+    t1 = time.perf_counter()
+    grasps = model.generate_from_clicks(pts, clicks, int(samples), normals=nrm, seed=int(seed), steps=steps,
+                                        progress=progress)
+    timings["generate_s"] = time.perf_counter() - t1
+    info = grasps.info
+    clicked = [dict(point=np.asarray(c["point"], dtype=np.float64), finger=FINGERS.index(c["finger"])
+                    if isinstance(c["finger"], str) else int(c["finger"]), radius=float(c["radius"]),
+                    index=int(c["index"])) for c in info["clicks"]]
+    verts = grasps.vertices.numpy()
+    scm = grasps.scm.numpy() if grasps.scm is not None else None
+    t1 = time.perf_counter()
+    sdf = sdf_grid(mesh)
+    report = grasp_report(verts, grasps.joints.numpy(), mesh, clicked, hand, sdf=sdf, volume=volume)
+    timings["metrics_s"] = time.perf_counter() - t1
+    ckpt = getattr(model, "sources", {}).get("semantic") or "an in-memory model"
+    hand_kind = "stand-in hand, not MANO" if hand.is_standin else "MANO hand"
+    folder = Path(ckpt).parent if ckpt != "an in-memory model" else None
+    where = "an in-memory model" if folder is None else (
+        f"bundled '{folder.name}' checkpoint" if folder.parent.name == "checkpoints" else f"checkpoint {folder}")
+    title = f"ClickDiff on the {name} ({hand_kind}; {where})"
+    report.update(object=name, samples=int(samples), seed=int(seed), hand=hand_kind,
+                  checkpoint=dict(getattr(model, "sources", {})), sampler=info.get("sampler"),
+                  steps=info.get("steps"), n_points=int(n_points), n_points_model=info.get("n_points_model"),
+                  clicks=[dict(point=c["point"].round(5).tolist(), finger=FINGERS[c["finger"]], radius=c["radius"])
+                          for c in clicked])
+
+    t1 = time.perf_counter()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    png, all_png = _figures(mesh, pts, scm, clicked, verts, hand, title, out)
+    scene = show_grasp(mesh, verts, hand.faces, scm=scm, obj_points=pts, finger_labels=hand.finger_labels,
+                       click_points=[c["point"] for c in clicked], click_fingers=[c["finger"] for c in clicked])
+    for s in range(1, len(verts)):
+        scene.set_visible(f"hands/{s}", False)
+    html = scene.to_html(out / "demo.html", title=f"clickdiff_lite demo: {name}",
+                         caption=f"{title}. Grasp 1 of {len(verts)} shown; tick hands/1.. in the Scene menu "
+                                 "for the others.")
+    npz = atomic_save_npz(out / "grasps.npz", mano=grasps.mano.numpy(), vertices=verts,
+                          joints=grasps.joints.numpy(), contact_maps=grasps.contact_maps.numpy(),
+                          obj_points=np.asarray(pts), obj_normals=np.asarray(nrm),
+                          scm=scm if scm is not None else np.zeros((len(pts), 5), np.float32),
+                          click_points=np.stack([c["point"] for c in clicked]),
+                          click_fingers=np.array([c["finger"] for c in clicked]),
+                          click_radii=np.array([c["radius"] for c in clicked]), hand_faces=np.asarray(hand.faces))
+    timings["write_s"] = time.perf_counter() - t1
+    seconds = time.perf_counter() - t0
+    report["seconds"] = round(seconds, 2)
+    report["timings_s"] = {k: round(v, 2) for k, v in timings.items()}
+    metrics_path = atomic_write_text(out / "metrics.json", json.dumps(report, indent=2) + "\n")
+    files = {"html": Path(html), "png": Path(png), "grasps_png": Path(all_png), "npz": Path(npz),
+             "metrics": Path(metrics_path)}
+    return DemoResult(out, files, report, grasps, clicked, name, seconds, timings)
+
+
+# ------------------------------------------------------------------------------------------------ the command
+def configure_parser(p) -> None:
+    """Flags of ``clickdiff-lite demo``."""
+    p.add_argument("--out", default="clickdiff_demo", help="output folder (default: ./clickdiff_demo)")
+    p.add_argument("--object", default=DEFAULT_OBJECT,
+                   help=f"library object (see `clickdiff-lite info`) or a mesh file (default: {DEFAULT_OBJECT})")
+    p.add_argument("--samples", type=int, default=DEFAULT_SAMPLES, help=f"grasps to generate (default {DEFAULT_SAMPLES})")
+    p.add_argument("--seed", type=int, default=0, help="seed of the point sampling and the diffusion noise (default 0)")
+    p.add_argument("--checkpoint", default=None,
+                   help="ClickDiff checkpoint folder or a name under data_samples/checkpoints/ (default: the bundled "
+                        f"'{CHECKPOINT_NAME}')")
+    p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: ClickDiff's default)")
+    p.add_argument("--volume", action="store_true",
+                   help="also compute the hand/object intersection volume (several CPU seconds per grasp)")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+
+
+def main(args) -> int:
+    """``clickdiff-lite demo``: run :func:`run_demo` and print the numbers and the output paths."""
+    import torch
+
+    if args.threads:
+        torch.set_num_threads(int(args.threads))
+    r = run_demo(args.out, args.object, args.samples, args.seed, checkpoint=args.checkpoint, steps=args.steps,
+                 volume=args.volume)
+    rep = r.report
+    print(f"clickdiff-lite demo: {rep['samples']} grasps of the {r.object_name} from {len(r.clicks)} clicks "
+          f"({', '.join(FINGERS[c['finger']] for c in r.clicks)}), {rep['hand']}")
+    print(f"  model: {rep['checkpoint'].get('semantic', '?')} + {rep['checkpoint'].get('contact', '?')}")
+    print(f"  sampler: {rep['sampler']} {rep['steps']} steps on {rep['n_points_model']} of {rep['n_points']} "
+          f"object points, seed {rep['seed']}")
+    print(format_report(rep))
+    print("wrote:")
+    for key in ("html", "png", "grasps_png", "npz", "metrics"):
+        print(f"  {r.files[key]}")
+    print(f"done in {r.seconds:.1f} s (model {r.timings['load_model_s']:.1f} s, generate {r.timings['generate_s']:.1f} s, "
+          f"metrics {r.timings['metrics_s']:.1f} s, files {r.timings['write_s']:.1f} s)")
+    return 0
