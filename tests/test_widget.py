@@ -286,3 +286,49 @@ def test_placeholder_generate_fn_is_labelled_and_fits_the_tips():
     assert np.array_equal(gen(pts, scm, 3, 5)["vertices"], out["vertices"])  # seeded
     with pytest.raises(InputError, match="touches no point"):
         gen(pts, np.zeros_like(scm), 2, 0)
+
+
+def test_clickdiff_generate_fn_runs_the_model_behind_generate():
+    """Generate with a (tiny, untrained) ClickDiff: the widget draws the model's grasps and names the model."""
+    import sys
+    from pathlib import Path
+
+    import torch
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from _toy_grasps import toy_samples
+
+    from clickdiff_lite.hand import load_hand
+    from clickdiff_lite.models.contact_module import ContactModule
+    from clickdiff_lite.models.dual import ClickDiff
+    from clickdiff_lite.models.semantic_module import SemanticModule
+    from clickdiff_lite.viz.widget import PLACEHOLDER_LABEL, clickdiff_generate_fn
+
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    hand = load_hand()
+    samples = toy_samples(hand, s=4, n=64, seed=1)
+    model = ClickDiff(SemanticModule(n_points=64, timesteps=20).eval(),
+                      ContactModule(n_points=64, timesteps=20, hand=hand).fit_normalizer(samples.mano).eval())
+    gen = clickdiff_generate_fn(model, steps=2)
+    assert gen.label == "ClickDiff (in-memory checkpoint)" and gen.label != PLACEHOLDER_LABEL
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=0.04)
+    w = ClickWidget(mesh, generate_fn=gen, n_points=256)
+    w.click(w.obj_points[0], "thumb", radius=0.015)
+    w.click(w.obj_points[int(np.argmin(w.obj_points @ w.obj_points[0]))], "index", radius=0.015)
+    out = w.generate(n_samples=2, seed=3)
+    assert out is not None and w.status_level == "ok" and "ClickDiff (in-memory checkpoint)" in w.status
+    assert out["vertices"].shape == (2, 778, 3) and out["mano"].shape == (2, 61)
+    assert out["contact_maps"].shape == (2, 256) and out["info"]["steps"] == 2
+    ref = model.generate(w.obj_points, w.scm, 2, seed=3, steps=2)  # exactly the model's output
+    assert np.allclose(out["vertices"], ref.vertices.numpy(), atol=1e-6)
+    assert "hands/0" in " ".join(w.scene.paths("set_object"))
+
+
+def test_clickdiff_generate_fn_without_checkpoint_names_the_file(tmp_path, monkeypatch):
+    from clickdiff_lite.errors import CheckpointError
+    from clickdiff_lite.viz.widget import clickdiff_generate_fn
+
+    monkeypatch.setenv("CLICKDIFF_DATA_SAMPLES", str(tmp_path))
+    with pytest.raises(CheckpointError, match="semantic_scm.pt"):
+        clickdiff_generate_fn()

@@ -2,7 +2,8 @@
 
 * :mod:`.scene` -- :class:`Scene` (meshcat commands as msgpack bytes), :func:`show_grasp`, ``Scene.to_html``.
 * :mod:`.figures` -- :func:`plot_grasp`, :func:`grasp_figure`, :func:`save_png` (matplotlib, no browser needed).
-* :mod:`.widget` -- :class:`ClickWidget` (click-to-SCM in a notebook; imported lazily: needs anywidget).
+* :mod:`.widget` -- :class:`ClickWidget` (click-to-SCM in a notebook; imported lazily: needs anywidget),
+  :func:`clickdiff_generate_fn` (a trained ClickDiff behind its Generate button).
 
 Convention everywhere: object-frame metres drawn as they are, +Z up; views are (elevation, azimuth) degrees.
 """
@@ -14,7 +15,7 @@ from .scene import DEFAULT_VIEW, Scene, show_grasp  # noqa: F401
 
 
 def __getattr__(name):  # the widget pulls in anywidget/ipywidgets: load it only when asked for
-    if name in ("ClickWidget", "MeshcatView", "placeholder_generate_fn"):
+    if name in ("ClickWidget", "MeshcatView", "placeholder_generate_fn", "clickdiff_generate_fn"):
         from . import widget
 
         return getattr(widget, name)

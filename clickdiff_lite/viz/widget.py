@@ -15,8 +15,9 @@ JavaScript front end get the same behaviour. Mistakes (a click off the object, a
 shown, Generate with no clicks, a failing generator) put a message in the status line and raise nothing.
 
 ``generate_fn(obj_points (N,3), scm (N,5), n_samples, seed) -> dict(vertices=(S,778,3), ...)`` is pluggable;
-optional keys: ``faces`` (1538,3), ``finger_labels`` (778,), ``label`` (str shown in the status line). Until a
-trained ClickDiff is wired, :func:`placeholder_generate_fn` gives clearly labelled placeholder hands.
+optional keys: ``faces`` (1538,3), ``finger_labels`` (778,), ``label`` (str shown in the status line).
+:func:`clickdiff_generate_fn` runs a trained ClickDiff; without a checkpoint, :func:`placeholder_generate_fn`
+gives clearly labelled placeholder hands (not a model output).
 """
 from __future__ import annotations
 
@@ -157,6 +158,38 @@ def placeholder_generate_fn(hand=None, n_rotations: int = 512) -> Callable:
                 "tip_residual_m": res[best]}
 
     generate.label = PLACEHOLDER_LABEL
+    return generate
+
+
+# ---------------------------------------------------------------------------------------------- ClickDiff
+def clickdiff_generate_fn(model=None, *, checkpoint=None, steps: int | None = None, sampler: str = "ddim") -> Callable:
+    """A ``generate_fn`` for :class:`ClickWidget` that runs a trained ClickDiff (the Dual Generation Framework).
+
+    ``model``: a :class:`clickdiff_lite.models.dual.ClickDiff`; default ``ClickDiff.from_pretrained(checkpoint)``
+    (the bundled checkpoint; raises :class:`~clickdiff_lite.errors.CheckpointError` naming the missing file when
+    there is none, so callers can fall back to :func:`placeholder_generate_fn` *visibly*). The result holds
+    ``vertices`` (S, 778, 3), ``mano`` (S, 61), ``contact_maps`` (S, N), the hand's ``faces`` / ``finger_labels`` /
+    ``scm_labels`` and a ``label`` naming the checkpoint.
+    """
+    if model is None:
+        from ..models.dual import ClickDiff
+
+        model = ClickDiff.from_pretrained(checkpoint)
+    sources = getattr(model, "sources", {}) or {}
+    folder = Path(sources["semantic"]).parent.name if sources.get("semantic") else "in-memory"
+    label = f"ClickDiff ({folder} checkpoint)"
+    hand = model.hand()
+
+    def generate(obj_points, scm, n_samples: int = 4, seed: int = 0) -> dict:
+        g = model.generate(np.asarray(obj_points, dtype=np.float32), np.asarray(scm), int(n_samples), seed=int(seed),
+                           steps=steps, sampler=sampler)
+        return {"vertices": _np(g.vertices), "joints": _np(g.joints), "mano": _np(g.mano),
+                "contact_maps": _np(g.contact_maps), "faces": np.asarray(hand.faces),
+                "finger_labels": np.asarray(hand.finger_labels), "scm_labels": np.asarray(hand.scm_labels),
+                "label": label, "info": dict(g.info)}
+
+    generate.label = label
+    generate.model = model
     return generate
 
 
