@@ -28,32 +28,38 @@
 # Frames and units: metres in the object's frame (centred on its centroid), **+Z up** in the viewer and in the
 # PNG figures alike.
 #
-# *Honest labels:* the hand is the built-in **stand-in** unless `CLICKDIFF_MANO_DIR` points at real MANO files,
-# and until a trained ClickDiff checkpoint is wired into this notebook, **Generate uses a placeholder** (the
-# rest-pose hand rigidly moved so its clicked fingertips sit near the clicks: not a model output). The status line
-# says which one produced the grasps.
+# **Generate** runs ClickDiff's Dual Generation Framework (paper Eq. 4: the Semantic Conditional Module samples a
+# contact map from the SCM while the Contact Conditional Module samples MANO grasps from it) with the **bundled
+# checkpoint** (`data_samples/checkpoints/synthetic`, trained on the bundled synthetic grasps; the mug is an unseen
+# test object: no mug is in its training data).
+#
+# *Honest labels:* the hand is the built-in **stand-in** (not MANO) unless `CLICKDIFF_MANO_DIR` points at real MANO
+# files. If the bundled checkpoint is missing (a checkout where it has not been trained yet:
+# `bash tools/train_bundled.sh synthetic`), Generate falls back, visibly, to a **placeholder** (the rest-pose hand
+# rigidly moved so its clicked fingertips sit near the clicks: not a model output). The status line and every
+# picture say which one produced the grasps.
 
 # %%
 import re
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from clickdiff_lite.constants import FINGERS
 from clickdiff_lite.contact import ClickSCM
+from clickdiff_lite.demo import default_clicks
+from clickdiff_lite.errors import CheckpointError
+from clickdiff_lite.hand import load_hand
 from clickdiff_lite.objects import load_object, sample_points
 from clickdiff_lite.viz import grasp_figure
-from clickdiff_lite.viz.widget import PLACEHOLDER_LABEL, ClickWidget, placeholder_generate_fn
+from clickdiff_lite.viz.widget import PLACEHOLDER_LABEL, ClickWidget, clickdiff_generate_fn, placeholder_generate_fn
 
-try:  # the hand model (clickdiff_lite.hand) is built in parallel; without it only the SCM part runs
-    from clickdiff_lite.hand import load_hand
-except ImportError as e:
-    hand = None
-    print("hand model not available in this checkout, grasp cells are skipped:", e)
-else:
-    hand = load_hand()
-    print("hand:", "built-in stand-in (not MANO)" if hand.is_standin else f"MANO from {hand.model_path}")
+torch.set_num_threads(1)  # small work; CI machines are shared (raise it on your own machine)
+hand = load_hand()
+print("hand:", "built-in stand-in (not MANO)" if hand.is_standin else f"MANO from {hand.model_path}")
 mesh = load_object("mug")
 points, normals = sample_points(mesh, 2048, seed=0)
 print("object: mug,", points.shape, "points, extent (m):", np.ptp(points, axis=0).round(3))
@@ -61,31 +67,31 @@ assert points.shape == (2048, 3) and np.abs(points.mean(0)).max() < 0.01  # cent
 
 # %% [markdown]
 # ## The widget
-# `generate_fn(obj_points (N,3), scm (N,5), n_samples, seed) -> dict(vertices (S,778,3), ...)` is pluggable; here
-# it is the clearly labelled placeholder.
+# `generate_fn(obj_points (N,3), scm (N,5), n_samples, seed) -> dict(vertices (S,778,3), ...)` is pluggable:
+# `clickdiff_generate_fn()` loads the bundled ClickDiff checkpoint; without one, the placeholder (labelled).
 
 # %%
 # NBVAL_IGNORE_OUTPUT
-generate_fn = placeholder_generate_fn(hand) if hand is not None else None
+try:
+    generate_fn = clickdiff_generate_fn()
+    TRAINED = True
+    print(f"Generate: {generate_fn.label}, {generate_fn.model.sources['semantic']} + "
+          f"{generate_fn.model.sources['contact']}")
+except CheckpointError as e:
+    generate_fn = placeholder_generate_fn(hand)
+    TRAINED = False
+    print(f"NO TRAINED CHECKPOINT: Generate uses the PLACEHOLDER (not a model output).\n  {e}")
 w = ClickWidget(mesh, obj_points=points, normals=normals, generate_fn=generate_fn, n_samples=4)
 w
 
 # %% [markdown]
 # ## Clicking from Python
 # Three clicks, like a tripod grasp of the mug's body: the thumb on one side, index and middle fingers on the
-# other. (Run this cell and watch the widget above: the SCM is painted in the finger colours.)
-
+# other, 2.4 cm apart (`clickdiff_lite.demo.default_clicks`, the clicks `clickdiff-lite demo` uses). Run this cell
+# and watch the widget above: the SCM is painted in the finger colours.
 
 # %%
-def surface_point(direction, height):
-    """The object point farthest along a horizontal ``direction`` among points near ``height`` (m)."""
-    near = np.abs(points[:, 2] - height) < 0.006
-    idx = np.flatnonzero(near)
-    return points[idx[np.argmax(points[idx, :2] @ np.asarray(direction, float))]]
-
-
-clicks = [(surface_point([0, -1], 0.0), "thumb"), (surface_point([0, 1], 0.012), "index"),
-          (surface_point([0, 1], -0.012), "middle")]
+clicks = [(p, finger) for p, finger, _ in default_clicks(points)]
 for p, finger in clicks:
     assert w.click(p, finger, radius=0.01), w.status
 print(w.status)
@@ -130,50 +136,73 @@ assert np.array_equal(w.scm, scm)
 
 # %% [markdown]
 # ## Generate and browse
-# The *click deviation* of a grasp: for each click, the distance (mm) from the clicked point to the nearest
-# vertex of the clicked finger's fingertip region (its distal segment, `hand.scm_labels`), the click-time analogue
-# of the paper's CDev (which needs a ground-truth hand). With the placeholder only what is true by construction is
-# asserted; once a trained model is wired here, this cell asserts a bound on it.
+# The *click deviation* of a grasp: for each click, the distance (mm) from the clicked point to the nearest vertex of
+# the clicked finger's fingertip region (its distal segment, `hand.scm_labels`): the click-time analogue of the
+# paper's CDev (which averages, over a ground-truth hand's contact vertices, the distance to their object points;
+# clicks have no ground-truth hand, so the clicks are the contacts). `clickdiff-lite demo` prints the same number.
+#
+# With the trained model this cell asserts that the mean click deviation is below `CLICK_BOUND_MM` and prints a
+# control: the deviation, from these same clicks, of grasps generated from the *mirrored* clicks (each click moved to
+# the other side of the mug). A model that follows the clicks puts its own grasps much closer than the mirrored ones.
+#
+# What was measured (this machine, `clickdiff_lite.demo.click_deviation`, 4 grasps, seeds 0..7, the clicks below):
+#
+# | checkpoint | own clicks: mean (range) | mirrored clicks | own / mirrored, worst seed |
+# |---|---|---|---|
+# | bundled `synthetic` (data_samples, 2026-12-15) | 43.7 mm (32.6 - 63.1) | 48.3 mm (33.7 - 67.9) | 1.12 |
+# | `grab` (trained on the GRAB subset in `../shared`) | 23.2 mm (14.9 - 28.7) | 82.8 mm (81.5 - 84.0) | 0.34 |
+#
+# So the bundled synthetic checkpoint does **not yet follow the clicks** on this unseen object: its Semantic
+# Conditional Module does (the sampled contact map is 0.98 on the clicked patches, 0.16 elsewhere), but its Contact
+# Conditional Module's hands do not follow that map. The bound below (70 mm: the worst seed, 63 mm, plus 10 %) only
+# checks that the grasps are generated at the clicked object, in its frame; tighten it (about 30 mm and own /
+# mirrored < 0.6, what the GRAB checkpoint meets) once the synthetic checkpoint follows the clicks.
 
 # %%
+from clickdiff_lite.demo import click_deviation
+
+CLICK_BOUND_MM = 70.0  # see the table above
+t0 = time.perf_counter()
 out = w.generate(n_samples=4, seed=0)
-print(w.status)
-if hand is None:
-    assert out is None and "No model loaded" in w.status
+print(w.status, f"({time.perf_counter() - t0:.1f} s)")
+assert out is not None and out["vertices"].shape == (4, 778, 3) and w.n_grasps == 4
+dev = click_deviation(out["vertices"], w.clicks, hand.scm_labels)  # (grasps, clicks) mm
+print("click deviation (mm), grasp x click (thumb, index, middle):\n", dev.round(1))
+assert np.isfinite(dev).all()
+assert np.allclose(dev[0] / 1000, w.click_distances(0), atol=1e-6)  # what the status line reports
+if TRAINED:
+    assert out["label"].startswith("ClickDiff") and out["label"] != PLACEHOLDER_LABEL
+    mirrored = ClickSCM(points, normals=normals)  # each click moved to the other side of the mug (y -> -y)
+    for p, f in clicks:
+        mirrored.click(points[np.argmin(np.linalg.norm(points - p * [1, -1, 1], axis=1))], f, radius=0.01)
+    ctrl = generate_fn(points, np.asarray(mirrored.scm), 4, 0)
+    dev_ctrl = click_deviation(ctrl["vertices"], w.clicks, hand.scm_labels)
+    print(f"mean click deviation: {dev.mean():.1f} mm from these clicks' grasps, {dev_ctrl.mean():.1f} mm from the "
+          f"mirrored clicks' grasps (bound {CLICK_BOUND_MM:.0f} mm)")
+    print(f"own / mirrored = {dev.mean() / dev_ctrl.mean():.2f} (a model that follows the clicks: well below 1)")
+    assert dev.mean() <= CLICK_BOUND_MM
 else:
-    assert out is not None and out["vertices"].shape == (4, 778, 3)
-    assert w.n_grasps == 4 and out.get("label") == PLACEHOLDER_LABEL
-    tips = np.asarray(hand.scm_labels)
-
-    def click_deviation(vertices):
-        """(K,) mm: each click to the nearest fingertip-region vertex of its finger."""
-        return np.array([np.linalg.norm(vertices[tips == FINGERS.index(f)] - p, axis=1).min() * 1000
-                         for p, f in clicks])
-
-    dev = np.stack([click_deviation(v) for v in out["vertices"]])
-    print("click deviation (mm), grasp x click:\n", dev.round(1))
-    assert np.isfinite(dev).all()
+    assert out["label"] == PLACEHOLDER_LABEL and w.status_level == "warn"
     # the placeholder places the rest-pose fingertips on the per-finger SCM centroids in least squares:
     centroids = np.stack([points[scm[:, f] > 0].mean(0) for f in range(3)])
     tip_pos = out["vertices"][:, np.asarray(hand.tip_ids)[:3]]
     assert np.allclose(np.linalg.norm(tip_pos - centroids, axis=-1).mean(1), out["tip_residual_m"], atol=1e-5)
 
-    w.next_sample()
-    assert w.current == 1 and "Grasp 2 / 4" in w.status
-    w.prev_sample()
-    assert w.current == 0
+w.next_sample()
+assert w.current == 1 and "Grasp 2 / 4" in w.status
+w.prev_sample()
+assert w.current == 0
 
 # %% [markdown]
 # ## Without a browser
 # The same scene as a PNG (matplotlib) and as a standalone HTML page (meshcat's viewer inlined, opens offline).
 
 # %%
-hand_args = {} if hand is None else dict(hand_vertices=out["vertices"][0], hand_faces=hand.faces,
-                                         finger_labels=hand.finger_labels)
-what = "no hand model" if hand is None else "grasp 1 of 4 from the PLACEHOLDER generator" + (
+what = (f"grasp 1 of 4 from {out['label']}" if TRAINED else "grasp 1 of 4 from the PLACEHOLDER generator") + (
     " (stand-in hand, not MANO)" if hand.is_standin else "")
 fig = grasp_figure(mesh, scm=scm, obj_points=points, click_points=[p for p, _ in clicks], click_fingers=[0, 1, 2],
-                   title=f"clicks -> SCM; {what}", **hand_args)
+                   title=f"clicks -> SCM; {what}", hand_vertices=out["vertices"][0], hand_faces=hand.faces,
+                   finger_labels=hand.finger_labels)
 with tempfile.TemporaryDirectory() as tmp:
     page = w.to_html(Path(tmp) / "click_demo.html", caption=f"clicks -> SCM; {what}")
     print("HTML export:", page.stat().st_size // 1024, "KiB, no network needed")
