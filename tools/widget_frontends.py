@@ -7,10 +7,13 @@ Not part of the tests or CI (it needs a Jupyter server, which is not a runtime d
     .venv/bin/python tools/widget_frontends.py --jupyter /tmp/jlab/bin/jupyter --screenshot docs/img/click_widget.png
 
 For each front end it starts a server (localhost, a token, a temp notebook folder, the kernel = this Python),
-opens a notebook that shows a ClickWidget (two programmatic clicks) in headless Chromium, runs it, then:
-clicks the object in the viewer (a real pointer event) and waits for the status line to report the click
-(front end -> Python -> front end), presses Generate and waits for the grasps, presses "next grasp", and
-saves a screenshot of the whole widget. Prints one line per check; exits non-zero on a failure.
+opens a notebook that shows a ClickWidget (three programmatic clicks: the demo's tripod on the mug) in headless
+Chromium, runs it, then: clicks the object in the viewer (a real pointer event) and waits for the status line to
+report the click (front end -> Python -> front end), presses Undo (back to the three clicks), presses Generate and
+waits for the grasps, presses "next grasp" / "previous grasp", and saves a screenshot of the whole widget.
+Generate runs the bundled ClickDiff checkpoint (``clickdiff_generate_fn``); without one it falls back to the
+labelled placeholder, and ``--screenshot`` then refuses to write the README picture (it must show a real grasp).
+Prints one line per check; exits non-zero on a failure.
 """
 from __future__ import annotations
 
@@ -30,30 +33,21 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 CELL = r'''
-import numpy as np
-from clickdiff_lite.viz.widget import ClickWidget, placeholder_generate_fn
+import torch
+torch.set_num_threads(1)
+from clickdiff_lite.demo import default_clicks
+from clickdiff_lite.errors import CheckpointError
+from clickdiff_lite.objects import load_object
+from clickdiff_lite.viz.widget import ClickWidget, clickdiff_generate_fn, placeholder_generate_fn
+mesh = load_object("mug")
 try:
-    from clickdiff_lite.objects import load_object
-    mesh = load_object("mug")
-except Exception as e:  # the object library not there yet: a cylinder
-    import trimesh
-    print("no object library:", e)
-    mesh = trimesh.creation.cylinder(radius=0.04, height=0.1, sections=64)
-try:
-    from clickdiff_lite.hand import load_hand
-    hand = load_hand()
-    gen = placeholder_generate_fn(hand)
-except Exception as e:
-    print("no hand model:", e)
-    gen = None
-w = ClickWidget(mesh, generate_fn=gen, height=420, n_samples=3)
-pts = w.obj_points
-def surface_point(direction, height):
-    idx = np.flatnonzero(np.abs(pts[:, 2] - height) < 0.006)
-    return pts[idx[np.argmax(pts[idx, :2] @ np.asarray(direction, float))]]
-w.click(surface_point([0, 1], 0.012), "index", radius=0.015)
-w.click(surface_point([0, 1], -0.012), "middle", radius=0.015)
-w.click(surface_point([0, -1], 0.0), "thumb", radius=0.015)
+    gen = clickdiff_generate_fn()
+except CheckpointError as e:
+    print("no trained checkpoint, Generate uses the PLACEHOLDER:", e)
+    gen = placeholder_generate_fn()
+w = ClickWidget(mesh, generate_fn=gen, height=420, n_samples=3, seed=SEED)
+for p, finger, _ in default_clicks(w.obj_points):
+    w.click(p, finger, radius=0.012)
 w
 '''
 
@@ -64,8 +58,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def write_notebook(folder: Path) -> Path:
-    nb = {"cells": [{"cell_type": "code", "metadata": {}, "source": CELL.strip(), "outputs": [],
+def write_notebook(folder: Path, seed: int = 0) -> Path:
+    nb = {"cells": [{"cell_type": "code", "metadata": {}, "source": CELL.strip().replace("SEED", str(int(seed))),
+                     "outputs": [],
                      "execution_count": None}],
           "metadata": {"kernelspec": {"name": "clickdiff-check", "display_name": "clickdiff (check)",
                                       "language": "python"}},
@@ -97,7 +92,7 @@ def wait(cond, timeout, what):
     raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
 
 
-def check(frontend: str, jupyter: str, screenshot: Path | None) -> None:
+def check(frontend: str, jupyter: str, screenshot: Path | None, seed: int = 0) -> None:
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
 
@@ -106,7 +101,7 @@ def check(frontend: str, jupyter: str, screenshot: Path | None) -> None:
     work = Path(tempfile.mkdtemp(prefix=f"clickdiff-{frontend}-"))
     share = work / "share"
     kernelspec(share)
-    write_notebook(work)
+    write_notebook(work, seed)
     port, token = free_port(), secrets.token_hex(16)
     env = dict(os.environ, JUPYTER_PATH=str(share), JUPYTER_CONFIG_DIR=str(work / "config"),
                JUPYTER_RUNTIME_DIR=str(work / "runtime"), JUPYTER_DATA_DIR=str(work / "data"))
@@ -143,10 +138,17 @@ def check(frontend: str, jupyter: str, screenshot: Path | None) -> None:
             print(f"[{frontend}] real click on the viewer -> Python -> status: {status()}")
             buttons = {b.text.strip(): b for b in d.find_elements(By.CSS_SELECTOR, ".widget-button")}
             press = lambda el: d.execute_script("arguments[0].click()", el)  # noqa: E731  (toasts may cover it)
+            press(buttons["Undo"])
+            wait(lambda: "undone" in status() and "3 clicks" in status(), 30, "Undo")
+            print(f"[{frontend}] Undo -> status: {status()}")
             press(buttons["Generate"])
-            wait(lambda: "grasps generated" in status() or "No model" in status() or "failed" in status(), 120,
+            wait(lambda: "grasps generated" in status() or "No model" in status() or "failed" in status(), 300,
                  "Generate")
             print(f"[{frontend}] Generate -> status: {status()}")
+            real = "grasps generated" in status() and "ClickDiff" in status()
+            if screenshot is not None and not real:
+                raise RuntimeError("the README screenshot must show a grasp generated by a trained ClickDiff, but "
+                                   f"the status says: {status()!r} (train it: bash tools/train_bundled.sh synthetic)")
             if "grasps generated" in status():
                 nxt = [b for b in d.find_elements(By.CSS_SELECTOR, ".widget-button")
                        if "chevron-right" in (b.get_attribute("innerHTML") or "")][0]
@@ -190,11 +192,12 @@ def main() -> int:
                     help="the jupyter executable of an environment with jupyterlab + notebook + anywidget")
     ap.add_argument("--frontends", default="lab,notebook", help="comma list: lab, notebook")
     ap.add_argument("--screenshot", type=Path, default=None, help="PNG of the widget (taken in JupyterLab)")
+    ap.add_argument("--seed", type=int, default=0, help="the widget's generation seed (default 0)")
     a = ap.parse_args()
     failed = False
     for fe in a.frontends.split(","):
         try:
-            check(fe, a.jupyter, a.screenshot if fe == "lab" else None)
+            check(fe, a.jupyter, a.screenshot if fe == "lab" else None, a.seed)
         except Exception as e:  # noqa: BLE001
             failed = True
             print(f"[{fe}] FAILED: {type(e).__name__}: {e}")
