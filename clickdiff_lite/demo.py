@@ -199,6 +199,17 @@ def format_report(r: dict) -> str:
     return "\n".join(lines)
 
 
+def _json_safe(x):
+    """NaN / inf -> None (strict JSON), recursively."""
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x
+
+
 # ------------------------------------------------------------------------------------------------ the job
 @dataclass
 class DemoResult:
@@ -317,7 +328,7 @@ def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, sample
     seconds = time.perf_counter() - t0
     report["seconds"] = round(seconds, 2)
     report["timings_s"] = {k: round(v, 2) for k, v in timings.items()}
-    metrics_path = atomic_write_text(out / "metrics.json", json.dumps(report, indent=2) + "\n")
+    metrics_path = atomic_write_text(out / "metrics.json", json.dumps(_json_safe(report), indent=2) + "\n")
     files = {"html": Path(html), "png": Path(png), "grasps_png": Path(all_png), "npz": Path(npz),
              "metrics": Path(metrics_path)}
     return DemoResult(out, files, report, grasps, clicked, name, seconds, timings)

@@ -90,7 +90,8 @@ def test_demo_writes_the_view_the_pictures_and_the_numbers(tiny_checkpoint, hand
     z = np.load(out / "grasps.npz")
     assert z["mano"].shape == (2, 61) and z["vertices"].shape == (2, 778, 3) and z["scm"].shape == (2048, 5)
     assert list(z["click_fingers"]) == [0, 1, 2]
-    rep = json.loads((out / "metrics.json").read_text())
+    rep = json.loads((out / "metrics.json").read_text(), parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
+    assert rep["intersection_volume_cm3"] is None  # not computed without --volume
     assert rep["n_grasps"] == 2 and rep["object"] == "mug" and rep["steps"] == 3
     # the printed click deviation is the distance from each click to its finger's fingertip region
     clicks = [dict(point=p, finger=int(f)) for p, f in zip(z["click_points"], z["click_fingers"])]
