@@ -154,6 +154,19 @@ def test_train_module_and_checkpoint_round_trip(samples, hand, tmp_path):
         train_module(dataclasses.replace(cfg, n_points=64), samples, hand=hand, progress=False)
 
 
+def test_training_is_a_function_of_the_config(samples, hand, tmp_path):
+    torch.manual_seed(123)
+    before = torch.rand(1)
+    runs = []
+    for name in ("a", "b"):
+        cfg = TrainConfig.preset("quick", module="contact", n_points=N, batch_size=4, steps=3, warmup_steps=1,
+                                 log_every=1, out_dir=str(tmp_path / name))
+        runs.append(train_module(cfg, samples, hand=hand, progress=False).model.state_dict())
+    assert all(torch.equal(runs[0][k], runs[1][k]) for k in runs[0])
+    torch.manual_seed(123)
+    assert torch.equal(torch.rand(1), before)  # the global RNG was not consumed by the seeded initialisation
+
+
 def test_module_configs_round_trip():
     c = ContactModuleConfig(lambda_theta=0.0, net={"hidden": 32})
     assert ContactModuleConfig.from_dict(c.to_dict()) == c
