@@ -6,7 +6,8 @@
 Timing: one call = ``ClickDiff.generate(points, scm, n_samples=8)`` on N = 2048 object points of a test grasp
 (the SCM of that ground-truth grasp), i.e. everything a user call does: point subset, SCM pooling, the Eq. 4 loop
 of both modules, the hand layer and the contact-map interpolation back to 2048 points. ``--calls`` calls per
-sampler on distinct test grasps (one per test object, cycling), after one warm-up call; the median is reported.
+sampler on distinct test grasps (one per test object, cycling), after one warm-up call each, in rounds (each
+round runs every sampler once, so a change of the machine's load affects all alike); the median is reported.
 
 CDev: on the test split, ``--cdev-per-object`` ground-truth grasps per unseen object, 4 grasps generated per SCM
 (batched :func:`clickdiff_lite.evaluate.evaluate_model`, same seeds for every sampler), CDev / MPJPE / Success
@@ -56,25 +57,20 @@ def main(argv=None) -> int:
           f" torch threads {torch.get_num_threads()}; load average {os.getloadavg()[0]:.2f} (1 min)")
     print(f"one call = generate({args.n_samples} grasps, N=2048 object points) on {len(call_rows)} test grasps")
 
-    def time_calls(sampler, steps):
-        i0 = call_rows[0]
-        model.generate(dense.obj_points[i0], dense.scm[i0], args.n_samples, sampler=sampler, steps=steps, seed=0)
-        times = []
-        for k, i in enumerate(call_rows):
+    samplers = [("ddim", k) for k in steps_list] + ([] if args.skip_ddpm_timing else [("ddpm", T)])
+    i0 = call_rows[0]
+    for sampler, k in samplers:  # warm-up
+        model.generate(dense.obj_points[i0], dense.scm[i0], args.n_samples, sampler=sampler, steps=k, seed=0)
+    times: dict = {key: [] for key in samplers}
+    for c, i in enumerate(call_rows):  # rounds: every sampler once per test grasp, so load drift hits all alike
+        for sampler, k in samplers:
             t0 = time.perf_counter()
-            model.generate(dense.obj_points[i], dense.scm[i], args.n_samples, sampler=sampler, steps=steps, seed=k)
-            times.append(time.perf_counter() - t0)
-        return statistics.median(times), times
-
-    timings = {}
-    for k in steps_list:
-        med, _ = time_calls("ddim", k)
-        timings[("ddim", k)] = med
-        print(f"  DDIM {k:4d} steps: {med:7.3f} s per call (median of {len(call_rows)})", flush=True)
-    if not args.skip_ddpm_timing:
-        med, _ = time_calls("ddpm", None)
-        timings[("ddpm", T)] = med
-        print(f"  DDPM {T:4d} steps: {med:7.3f} s per call (median of {len(call_rows)})", flush=True)
+            model.generate(dense.obj_points[i], dense.scm[i], args.n_samples, sampler=sampler, steps=k, seed=c)
+            times[(sampler, k)].append(time.perf_counter() - t0)
+    timings = {key: statistics.median(v) for key, v in times.items()}
+    for (sampler, k), med in timings.items():
+        print(f"  {sampler.upper()} {k:4d} steps: {med:7.3f} s per call (median of {len(call_rows)}; "
+              f"min {min(times[(sampler, k)]):.3f})", flush=True)
 
     cdevs = {}
     if args.cdev_per_object > 0:
@@ -82,7 +78,7 @@ def main(argv=None) -> int:
         sel = select_conditions(dense.object_names, args.cdev_per_object)
         print(f"CDev on {len(sel)} test grasps of {len(set(dense.object_names))} unseen objects, 4 grasps each:")
         for sampler, k in [("ddpm", None)] + [("ddim", s) for s in steps_list]:
-            cfg = EvalConfig(n_per_condition=4, sampler=sampler, steps=k, seed=0)
+            cfg = EvalConfig(n_per_condition=4, sampler=sampler, steps=k, seed=0, batch=128)
             t0 = time.perf_counter()
             m = evaluate_model(model, cond, dense, sdfs, cfg, rows=sel)
             key = (sampler, k or T)
