@@ -333,9 +333,12 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
         results[name]["condition"] = model.condition
     if reference:
         results["Ground-truth grasps (reference)"] = ground_truth_row(metric, rows, sdfs)
+    from .models.dual import DEFAULT_DDIM_STEPS
+
+    steps = cfg.steps or (DEFAULT_DDIM_STEPS if cfg.sampler == "ddim" else "T")
     notes = [f"SCM from the ground-truth test grasps; {cfg.n_per_condition} grasps generated per condition, "
              f"{len(rows)} conditions on {len(set(metric.object_names[int(i)] for i in rows))} objects; "
-             f"sampler {cfg.sampler} ({cfg.steps or 'default'} steps); hand: {hand_kind}.",
+             f"sampler {cfg.sampler.upper()} with {steps} steps; hand: {hand_kind}.",
              "Success Rate = |A∩B|/|A| (precision mode, design.md Sec. 7); IoU mode also shown."]
     ref = {}
     if data == "grab":
