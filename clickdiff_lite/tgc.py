@@ -1,10 +1,10 @@
-"""Tactile-Guided Constraint, L_TGC (paper section 4.3, Eq. 4; design.md section 3).
+"""Tactile-Guided Constraint, L_TGC (paper section 4.3, Eq. 5; design.md section 3).
 
 For each finger a predefined set of **pad vertices** on the inner (palmar) surface of its distal and middle
 segments, each with a weight that falls with distance to the pad centre (the centre of the fingertip pad);
 the finger's **touch centroid** ``H_f`` is the weighted mean of its pad vertices. Then::
 
-    L_TGC = sum over touched pairs (i, f) of the SCM of || O_i - H_f ||_2        (paper Eq. 4)
+    L_TGC = sum over touched pairs (i, f) of the SCM of || O_i - H_f ||_2        (paper Eq. 5)
 
 normalised here by the number of touched pairs of each sample (design.md: "normalise by pair count"),
 then averaged over the batch (``reduction="mean"``); ``reduction="sum"`` keeps the paper's raw per-sample sum.
@@ -278,7 +278,7 @@ def _safe_norm(x: torch.Tensor) -> torch.Tensor:
 
 def tgc_loss(hand_vertices, obj_points, scm, pads: FingerPads | None = None, *, hand=None,
              reduction: str = "mean") -> torch.Tensor:
-    """Tactile-Guided Constraint (paper Eq. 4): ``sum_{(i,f) touched} || O_i - H_f ||_2`` / #pairs.
+    """Tactile-Guided Constraint (paper Eq. 5): ``sum_{(i,f) touched} || O_i - H_f ||_2`` / #pairs.
 
     Args:
         hand_vertices: (B, V, 3) hand vertices, metres.
