@@ -29,7 +29,7 @@ from torch import Tensor, nn
 from ..constants import N_MANO
 from ..errors import CheckpointError, InputError
 from ..losses import DEFAULT_UNIT, LossWeights, contact_loss
-from .denoisers import ContactDenoiser, ContactDenoiserConfig, ParamNormalizer
+from .denoisers import DictConfig, ContactDenoiser, ContactDenoiserConfig, ParamNormalizer
 from .diffusion import NoiseSchedule, sample as diffusion_sample, x0_prediction_loss
 from .semantic_module import _weights, load_module_state
 
@@ -39,7 +39,7 @@ __all__ = ["ContactModuleConfig", "ContactModule"]
 
 
 @dataclass(frozen=True)
-class ContactModuleConfig:
+class ContactModuleConfig(DictConfig):
     """Everything that defines a Contact Conditional Module (stored in its checkpoints).
 
     use_contact: condition on the contact map (False: unconditioned baseline). width: denoiser preset
@@ -65,17 +65,6 @@ class ContactModuleConfig:
         LossWeights(self.lambda_alpha, self.lambda_beta, self.lambda_theta)
         if not self.unit > 0:
             raise InputError(f"unit must be a positive length in metres (0.01 = cm), got {self.unit}.")
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "ContactModuleConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise InputError(f"unknown ContactModuleConfig field(s) {unknown}; valid: {sorted(known)}.")
-        return cls(**d)
 
 
 class ContactModule(nn.Module):

@@ -41,16 +41,9 @@ _ACTIVATIONS = (None, "sigmoid", "tanh")
 
 
 # ----------------------------------------------------------------------------------------------------- configs
-class _PresetConfig:
-    """Mixin: ``preset(name, **overrides)``, ``to_dict()`` / ``from_dict()`` (for checkpoints: tuples -> lists)."""
-
-    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {}
-
-    @classmethod
-    def preset(cls, name: str = "quick", **overrides):
-        if name not in cls.PRESETS:
-            raise InputError(f"{cls.__name__} preset must be one of {sorted(cls.PRESETS)}, got {name!r}.")
-        return cls.from_dict({**cls.PRESETS[name], **overrides})
+class DictConfig:
+    """Mixin for config dataclasses: ``to_dict()`` / ``from_dict()`` (for checkpoints: tuples -> lists; unknown
+    fields are an error that lists the valid ones)."""
 
     def to_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
@@ -63,6 +56,18 @@ class _PresetConfig:
             raise InputError(f"unknown {cls.__name__} field(s) {unknown}; valid fields: {sorted(fields)}.")
         values = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
         return cls(**values)
+
+
+class _PresetConfig(DictConfig):
+    """Mixin: :class:`DictConfig` plus ``preset(name, **overrides)``."""
+
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {}
+
+    @classmethod
+    def preset(cls, name: str = "quick", **overrides):
+        if name not in cls.PRESETS:
+            raise InputError(f"{cls.__name__} preset must be one of {sorted(cls.PRESETS)}, got {name!r}.")
+        return cls.from_dict({**cls.PRESETS[name], **overrides})
 
 
 def _check_activation(name: Optional[str]) -> None:

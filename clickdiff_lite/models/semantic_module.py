@@ -29,7 +29,7 @@ from torch import Tensor, nn
 from ..constants import N_FINGERS
 from ..errors import CheckpointError, InputError
 from ..losses import LossWeights, semantic_loss
-from .denoisers import FlatSemanticDenoiser, FlatSemanticDenoiserConfig, SemanticDenoiser, SemanticDenoiserConfig
+from .denoisers import DictConfig, FlatSemanticDenoiser, FlatSemanticDenoiserConfig, SemanticDenoiser, SemanticDenoiserConfig
 from .diffusion import NoiseSchedule, sample as diffusion_sample, x0_prediction_loss
 from .pointnet import knn_indices
 
@@ -52,7 +52,7 @@ def condition_channels(kind: str) -> int:
 
 
 @dataclass(frozen=True)
-class SemanticModuleConfig:
+class SemanticModuleConfig(DictConfig):
     """Everything that defines a Semantic Conditional Module (stored in its checkpoints).
 
     condition: "scm" | "bm" | "gm" | "none". denoiser: "point" (:class:`SemanticDenoiser`) | "flat"
@@ -78,17 +78,6 @@ class SemanticModuleConfig:
         if self.denoiser not in ("point", "flat"):
             raise InputError(f"denoiser must be 'point' or 'flat', got {self.denoiser!r}.")
         LossWeights(self.lambda_alpha, self.lambda_beta, 0.0)
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "SemanticModuleConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise InputError(f"unknown SemanticModuleConfig field(s) {unknown}; valid: {sorted(known)}.")
-        return cls(**d)
 
 
 class SemanticModule(nn.Module):
