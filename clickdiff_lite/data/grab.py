@@ -160,6 +160,19 @@ def pose_object(verts, rotmat, transl) -> np.ndarray:
     return v @ R + t[..., None, :]
 
 
+def _split_and_root(split: str, root, layouts: str):
+    """Check ``split``; ``root`` or the default GRAB folder (``paths.grab_dir()``) as a Path, else a DataError."""
+    if split not in SPLITS:
+        raise InputError(f"split must be one of {SPLITS}, got {split!r}.")
+    if root is None:
+        from ..paths import grab_dir
+
+        root = grab_dir()
+        if root is None:
+            raise DataError(f"no GRAB folder: set CLICKDIFF_GRAB_DIR or pass root=...; {layouts}.")
+    return Path(os.fspath(root))
+
+
 def load_grab_split(root=None, split: str = "train") -> GrabFrames:
     """Read one GrabNet split into :class:`GrabFrames`.
 
@@ -169,15 +182,7 @@ def load_grab_split(root=None, split: str = "train") -> GrabFrames:
     Raises:
         DataError: the folder or a file is missing, or an array is missing or has the wrong shape.
     """
-    if split not in SPLITS:
-        raise InputError(f"split must be one of {SPLITS}, got {split!r}.")
-    if root is None:
-        from ..paths import grab_dir
-
-        root = grab_dir()
-        if root is None:
-            raise DataError(f"no GRAB folder: set CLICKDIFF_GRAB_DIR or pass root=...; {_LAYOUT}.")
-    root = Path(os.fspath(root))
+    root = _split_and_root(split, root, _LAYOUT)
     _check_dir(root, "dataset")
     sdir = root / split
     _check_dir(sdir, f"'{split}' split")
@@ -399,14 +404,7 @@ def load_grab(root=None, split: str = "train", *, selection: RawSelection = RawS
 
     ``root`` defaults to ``$CLICKDIFF_GRAB_DIR`` or the shared GrabNet-format subset (``paths.grab_dir()``).
     """
-    if split not in SPLITS:
-        raise InputError(f"split must be one of {SPLITS}, got {split!r}.")
-    if root is None:
-        from ..paths import grab_dir
-
-        root = grab_dir()
-        if root is None:
-            raise DataError(f"no GRAB folder: set CLICKDIFF_GRAB_DIR or pass root=...; {_LAYOUT}; or {_RAW_LAYOUT}.")
+    root = _split_and_root(split, root, f"{_LAYOUT}; or {_RAW_LAYOUT}")
     if grab_layout(root) == "raw":
         return load_grab_raw(root, split, selection, progress=progress)
     return load_grab_split(root, split)
