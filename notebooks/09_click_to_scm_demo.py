@@ -1,11 +1,14 @@
 # ---
 # jupyter:
 #   jupytext:
+#     notebook_metadata_filter: clickdiff
 #     text_representation:
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
 #       jupytext_version: 1.19.7
+#   clickdiff:
+#     images: 1
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -86,9 +89,11 @@ w
 
 # %% [markdown]
 # ## Clicking from Python
-# Three clicks, like a tripod grasp of the mug's body: the thumb on one side, index and middle fingers on the
-# other, 2.4 cm apart (`clickdiff_lite.demo.default_clicks`, the clicks `clickdiff-lite demo` uses). Run this cell
-# and watch the widget above: the SCM is painted in the finger colours.
+# Three clicks, like a tripod grasp of the mug's body: the thumb on one side at mid-height, the index finger on
+# the other side about 1.2 cm above that height and the middle finger about 1.2 cm below it (each the outermost
+# sampled point within 6 mm of its height, so the two are 1.2-3.6 cm apart; `clickdiff_lite.demo.default_clicks`,
+# the clicks `clickdiff-lite demo` uses). Run this cell and watch the widget above: the SCM is painted in the
+# finger colours.
 
 # %%
 clicks = [(p, finger) for p, finger, _ in default_clicks(points)]

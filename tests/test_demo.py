@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from clickdiff_lite.cli import main as cli_main
-from clickdiff_lite.demo import click_deviation, default_clicks, run_demo
+from clickdiff_lite.demo import FINGER_SPACING, click_deviation, default_clicks, run_demo
 from clickdiff_lite.errors import CheckpointError
 from clickdiff_lite.hand import load_hand
 from clickdiff_lite.objects import load_object, sample_points
@@ -57,7 +57,13 @@ def test_default_clicks_grip_the_mug_across_its_body():
     width = p[1, 1] - p[0, 1]
     print(f"\ngrip width {width * 1000:.0f} mm, index/middle heights {p[1, 2] * 1000:.0f}/{p[2, 2] * 1000:.0f} mm")
     assert 0.06 < width < 0.10  # across the body (about 8 cm), well within a hand's span
-    assert p[1, 2] - p[2, 2] == pytest.approx(0.024, abs=0.006)
+    # index above the thumb's height, middle below it, each within the height band default_clicks searches
+    # (its exact point depends on which sampled points fall in the band: trimesh versions sample differently)
+    zc = 0.5 * (pts[:, 2].min() + pts[:, 2].max())
+    spacing, band = FINGER_SPACING, 0.006
+    assert abs(p[0, 2] - zc) < band
+    assert abs(p[1, 2] - (zc + spacing)) < band and abs(p[2, 2] - (zc - spacing)) < band
+    assert 2 * (spacing - band) < p[1, 2] - p[2, 2] < 2 * (spacing + band)  # index and middle at different heights
     with pytest.raises(Exception, match="N >= 16"):
         default_clicks(pts[:3])
 
