@@ -226,9 +226,7 @@ class DemoResult:
 
 
 def _figures(mesh, pts, scm, clicks, verts, hand, title: str, out_dir: Path) -> tuple[Path, Path]:
-    from matplotlib.figure import Figure
-
-    from .viz import grasp_figure, plot_grasp, save_png
+    from .viz import Figure, grasp_figure, plot_grasp, save_png
 
     cp = [c["point"] for c in clicks]
     cf = [c["finger"] for c in clicks]

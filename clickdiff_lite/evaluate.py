@@ -385,10 +385,8 @@ def available_data(root=None) -> Optional[str]:
 def plot_training_curves(checkpoints: dict, path, title: str = "") -> Path:
     """PNG of the logged training loss (and its terms) of each checkpoint in ``checkpoints`` (name -> .pt path),
     one panel per checkpoint, log-scale loss against the step. Returns the path (written atomically)."""
-    from matplotlib.figure import Figure
-
     from .train import load_checkpoint
-    from .viz.figures import save_png
+    from .viz.figures import Figure, save_png
 
     items = list(checkpoints.items())
     fig = Figure(figsize=(4.2 * len(items), 3.4))

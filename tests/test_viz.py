@@ -235,3 +235,101 @@ def test_send_to_a_live_meshcat_server():
         if proc is not None:
             proc.kill()
             proc.wait()
+
+
+# ------------------------------------------------------------------ pictures a learner can read (issue 9)
+def _thin_cylinder():
+    """A procedural-style cylinder: 32 segments, one ring per cap, so each side triangle is 8 cm tall."""
+    return trimesh.creation.cylinder(radius=0.04, height=0.08, sections=32)
+
+
+def test_display_mesh_refines_long_thin_triangles_without_changing_the_surface():
+    from clickdiff_lite.viz.scene import display_mesh
+
+    m = _thin_cylinder()
+    v, f = display_mesh(m.vertices, m.faces, max_edge=0.004, max_faces=200000)
+    r = trimesh.Trimesh(v, f, process=False)
+    edges = np.linalg.norm(v[f[:, [1, 2, 0]]] - v[f], axis=-1)
+    assert edges.max() <= 0.004 + 1e-7  # every edge split down to the bound
+    assert r.is_watertight and r.is_winding_consistent  # conforming: no T-junctions, winding kept
+    assert r.area == pytest.approx(m.area, rel=1e-6) and r.volume == pytest.approx(m.volume, rel=1e-6)
+    assert np.allclose(v[: len(m.vertices)], m.vertices)  # the input's vertices come first, unchanged
+    # edge bisection grows linearly along a thin triangle; uniform 4-way subdivision would need 4^5 per face
+    assert len(f) < 0.25 * len(m.faces) * 4 ** 5
+    # the budget holds, the longest edges go first
+    v2, f2 = display_mesh(m.vertices, m.faces, max_edge=0.004, max_faces=3000)
+    assert len(f2) <= 3000 * 1.05
+    e2 = np.linalg.norm(v2[f2[:, [1, 2, 0]]] - v2[f2], axis=-1)
+    assert e2.max() < 0.5 * np.linalg.norm(m.vertices[m.edges_unique[:, 0]] - m.vertices[m.edges_unique[:, 1]], axis=1).max()
+
+
+def test_display_mesh_near_refines_only_around_the_given_points():
+    from clickdiff_lite.viz.scene import display_mesh
+
+    m = _thin_cylinder()
+    spot = np.array([[0.04, 0.0, 0.0]])  # one point on the side, at mid-height
+    v, f = display_mesh(m.vertices, m.faces, max_edge=0.003, max_faces=100000, near=spot, margin=0.01)
+    c = v[f].mean(1)
+    small = np.linalg.norm(v[f[:, [1, 2, 0]]] - v[f], axis=-1).max(1) <= 0.003 + 1e-7
+    d = np.linalg.norm(c - spot, axis=1)
+    assert small[d < 0.008].all()  # small faces at the spot ...
+    assert not small[d > 0.05].any() or small[d > 0.05].mean() < 0.05  # ... and not far from it
+    assert trimesh.Trimesh(v, f, process=False).is_watertight
+    v0, f0 = display_mesh(m.vertices, m.faces, near=np.zeros((0, 3)))
+    assert len(f0) == len(m.faces)  # nothing painted: nothing refined
+
+
+def test_a_click_paints_a_patch_not_a_stripe(tmp_path):
+    """A 1 cm patch on the side of a cylinder made of 8 cm tall triangles shows about 1-2 cm tall, not 8 cm."""
+    m = _thin_cylinder()
+    pts = trimesh.sample.sample_surface_even(m, 3000, seed=0)[0]
+    click = np.array([0.04, 0.0, 0.0])
+    scm = np.zeros((len(pts), 5))
+    scm[np.linalg.norm(pts - click, axis=1) < 0.01, 1] = 1  # index finger, 1 cm radius
+    fig = grasp_figure(m, scm=scm, obj_points=pts, views=[(0.0, 0.0)], legend=False, triad=False, title="")
+    p = save_png(fig, tmp_path / "patch.png", dpi=100)
+    import matplotlib.image
+
+    img = matplotlib.image.imread(str(p))[..., :3]
+    blue = np.abs(img - np.asarray(FINGER_COLORS[1])).max(-1) < 0.2
+    rows = np.flatnonzero(blue.any(1))
+    obj_rows = np.flatnonzero((img.min(-1) < 0.95).any(1))
+    assert len(rows) > 0
+    # the painted rows span at most ~30 % of the object's 8 cm height (a stripe would span all of it)
+    assert (rows.max() - rows.min()) < 0.3 * (obj_rows.max() - obj_rows.min())
+
+
+def test_library_figures_show_themselves_in_jupyter(box):
+    from matplotlib.figure import Figure as MplFigure
+
+    from clickdiff_lite.viz import Figure
+
+    fig = grasp_figure(box, title="t")
+    assert isinstance(fig, Figure) and isinstance(fig, MplFigure)
+    png = fig._repr_png_()  # what IPython shows when no inline backend is active
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 2000
+    from IPython.core.formatters import PNGFormatter
+
+    assert PNGFormatter()(fig)[:8] == b"\x89PNG\r\n\x1a\n"  # IPython's own formatter finds it
+    g = Figure(figsize=(2, 2))
+    g.subplots().plot([0, 1], [1, 0])
+    assert g._repr_png_()[:4] == b"\x89PNG"
+
+
+def test_heatmaps_get_a_colour_bar_and_point_clouds_their_surface(box):
+    from clickdiff_lite.viz.figures import auto_point_size
+
+    pts = trimesh.sample.sample_surface_even(box, 256, seed=0)[0]
+    heat = np.clip(1 - np.linalg.norm(pts - pts[0], axis=1) / 0.03, 0, 1)
+    fig = grasp_figure(pts, heat=heat, views=("front", "side"), surface=box)
+    assert len(fig.axes) == 3  # two views + the colour bar
+    bar = fig.axes[-1]
+    assert "heatmap" in bar.get_ylabel()
+    assert grasp_figure(pts, heat=heat, views=("front",), colorbar=False).axes.__len__() == 1
+    # sparse points are drawn bigger than dense ones, within 1.2-5 mm
+    dense = trimesh.sample.sample_surface_even(box, 4000, seed=0)[0]
+    assert 0.0012 <= auto_point_size(dense) < auto_point_size(pts) <= 0.005
+    # with a surface, the points on the far side are hidden: fewer discs than points, the near ones all drawn
+    ax = fig.axes[0]
+    discs = [c for c in ax.collections if c.get_zorder() == 3][0]
+    assert 0.2 * len(pts) < len(discs.get_paths()) < 0.8 * len(pts)

@@ -209,12 +209,11 @@ def render_gallery(npz_path, path, *, n_objects: int = 8, per_object: int = 1, c
     """PNG of ``per_object`` grasps on each of ``n_objects`` objects (training and unseen test objects), the hand
     coloured by finger; returns the path. The grasps are a seeded random choice (not the best ones)."""
     import torch
-    from matplotlib.figure import Figure
     from matplotlib.patches import Patch
 
     from ..objects import load_object
     from ..viz import colors as C
-    from ..viz.figures import plot_grasp, save_png
+    from ..viz.figures import Figure, plot_grasp, save_png
     from .bundle import read_bundle
 
     b = read_bundle(npz_path)
@@ -239,7 +238,7 @@ def render_gallery(npz_path, path, *, n_objects: int = 8, per_object: int = 1, c
         ax.axis("off")
     handles = [Patch(color=C.FINGER_RGB[f], label=nm) for f, nm in enumerate(FINGERS)] + [Patch(color=C.PALM_RGB, label="palm")]
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
-    label = "stand-in hand (not MANO)" if getattr(hand, "is_standin", True) else "MANO hand"
+    label = "stand-in hand, not MANO" if getattr(hand, "is_standin", True) else "MANO hand"
     fig.suptitle(f"Bundled synthetic grasps, seeded random picks ({label}); letters = touching fingers", fontsize=10)
     fig.tight_layout(rect=(0, 0.05, 1, 0.95))
     return save_png(fig, path, dpi=dpi)

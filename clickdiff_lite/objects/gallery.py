@@ -32,18 +32,16 @@ def render_gallery(names=None, path="object_gallery.png", columns: int = 6, elev
         same_scale: draw every object at the same scale (else each fills its panel).
     Returns: the path written. Train objects are blue, unseen test objects orange.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from ..viz.figures import Figure
 
     names = list(names) if names is not None else list_objects("train") + list_objects("test")
     if not names:
         raise InputError("render_gallery needs at least one object name.")
     meshes = [load_object(n) for n in names]
     rows = int(np.ceil(len(names) / columns))
-    fig = plt.figure(figsize=(2.4 * columns, 2.6 * rows), dpi=dpi)
+    fig = Figure(figsize=(2.4 * columns, 2.6 * rows), dpi=dpi)
     half_common = max(m.extents.max() for m in meshes) / 2
     for k, (name, mesh) in enumerate(zip(names, meshes)):
         ax = fig.add_subplot(rows, columns, k + 1, projection="3d")
@@ -75,5 +73,4 @@ def render_gallery(names=None, path="object_gallery.png", columns: int = 6, elev
         fig.savefig(f, format="png", dpi=dpi)
 
     atomic_write(path, write)
-    plt.close(fig)
     return path

@@ -1,7 +1,8 @@
 """Visualisation: meshcat scenes (HTML, live viewer, widget), matplotlib figures (PNG), the click widget.
 
 * :mod:`.scene` -- :class:`Scene` (meshcat commands as msgpack bytes), :func:`show_grasp`, ``Scene.to_html``.
-* :mod:`.figures` -- :func:`plot_grasp`, :func:`grasp_figure`, :func:`save_png` (matplotlib, no browser needed).
+* :mod:`.figures` -- :class:`Figure` (a matplotlib figure that shows itself in Jupyter), :func:`plot_grasp`,
+  :func:`grasp_figure`, :func:`heat_colorbar`, :func:`save_png` (matplotlib, no browser needed).
 * :mod:`.widget` -- :class:`ClickWidget` (click-to-SCM in a notebook; imported lazily: needs anywidget),
   :func:`clickdiff_generate_fn` (a trained ClickDiff behind its Generate button).
 
@@ -10,7 +11,7 @@ Convention everywhere: object-frame metres drawn as they are, +Z up; views are (
 from __future__ import annotations
 
 from .colors import FINGER_RGB, heat_colors, hand_colors, scm_colors  # noqa: F401
-from .figures import grasp_figure, plot_grasp, save_png  # noqa: F401
+from .figures import Figure, grasp_figure, heat_colorbar, plot_grasp, save_png  # noqa: F401
 from .scene import DEFAULT_VIEW, Scene, show_grasp  # noqa: F401
 
 

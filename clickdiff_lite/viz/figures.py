@@ -7,7 +7,12 @@ order on plain 2-D axes (one collection of triangles and point discs sorted far 
 surface and points occlude each other correctly, which mplot3d does not do across artists.
 
 API: :func:`plot_grasp` draws into an ``ax``; :func:`grasp_figure` builds a figure with several views and a
-finger legend; :func:`save_png` writes it atomically.
+finger legend (and a colour bar for heatmaps, :func:`heat_colorbar`); :func:`save_png` writes it atomically.
+
+Every figure the library returns is a :class:`Figure`: a plain ``matplotlib.figure.Figure`` (no pyplot, no
+global figure registry) that also has ``_repr_png_``, so ``display(fig)`` or a cell ending in ``fig`` shows the
+picture in Jupyter whatever matplotlib backend is active (a bare ``Figure`` only prints ``<Figure size ...>``
+until pyplot's inline backend has been loaded).
 """
 from __future__ import annotations
 
@@ -15,6 +20,7 @@ import io
 import math
 
 import numpy as np
+from matplotlib.figure import Figure as _MplFigure
 
 from .._io import atomic_write_bytes
 from ..constants import FINGERS
@@ -30,6 +36,28 @@ VIEWS = {
     "top": (89.0, -90.0),
     "bottom": (-89.0, -90.0),
 }
+
+
+#: Resolution of a figure shown in a notebook (dots per inch).
+NOTEBOOK_DPI = 100
+
+
+def png_bytes(fig, dpi: int = NOTEBOOK_DPI, tight: bool = True) -> bytes:
+    """``fig`` rendered as PNG bytes on a white background (``tight``: cropped to what is drawn)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, facecolor="white", bbox_inches="tight" if tight else None)
+    return buf.getvalue()
+
+
+class Figure(_MplFigure):
+    """A ``matplotlib.figure.Figure`` that shows itself in Jupyter under any backend (``_repr_png_``).
+
+    Use it like matplotlib's: ``fig = Figure(figsize=(6, 3)); ax = fig.subplots(); ...; fig``. Where the inline
+    backend is active IPython's own figure formatter takes precedence, so a figure is never shown twice.
+    """
+
+    def _repr_png_(self) -> bytes:
+        return png_bytes(self)
 
 
 def view_basis(view) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -56,6 +84,34 @@ def _shade(tri: np.ndarray, d: np.ndarray) -> np.ndarray:
     return 0.45 + 0.55 * np.abs(n @ light)
 
 
+#: The object surface behind a point cloud (lighter than untouched points, so those still show).
+SURFACE_RGB = (0.93, 0.93, 0.94)
+
+
+def auto_point_size(points) -> float:
+    """Disc radius (m) for drawing ``points`` (N, 3): a third of their median nearest-neighbour spacing,
+    clipped to 1.2-5 mm."""
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(points, np.float64)
+    if len(p) < 2:
+        return 0.003
+    spacing = float(np.median(cKDTree(p).query(p, k=2)[0][:, 1]))
+    return float(np.clip(spacing / 3, 0.0012, 0.005))
+
+
+def _visible(points, triangles, towards_camera, offset: float) -> np.ndarray:
+    """(N,) bool: the ray from each point (moved ``offset`` m towards the camera) to the camera misses every
+    triangle (T, 3, 3): the point is not hidden by the object's surface or a hand."""
+    import trimesh
+
+    tri = np.asarray(triangles, np.float64).reshape(-1, 3)
+    mesh = trimesh.Trimesh(tri, np.arange(len(tri)).reshape(-1, 3), process=False)
+    origins = np.asarray(points, np.float64) + offset * towards_camera[None]
+    dirs = np.repeat(towards_camera[None], len(origins), 0)
+    return ~mesh.ray.intersects_any(origins, dirs)
+
+
 def _disc(n: int = 8) -> np.ndarray:
     a = np.linspace(0, 2 * math.pi, n, endpoint=False)
     return np.stack([np.cos(a), np.sin(a)], 1)
@@ -63,14 +119,17 @@ def _disc(n: int = 8) -> np.ndarray:
 
 def plot_grasp(ax, obj=None, hand_vertices=None, hand_faces=None, scm=None, weights=None, heat=None,
                obj_points=None, finger_labels=None, hand_color=None, hand_alpha: float = 1.0, view="front",
-               click_points=None, click_fingers=None, point_size: float = 0.0022, title: str | None = None,
-               triad: bool = True, pad: float = 0.08):
+               click_points=None, click_fingers=None, point_size: float | None = None, title: str | None = None,
+               triad: bool = True, pad: float = 0.08, surface=None):
     """Draw an object and hands into a matplotlib ``ax`` (2-D axes), viewed from ``view``.
 
     obj: trimesh mesh or object points (N, 3), metres. scm (N, 5) / weights (N, 5) / heat (N,) paint it, on
     ``obj_points`` (N, 3) when ``obj`` is a mesh. hand_vertices: (778, 3) or (S, 778, 3), hand_faces (F, 3);
     finger_labels (778,) colours the hand by finger (else ``hand_color``, default skin). click_points (K, 3)
-    with click_fingers (K,) are drawn as markers. point_size: disc radius of a point, metres.
+    with click_fingers (K,) are drawn as markers. point_size: disc radius of a point, metres (default: a third
+    of the points' median spacing, 1.2-5 mm, so a sparse cloud of 256 points reads as well as 2048).
+    surface: a trimesh mesh drawn in light grey behind object points (``obj`` given as points), so that a
+    sparse point cloud is seen on its object and points on the far side are hidden.
     Returns ``ax``.
     """
     from matplotlib.collections import PolyCollection
@@ -78,9 +137,12 @@ def plot_grasp(ax, obj=None, hand_vertices=None, hand_faces=None, scm=None, weig
     r, u, d = view_basis(view)
     P = np.stack([r, u], 1)  # (3, 2)
     polys, cols, depth = [], [], []
+    occluders = []  # triangles (T, 3, 3) that can hide the points drawn on top (with ``surface``)
+    on_top = None
 
     def add_tris(v, f, fc, alpha=1.0):
         tri = np.asarray(v, np.float64)[np.asarray(f)]
+        occluders.append(tri)
         s = _shade(tri, d)[:, None]
         rgba = np.concatenate([np.clip(fc * s, 0, 1), np.full((len(tri), 1), alpha)], 1)
         polys.append(tri @ P)
@@ -106,10 +168,12 @@ def plot_grasp(ax, obj=None, hand_vertices=None, hand_faces=None, scm=None, weig
         if hasattr(obj, "vertices") and hasattr(obj, "faces"):
             v, f = np.asarray(obj.vertices), np.asarray(obj.faces)
             if pts_colors is not None:
-                v, f = display_mesh(v, f, max_faces=20000)
                 src = v if obj_points is None else np.asarray(obj_points)
                 if len(src) != len(pts_colors):
                     raise InputError(f"the SCM/heatmap has {len(pts_colors)} rows but obj_points has {len(src)}.")
+                # small faces where the map is painted, so a 1 cm click shows as a 1 cm patch
+                painted = np.abs(pts_colors - C.to_rgb(C.OBJECT_RGB)[None]).max(1) > 0.02
+                v, f = display_mesh(v, f, max_edge=0.0025, max_faces=40000, near=src[painted])
                 vc = C.transfer_colors(src, pts_colors, v)
                 fc = vc[f].mean(1)
             else:
@@ -123,7 +187,13 @@ def plot_grasp(ax, obj=None, hand_vertices=None, hand_faces=None, scm=None, weig
             pc = np.repeat(C.to_rgb(C.OBJECT_RGB)[None], len(p), 0) if pts_colors is None else pts_colors
             if len(pc) != len(p):
                 raise InputError(f"the SCM/heatmap has {len(pc)} rows but the object has {len(p)} points.")
-            add_points(p, pc, point_size)
+            radius = auto_point_size(p) if point_size is None else point_size
+            if surface is not None:
+                sf = np.asarray(surface.faces)
+                add_tris(np.asarray(surface.vertices), sf, np.repeat(C.to_rgb(SURFACE_RGB)[None], len(sf), 0))
+                on_top = (p, pc, radius)  # drawn last, those not hidden by the surface or a hand
+            else:
+                add_points(p, pc, radius)
             extent.append(p)
     if hand_vertices is not None:
         hv = np.asarray(hand_vertices, np.float64)
@@ -148,6 +218,15 @@ def plot_grasp(ax, obj=None, hand_vertices=None, hand_faces=None, scm=None, weig
         allc = np.concatenate(cols)[order]
         coll = PolyCollection([allp[i] for i in order], facecolors=allc, edgecolors=allc, linewidths=0.25)
         ax.add_collection(coll)
+    if on_top is not None:
+        p, pc, radius = on_top
+        seen = _visible(p, np.concatenate(occluders), d, offset=max(1.5 * radius, 0.0015))
+        q = p[seen] @ P
+        order = np.argsort(p[seen] @ d, kind="stable")
+        discs = q[order, None, :] + _disc(12)[None] * radius
+        ax.add_collection(PolyCollection(list(discs), facecolors=pc[seen][order],
+                                         edgecolors=np.clip(0.55 * pc[seen][order], 0, 1), linewidths=0.4,
+                                         zorder=3))
     if extent:
         xy = np.concatenate(extent) @ P
         lo, hi = xy.min(0), xy.max(0)
@@ -174,19 +253,42 @@ def plot_grasp(ax, obj=None, hand_vertices=None, hand_faces=None, scm=None, weig
     return ax
 
 
+def heat_colorbar(fig, axes=None, label: str = "contact heatmap (1 = touching)", cax=None, **kwargs):
+    """Add a colour bar for heatmaps painted with :func:`~clickdiff_lite.viz.colors.heat_colors` (the same blend
+    of the colour map into the untouched grey) beside ``axes`` (one axes or a list), or into ``cax``.
+    Returns the colour bar."""
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import ListedColormap, Normalize
+
+    cmap = ListedColormap(C.heat_colors(np.linspace(0.0, 1.0, 256)))
+    if cax is None:
+        kwargs.setdefault("fraction", 0.035)
+        kwargs.setdefault("pad", 0.02)
+    cb = fig.colorbar(ScalarMappable(Normalize(0.0, 1.0), cmap), ax=axes, cax=cax, **kwargs)
+    cb.set_label(label, fontsize=8)
+    cb.ax.tick_params(labelsize=7)
+    return cb
+
+
 def grasp_figure(obj=None, hand_vertices=None, hand_faces=None, views=("front", "side", "top"),
-                 title: str | None = None, legend: bool = True, panel_size: float = 3.2, **kwargs):
+                 title: str | None = None, legend: bool = True, panel_size: float = 3.2,
+                 colorbar: str | bool | None = None, **kwargs):
     """A figure with one panel per view of :func:`plot_grasp` (same keyword arguments) and a finger legend.
 
     ``title`` goes on top (say there which hand model and which generator produced the grasp, e.g.
-    "stand-in hand (not MANO)"). Returns the ``matplotlib.figure.Figure`` (not shown; use :func:`save_png`).
+    "stand-in hand, not MANO"). ``colorbar``: with ``heat=``, a colour bar is added (``True`` or a label
+    string; default on); ``False`` leaves it out. The finger legend is shown only where fingers are drawn (a hand
+    or an SCM). Returns a :class:`Figure` (shown when it is a cell's result; :func:`save_png` writes it).
     """
-    from matplotlib.figure import Figure
     from matplotlib.patches import Patch
 
     single = isinstance(views, str) or (len(views) == 2 and all(isinstance(a, (int, float)) for a in views))
     views = [views] if single else list(views)
-    fig = Figure(figsize=(panel_size * len(views), panel_size + (0.5 if legend else 0) + (0.3 if title else 0)))
+    show_bar = kwargs.get("heat") is not None and kwargs.get("scm") is None and colorbar is not False
+    legend = legend and (hand_vertices is not None or kwargs.get("scm") is not None
+                         or kwargs.get("click_points") is not None)
+    width = panel_size * len(views) + (0.9 if show_bar else 0)
+    fig = Figure(figsize=(width, panel_size + (0.5 if legend else 0) + (0.3 if title else 0)))
     axes = fig.subplots(1, len(views), squeeze=False)[0]
     for ax, v in zip(axes, views):
         plot_grasp(ax, obj, hand_vertices, hand_faces, view=v, **kwargs)
@@ -197,12 +299,14 @@ def grasp_figure(obj=None, hand_vertices=None, hand_faces=None, views=("front", 
         fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0, 0.08 if legend else 0, 1, 0.94 if title else 1))
+    bar = 0.9 / width if show_bar else 0.0  # the colour bar's share of the width, on the right
+    fig.tight_layout(rect=(0, 0.08 if legend else 0, 1 - bar, 0.94 if title else 1))
+    if show_bar:
+        cax = fig.add_axes((1 - 0.8 * bar, 0.2, 0.12 * bar, 0.6))
+        heat_colorbar(fig, cax=cax, **({"label": colorbar} if isinstance(colorbar, str) else {}))
     return fig
 
 
 def save_png(fig, path, dpi: int = 120):
     """Write ``fig`` as PNG to ``path`` atomically; returns the path."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, facecolor="white")
-    return atomic_write_bytes(path, buf.getvalue())
+    return atomic_write_bytes(path, png_bytes(fig, dpi=dpi, tight=False))

@@ -75,19 +75,87 @@ def fit_distance(radius: float, fov: float = DEFAULT_FOV, margin: float = 1.25) 
     return margin * max(float(radius), 1e-3) / math.sin(math.radians(fov) / 2)
 
 
-def display_mesh(vertices, faces, max_edge: float = 0.004, max_faces: int = 60000):
-    """Subdivide a mesh until no edge is longer than ``max_edge`` (m) or it would exceed ``max_faces``,
-    so that per-vertex colours (a painted SCM) look smooth. Returns (vertices (V,3) float32, faces (F,3))."""
-    import trimesh.remesh
+def display_mesh(vertices, faces, max_edge: float = 0.004, max_faces: int = 60000, near=None,
+                 margin: float = 0.01):
+    """Refine a mesh for display until no edge is longer than ``max_edge`` (m) or it would exceed ``max_faces``,
+    so that per-vertex colours (a painted SCM, a heatmap) stay where they belong: a 1 cm click paints a 1 cm
+    patch, not a stripe down the long thin side triangles of a procedural mesh.
 
+    Conforming edge bisection: each round splits every edge longer than ``max_edge`` at its midpoint (the
+    longest first when the face budget would be exceeded) and re-triangulates each face by how many of its
+    edges were split (1 -> 2 triangles, 2 -> 3, 3 -> 4), keeping the winding. Short edges are never split, so
+    a long thin triangle becomes a strip of small ones (growth linear in its length, not quadratic as with
+    uniform subdivision). The surface is unchanged (new vertices lie on old edges).
+
+    ``near`` (M, 3): refine only where it matters, the edges that pass within ``margin`` (m) of one of these
+    points (e.g. the painted points of an SCM), so that a small face budget goes to the patches.
+
+    Returns (vertices (V, 3) float32, faces (F, 3) int64); the first ``len(vertices)`` vertices are the input's.
+    """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
-    for _ in range(8):
-        e = v[f[:, [1, 2, 0]]] - v[f]
-        if np.linalg.norm(e, axis=-1).max() <= max_edge or 4 * len(f) > max_faces:
+    near_tree = None
+    if near is not None:
+        from scipy.spatial import cKDTree
+
+        near = np.asarray(near, dtype=np.float64).reshape(-1, 3)
+        if len(near) == 0:
+            return v.astype(np.float32), f
+        near_tree = cKDTree(near)
+    for _ in range(12):
+        pairs = np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 3, 2), axis=-1).reshape(-1, 2)
+        edges, face_edge = np.unique(pairs, axis=0, return_inverse=True)
+        face_edge = face_edge.reshape(-1, 3)
+        length = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)
+        long_ = np.flatnonzero(length > max_edge)
+        if near_tree is not None and len(long_):
+            # the ball around an edge's midpoint with radius length/2 + margin holds every point near the edge
+            mids = 0.5 * (v[edges[long_, 0]] + v[edges[long_, 1]])
+            hit = near_tree.query(mids, k=1, distance_upper_bound=float(length.max()) / 2 + margin)[0]
+            long_ = long_[hit <= length[long_] / 2 + margin]
+        budget = (max_faces - len(f)) // 2  # each split edge adds about two faces (one per side)
+        if len(long_) == 0 or budget <= 0:
             break
-        v, f = trimesh.remesh.subdivide(v, f)
+        if len(long_) > budget:
+            long_ = long_[np.argsort(-length[long_], kind="stable")[:budget]]
+        mid = np.full(len(edges), -1, dtype=np.int64)
+        mid[long_] = len(v) + np.arange(len(long_))
+        v = np.concatenate([v, 0.5 * (v[edges[long_, 0]] + v[edges[long_, 1]])])
+        m = mid[face_edge]  # (F, 3): midpoint of edge j = (f[:, j], f[:, j+1]), or -1
+        s = m >= 0
+        n = s.sum(1)
+        out = [f[n == 0]]
+        # one split edge: roll it to position 0, then (v0, m0, v2), (m0, v1, v2)
+        k = np.flatnonzero(n == 1)
+        if len(k):
+            r = np.argmax(s[k], 1)
+            g_, mm = _roll(f[k], r), _roll(m[k], r)
+            out += [np.stack([g_[:, 0], mm[:, 0], g_[:, 2]], 1), np.stack([mm[:, 0], g_[:, 1], g_[:, 2]], 1)]
+        # two split edges: roll the unsplit one to position 2; corner (m0, v1, m1), then the quad
+        # (v0, m0, m1, v2) cut along its shorter diagonal
+        k = np.flatnonzero(n == 2)
+        if len(k):
+            r = (np.argmin(s[k], 1) + 1) % 3
+            g_, mm = _roll(f[k], r), _roll(m[k], r)
+            v0, v1, v2, m0, m1 = g_[:, 0], g_[:, 1], g_[:, 2], mm[:, 0], mm[:, 1]
+            a = np.linalg.norm(v[v0] - v[m1], axis=1) <= np.linalg.norm(v[m0] - v[v2], axis=1)
+            out.append(np.stack([m0, v1, m1], 1))
+            out.append(np.where(a[:, None], np.stack([v0, m0, m1], 1), np.stack([v0, m0, v2], 1)))
+            out.append(np.where(a[:, None], np.stack([v0, m1, v2], 1), np.stack([m0, m1, v2], 1)))
+        # three: the midpoint triangle and three corners
+        k = np.flatnonzero(n == 3)
+        if len(k):
+            g_, mm = f[k], m[k]
+            out += [np.stack([g_[:, 0], mm[:, 0], mm[:, 2]], 1), np.stack([mm[:, 0], g_[:, 1], mm[:, 1]], 1),
+                    np.stack([mm[:, 2], mm[:, 1], g_[:, 2]], 1), mm.copy()]
+        f = np.concatenate(out)
     return v.astype(np.float32), f.astype(np.int64)
+
+
+def _roll(a: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Rows of ``a`` (K, 3) cyclically rolled left by ``r`` (K,): row i becomes a[i, (j + r_i) % 3]."""
+    idx = (np.arange(3)[None] + r[:, None]) % 3
+    return np.take_along_axis(a, idx, 1)
 
 
 @dataclass

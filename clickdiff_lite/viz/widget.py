@@ -350,7 +350,7 @@ class ClickWidget(W.VBox):
             factory = lambda p, n: ClickSCM(p, normals=n)  # noqa: E731
         self.obj, self.obj_points = obj, pts
         self.clicker = factory(pts, normals)
-        self._display_v, self._display_f = display_mesh(obj.vertices, obj.faces, max_faces=20000)
+        self._display_v, self._display_f = display_mesh(obj.vertices, obj.faces, max_faces=40000)
         self.samples = None
         self.current = 0
         radius = float(np.linalg.norm(self._display_v, axis=1).max())
