@@ -1,11 +1,15 @@
 # ---
 # jupyter:
 #   jupytext:
+#     notebook_metadata_filter: clickdiff
 #     text_representation:
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
 #       jupytext_version: 1.19.7
+#   clickdiff:
+#     images: 4
+#     images_need_grab: 1
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python

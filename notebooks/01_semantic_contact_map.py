@@ -1,11 +1,15 @@
 # ---
 # jupyter:
 #   jupytext:
+#     notebook_metadata_filter: clickdiff
 #     text_representation:
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
 #       jupytext_version: 1.19.7
+#   clickdiff:
+#     images: 4
+#     images_need_grab: 1
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -49,7 +53,7 @@ from clickdiff_lite.viz import grasp_figure, plot_grasp, show_grasp
 torch.set_num_threads(1)  # the notebooks run next to other jobs; these are small problems
 QUICK = os.environ.get("CLICKDIFF_PRESET", "quick") == "quick"
 hand = load_hand()
-HAND_TXT = "stand-in hand (not MANO)" if hand.is_standin else "MANO hand"
+HAND_TXT = "stand-in hand, not MANO" if hand.is_standin else "MANO hand"
 print("hand:", HAND_TXT, "| preset:", "quick" if QUICK else "paper")
 labels = torch.as_tensor(np.asarray(hand.scm_labels))
 per_finger = np.bincount(np.asarray(hand.scm_labels)[np.asarray(hand.scm_labels) >= 0], minlength=5)
@@ -203,9 +207,9 @@ assert np.array_equal(bm > 0, dist[0].numpy() < TAU_BINARY)
 # every SCM point is in contact (within 5 mm of a fingertip vertex => within 5 mm of some vertex)
 assert (bm[scm.sum(1) > 0] == 1).all()
 
-from matplotlib.figure import Figure
+from clickdiff_lite.viz import Figure, heat_colorbar
 
-fig = Figure(figsize=(13, 3.6))
+fig = Figure(figsize=(14, 3.6))
 axes = fig.subplots(1, 4)
 view = view_towards(points[scm.sum(1) > 0].mean(0))  # look at the contact
 for ax, kw, title in zip(axes, [dict(heat=heat), dict(heat=bm), dict(heat=gm), dict(scm=scm)],
@@ -214,6 +218,7 @@ for ax, kw, title in zip(axes, [dict(heat=heat), dict(heat=bm), dict(heat=gm), d
     plot_grasp(ax, mesh, obj_points=points, view=view, title=title, **kw)
 fig.suptitle(f"mug, synthetic grasp ({HAND_TXT}); hand hidden", fontsize=10)
 fig.tight_layout()
+heat_colorbar(fig, list(axes[:3]), label="map value (1 = contact)", location="left")
 fig
 
 # %% [markdown]

@@ -1,11 +1,14 @@
 # ---
 # jupyter:
 #   jupytext:
+#     notebook_metadata_filter: clickdiff
 #     text_representation:
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
 #       jupytext_version: 1.19.7
+#   clickdiff:
+#     images: 5
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -34,7 +37,6 @@ import time
 import numpy as np
 import torch
 from IPython.display import Image, display
-from matplotlib.figure import Figure
 
 from clickdiff_lite.constants import FINGERS
 from clickdiff_lite.data import load_samples
@@ -43,7 +45,7 @@ from clickdiff_lite.data.synthetic import synthesize_grasps, touching_fingers_te
 from clickdiff_lite.hand import load_hand
 from clickdiff_lite.objects import load_object
 from clickdiff_lite.paths import grab_dir
-from clickdiff_lite.viz.figures import plot_grasp
+from clickdiff_lite.viz import Figure, plot_grasp
 
 torch.set_num_threads(max(1, min(4, os.cpu_count() or 1)))
 PRESET = os.environ.get("CLICKDIFF_PRESET", "quick")

@@ -1,11 +1,14 @@
 # ---
 # jupyter:
 #   jupytext:
+#     notebook_metadata_filter: clickdiff
 #     text_representation:
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
 #       jupytext_version: 1.19.7
+#   clickdiff:
+#     images: 4
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -56,8 +59,9 @@ from clickdiff_lite.data import load_samples
 from clickdiff_lite.evaluate import available_data
 from clickdiff_lite.models import SemanticModule
 from clickdiff_lite.models.dual import train_module
+from clickdiff_lite.objects import load_object
 from clickdiff_lite.train import TrainConfig
-from clickdiff_lite.viz import grasp_figure
+from clickdiff_lite.viz import Figure, grasp_figure
 
 torch.set_num_threads(min(2, os.cpu_count() or 1))
 PRESET = os.environ.get("CLICKDIFF_PRESET", "quick")
@@ -117,15 +121,15 @@ l_trained, l_untrained = semantic_loss_on(model, test), semantic_loss_on(untrain
 print(f"L_semantic on unseen test objects: trained {l_trained:.4f}, untrained {l_untrained:.4f}")
 assert l_trained < 0.7 * l_untrained
 
-import matplotlib.pyplot as plt  # noqa: E402
-
-fig, ax = plt.subplots(figsize=(5, 3))
+fig = Figure(figsize=(5, 3))
+ax = fig.subplots()
 h = res.history
 ax.plot([r["step"] for r in h], [r["loss"] for r in h], label="L_semantic")
 ax.plot([r["step"] for r in h], [r["L_R"] for r in h], label="L_R")
 ax.plot([r["step"] for r in h], [r["L_C"] for r in h], label="L_C")
 ax.set_yscale("log"), ax.set_xlabel("step"), ax.legend(), ax.set_title("training loss (quick model)")
 fig.tight_layout()
+fig
 
 # %% [markdown]
 # ## Sampling contact maps from an SCM
@@ -150,12 +154,14 @@ print(f"untrained model: touched {untrained_maps[u].mean():.2f} vs elsewhere {un
 
 # %%
 i = 0
-fig = grasp_figure(pts[i].numpy(), heat=maps[i].numpy(), views=("front", "side"),
-                   title=f"sampled contact map, unseen object '{test.objects[0]}' (quick model)", legend=False)
-fig_scm = grasp_figure(pts[i].numpy(), scm=scm[i].numpy(), views=("front", "side"),
+# the object's surface (light grey) behind its N points, so that points on the far side are hidden
+surface = load_object(test.objects[0]) if SOURCE == "synthetic" else None
+fig = grasp_figure(pts[i].numpy(), heat=maps[i].numpy(), views=("front", "side"), surface=surface,
+                   title=f"sampled contact map, unseen object '{test.objects[0]}' (quick model)")
+fig_scm = grasp_figure(pts[i].numpy(), scm=scm[i].numpy(), views=("front", "side"), surface=surface,
                        title="the SCM it was conditioned on (finger colours)")
-fig_gt = grasp_figure(pts[i].numpy(), heat=gt[i].numpy(), views=("front", "side"),
-                      title="ground-truth contact map", legend=False)
+fig_gt = grasp_figure(pts[i].numpy(), heat=gt[i].numpy(), views=("front", "side"), surface=surface,
+                      title="ground-truth contact map")
 print("fingers in this SCM:", [f for f, c in zip(FINGERS, scm[i].sum(0)) if c > 0])
 fig_scm
 

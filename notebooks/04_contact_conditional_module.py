@@ -1,11 +1,14 @@
 # ---
 # jupyter:
 #   jupytext:
+#     notebook_metadata_filter: clickdiff
 #     text_representation:
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
 #       jupytext_version: 1.19.7
+#   clickdiff:
+#     images: 3
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -58,9 +61,10 @@ from clickdiff_lite.hand import load_hand
 from clickdiff_lite.metrics import cdev, mpjpe
 from clickdiff_lite.models import ContactModule
 from clickdiff_lite.models.dual import train_module
+from clickdiff_lite.objects import load_object
 from clickdiff_lite.tgc import compute_pads, finger_centroids
 from clickdiff_lite.train import TrainConfig
-from clickdiff_lite.viz import grasp_figure
+from clickdiff_lite.viz import Figure, grasp_figure
 
 torch.set_num_threads(min(2, os.cpu_count() or 1))
 PRESET = os.environ.get("CLICKDIFF_PRESET", "quick")
@@ -119,13 +123,13 @@ l_t, l_u = contact_loss_on(model, test), contact_loss_on(untrained, test)
 print(f"L_contact on unseen test objects: trained {l_t:.2f}, untrained {l_u:.2f}")
 assert l_t < 0.7 * l_u
 
-import matplotlib.pyplot as plt  # noqa: E402
-
-fig, ax = plt.subplots(figsize=(5, 3))
+fig = Figure(figsize=(5, 3))
+ax = fig.subplots()
 for key in ("loss", "L_R", "L_V", "L_TGC"):
     ax.plot([r["step"] for r in h], [r[key] for r in h], label="L_contact" if key == "loss" else key)
 ax.set_yscale("log"), ax.set_xlabel("step"), ax.legend(), ax.set_title("training loss (quick model)")
 fig.tight_layout()
+fig
 
 # %% [markdown]
 # ## Sampling grasps from a contact map
@@ -150,11 +154,13 @@ assert c_t < c_u
 
 # %%
 i = 0
-fig = grasp_figure(test.obj_points[rep[i]].numpy(), hand_vertices=out.vertices[i].detach().numpy(),
+name_i = test.object_names[int(rep[i])]
+surface = load_object(name_i) if SOURCE == "synthetic" else None  # the object behind its points
+fig = grasp_figure(test.obj_points[rep[i]].numpy(), hand_vertices=out.vertices[i].detach().numpy(), surface=surface,
                    hand_faces=hand.faces, finger_labels=hand.finger_labels, heat=test.contact_heatmap[rep[i]].numpy(),
                    title=f"generated grasp of unseen '{test.object_names[int(rep[i])]}' from its contact map "
                          f"(quick model, {'stand-in hand' if hand.is_standin else 'MANO'})")
-fig_gt = grasp_figure(test.obj_points[rep[i]].numpy(), hand_vertices=gv[i].numpy(), hand_faces=hand.faces,
+fig_gt = grasp_figure(test.obj_points[rep[i]].numpy(), hand_vertices=gv[i].numpy(), hand_faces=hand.faces, surface=surface,
                       finger_labels=hand.finger_labels, heat=test.contact_heatmap[rep[i]].numpy(),
                       title="the ground-truth grasp whose contact map was the condition")
 fig

@@ -1,11 +1,14 @@
 # ---
 # jupyter:
 #   jupytext:
+#     notebook_metadata_filter: clickdiff
 #     text_representation:
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
 #       jupytext_version: 1.19.7
+#   clickdiff:
+#     images: 3
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -39,18 +42,17 @@ import time
 import numpy as np
 import torch
 from IPython.display import display
-from matplotlib.figure import Figure
 
 from clickdiff_lite import contact, metrics, tgc
 from clickdiff_lite.constants import FINGERS, HAND_POSE, TIP_VERTEX_IDS
 from clickdiff_lite.hand import load_grasp_prior, load_hand
 from clickdiff_lite.objects import load_object, sample_points, sdf_grid
-from clickdiff_lite.viz import grasp_figure, plot_grasp, show_grasp
+from clickdiff_lite.viz import Figure, grasp_figure, plot_grasp, show_grasp
 
 torch.set_num_threads(1)  # small problems, and the notebooks run next to other jobs
 QUICK = os.environ.get("CLICKDIFF_PRESET", "quick") == "quick"
 hand = load_hand()
-HAND_TXT = "stand-in hand (not MANO)" if hand.is_standin else "MANO hand"
+HAND_TXT = "stand-in hand, not MANO" if hand.is_standin else "MANO hand"
 pads = tgc.compute_pads(hand)
 print("hand:", HAND_TXT, "| pads built in:", pads.info["reference_pose"])
 print("pad vertices per finger:", dict(zip(FINGERS, [len(s) for s in pads.sets])))

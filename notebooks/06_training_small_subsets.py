@@ -1,11 +1,14 @@
 # ---
 # jupyter:
 #   jupytext:
+#     notebook_metadata_filter: clickdiff
 #     text_representation:
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
 #       jupytext_version: 1.19.7
+#   clickdiff:
+#     images: 2
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -43,6 +46,7 @@
 import os
 import time
 
+import matplotlib.ticker
 import numpy as np
 import torch
 
@@ -52,8 +56,9 @@ from clickdiff_lite.evaluate import ObjectSDFs, available_data, score
 from clickdiff_lite.hand import load_hand
 from clickdiff_lite.models import ContactModule, SemanticModule
 from clickdiff_lite.models.dual import bundled_checkpoint_dir, train_module
+from clickdiff_lite.objects import load_object
 from clickdiff_lite.train import TrainConfig
-from clickdiff_lite.viz import grasp_figure
+from clickdiff_lite.viz import Figure, grasp_figure
 
 torch.set_num_threads(min(2, os.cpu_count() or 1))
 PRESET = os.environ.get("CLICKDIFF_PRESET", "quick")
@@ -170,7 +175,9 @@ else:
 
 # %%
 i = 0
+surface = load_object(test.objects[0]) if SOURCE == "synthetic" else None  # the object behind its points
 fig = grasp_figure(test.obj_points[rows[0]].numpy(), hand_vertices=v_dual[i].numpy(), hand_faces=hand.faces,
+                   surface=surface,
                    finger_labels=hand.finger_labels, scm=test.scm[rows[0]].numpy(),
                    title=f"dual generation (quick model) for an SCM on unseen '{test.objects[0]}'"
                          f" ({'stand-in hand' if hand.is_standin else 'MANO'})")
@@ -191,10 +198,13 @@ for n in SIZE["subsets"]:
     print(f"{n:5d} training grasps: L_contact on unseen objects {losses[n]:.2f} ({r.seconds:.0f} s)")
 assert all(v < uc for v in losses.values())
 
-import matplotlib.pyplot as plt  # noqa: E402
-
-fig, ax = plt.subplots(figsize=(4, 3))
+fig = Figure(figsize=(4.5, 3))
+ax = fig.subplots()
 ax.plot(list(losses), list(losses.values()), "o-")
 ax.axhline(uc, color="gray", ls="--", label="untrained")
-ax.set_xscale("log"), ax.set_xlabel("training grasps"), ax.set_ylabel("test L_contact"), ax.legend()
+ax.set_xscale("log"), ax.set_xlabel("training grasps"), ax.set_ylabel("test L_contact"), ax.legend(fontsize=8)
+ax.set_xticks(list(losses), [str(n) for n in losses], minor=False)
+ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())  # only the subset sizes, no overlapping log labels
+ax.set_title("contact module: subset size vs test loss", fontsize=9)
 fig.tight_layout()
+fig

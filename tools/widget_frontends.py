@@ -4,7 +4,10 @@ Not part of the tests or CI (it needs a Jupyter server, which is not a runtime d
 
     python3 -m venv /tmp/jlab && /tmp/jlab/bin/pip install "jupyterlab>=4,<5" "notebook>=7,<8" \\
         anywidget==<the kernel's version> ipywidgets==<the kernel's version>
-    .venv/bin/python tools/widget_frontends.py --jupyter /tmp/jlab/bin/jupyter --screenshot docs/img/click_widget.png
+    .venv/bin/python tools/widget_frontends.py --jupyter /tmp/jlab/bin/jupyter --screenshot /tmp/click_widget.png
+
+An existing screenshot file is never replaced unless ``--overwrite`` is given (so the README's
+``docs/img/click_widget.png`` changes only on purpose: ``--screenshot docs/img/click_widget.png --overwrite``).
 
 For each front end it starts a server (localhost, a token, a temp notebook folder, the kernel = this Python),
 opens a notebook that shows a ClickWidget (three programmatic clicks: the demo's tripod on the mug) in headless
@@ -192,8 +195,11 @@ def main() -> int:
                     help="the jupyter executable of an environment with jupyterlab + notebook + anywidget")
     ap.add_argument("--frontends", default="lab,notebook", help="comma list: lab, notebook")
     ap.add_argument("--screenshot", type=Path, default=None, help="PNG of the widget (taken in JupyterLab)")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing --screenshot file")
     ap.add_argument("--seed", type=int, default=0, help="the widget's generation seed (default 0)")
     a = ap.parse_args()
+    if a.screenshot is not None and a.screenshot.exists() and not a.overwrite:
+        ap.error(f"--screenshot {a.screenshot} exists; pass --overwrite to replace it, or name a new file")
     failed = False
     for fe in a.frontends.split(","):
         try:
