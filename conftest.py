@@ -141,7 +141,8 @@ else:
             have_grab = grab_dir() is not None
             want = expected_images(nb.nb.metadata, have_grab)
             secs = time.perf_counter() - getattr(nb, "started", time.perf_counter())
-            _say(self.config, f"[notebook] {nb.path.name}: {ran} cells in {secs:.0f} s, {images} images "
+            _say(self.config, f"[notebook] {nb.path.name}: {ran} cells in {secs:.0f} s, {images} "
+                              f"image{'' if images == 1 else 's'} "
                               f"(declared {want}{'' if have_grab else ' without GRAB'})")
             if ran < len(self.cells):
                 pytest.skip(f"only {ran} of {len(self.cells)} cells ran (an earlier cell failed or was deselected)")

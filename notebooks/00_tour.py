@@ -229,7 +229,7 @@ pad_pts = rest_v[np.concatenate([pads.sets[f] for f in range(5)])]
 pad_f = np.concatenate([np.full(len(pads.sets[f]), f) for f in range(5)])
 fig = grasp_figure(pad_pts, rest_v, hand.faces, finger_labels=fl, views=[(0.0, 90.0), (0.0, -90.0)],
                    scm=np.eye(5, dtype=np.float32)[pad_f], point_size=0.0012, panel_size=4.0,
-                   title=f"{HAND_TAG} at rest, TGC pad vertices as dots")
+                   title=f"the hand at rest ({HAND_TAG}), TGC pad vertices as dots")
 for ax, label in zip(fig.axes, ["nail side (back of the hand, +y)", "pad side (palm, -y)"]):
     ax.set_title(label, fontsize=9)
 display(fig)

@@ -48,7 +48,7 @@ from clickdiff_lite.constants import FINGERS, TAU_BINARY, TAU_HEATMAP, TAU_SCM
 from clickdiff_lite.hand import load_hand
 from clickdiff_lite.objects import load_object, sample_points
 from clickdiff_lite.paths import grab_subset_dir
-from clickdiff_lite.viz import grasp_figure, plot_grasp, show_grasp
+from clickdiff_lite.viz import Figure, grasp_figure, heat_colorbar, plot_grasp, show_grasp, view_towards
 
 torch.set_num_threads(1)  # the notebooks run next to other jobs; these are small problems
 QUICK = os.environ.get("CLICKDIFF_PRESET", "quick") == "quick"
@@ -59,13 +59,6 @@ labels = torch.as_tensor(np.asarray(hand.scm_labels))
 per_finger = np.bincount(np.asarray(hand.scm_labels)[np.asarray(hand.scm_labels) >= 0], minlength=5)
 print("fingertip-region vertices per finger:", dict(zip(FINGERS, per_finger.tolist())))
 assert labels.shape == (778,) and (per_finger > 10).all()
-
-
-def view_towards(p):
-    """(elevation, azimuth) degrees of a view looking at the origin from direction ``p`` (e.g. a contact centroid)."""
-    p = np.asarray(p, np.float64)
-    elev = np.degrees(np.arcsin(np.clip(p[2] / max(np.linalg.norm(p), 1e-9), -1, 1)))
-    return (float(np.clip(elev, -60, 70)), float(np.degrees(np.arctan2(p[1], p[0]))))
 
 
 def scm_table(scm):
@@ -206,8 +199,6 @@ assert 0 <= heat.min() and heat.max() <= 1 and 0 <= gm.min() and gm.max() <= 1
 assert np.array_equal(bm > 0, dist[0].numpy() < TAU_BINARY)
 # every SCM point is in contact (within 5 mm of a fingertip vertex => within 5 mm of some vertex)
 assert (bm[scm.sum(1) > 0] == 1).all()
-
-from clickdiff_lite.viz import Figure, heat_colorbar
 
 fig = Figure(figsize=(14, 3.6))
 axes = fig.subplots(1, 4)

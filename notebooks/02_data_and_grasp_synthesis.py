@@ -39,7 +39,7 @@ import torch
 from IPython.display import Image, display
 
 from clickdiff_lite.constants import FINGERS
-from clickdiff_lite.data import load_samples
+from clickdiff_lite.data import load_samples, object_surface
 from clickdiff_lite.data.bundle import BUNDLE_SYNTHESIS, FILE_NAME, default_dir
 from clickdiff_lite.data.synthetic import synthesize_grasps, touching_fingers_text
 from clickdiff_lite.hand import load_hand
@@ -212,9 +212,10 @@ if panels:
         az = float(np.degrees(np.arctan2(v.mean(0)[1], v.mean(0)[0])))
         touched = ", ".join(FINGERS[f] for f in range(5) if s.scm[i, :, f].any()) or "none"
         # left: the SCM on the object points, seen from where the hand is (hand hidden); right: the grasp
+        surface = object_surface(s, i)  # the object's surface behind its N points
         plot_grasp(axes[2 * k], s.obj_points[i].numpy(), scm=s.scm[i].numpy(), view=(20.0, az), triad=False,
-                   title=f"{name}: {s.object_names[i]}\nSCM: {touched}")
-        plot_grasp(axes[2 * k + 1], s.obj_points[i].numpy(), v, hand.faces, scm=s.scm[i].numpy(),
+                   surface=surface, title=f"{name}: {s.object_names[i]}\nSCM: {touched}")
+        plot_grasp(axes[2 * k + 1], s.obj_points[i].numpy(), v, hand.faces, scm=s.scm[i].numpy(), surface=surface,
                    finger_labels=hand.finger_labels, view=(20.0, az + 80.0), triad=False, title="the grasp")
     fig.suptitle("one sample from each source, the same format" + (" (stand-in hand)" if hand.is_standin else ""),
                  fontsize=10)

@@ -55,13 +55,12 @@ import numpy as np
 import torch
 
 from clickdiff_lite.constants import FINGERS
-from clickdiff_lite.data import load_samples
+from clickdiff_lite.data import load_samples, object_surface
 from clickdiff_lite.evaluate import available_data
 from clickdiff_lite.models import SemanticModule
 from clickdiff_lite.models.dual import train_module
-from clickdiff_lite.objects import load_object
 from clickdiff_lite.train import TrainConfig
-from clickdiff_lite.viz import Figure, grasp_figure
+from clickdiff_lite.viz import Figure, grasp_figure, view_towards
 
 torch.set_num_threads(min(2, os.cpu_count() or 1))
 PRESET = os.environ.get("CLICKDIFF_PRESET", "quick")
@@ -137,7 +136,13 @@ fig
 # grasp of an unseen object. A good map is high where the SCM touches and decays away from it.
 
 # %%
-idx = [test.object_names.index(o) for o in test.objects[:3]]
+def richest(o):
+    """The object's test grasp whose SCM has the most fingers (then the most touched points)."""
+    rows = [j for j, n in enumerate(test.object_names) if n == o]
+    return max(rows, key=lambda j: (int((test.scm[j].sum(0) > 0).sum()), int(test.scm[j].sum())))
+
+
+idx = [richest(o) for o in test.objects[:3]]
 pts, scm, gt = test.obj_points[idx], test.scm[idx], test.contact_heatmap[idx]
 t0 = time.perf_counter()
 maps = model.sample(pts, scm, sampler="ddim", steps=20, seed=0)
@@ -155,12 +160,14 @@ print(f"untrained model: touched {untrained_maps[u].mean():.2f} vs elsewhere {un
 # %%
 i = 0
 # the object's surface (light grey) behind its N points, so that points on the far side are hidden
-surface = load_object(test.objects[0]) if SOURCE == "synthetic" else None
-fig = grasp_figure(pts[i].numpy(), heat=maps[i].numpy(), views=("front", "side"), surface=surface,
+surface = object_surface(test, idx[0])
+touched_i = scm[i].amax(-1) > 0
+views = (view_towards(pts[i][touched_i].mean(0).numpy()), "side")  # first view: facing the touched points
+fig = grasp_figure(pts[i].numpy(), heat=maps[i].numpy(), views=views, surface=surface,
                    title=f"sampled contact map, unseen object '{test.objects[0]}' (quick model)")
-fig_scm = grasp_figure(pts[i].numpy(), scm=scm[i].numpy(), views=("front", "side"), surface=surface,
+fig_scm = grasp_figure(pts[i].numpy(), scm=scm[i].numpy(), views=views, surface=surface,
                        title="the SCM it was conditioned on (finger colours)")
-fig_gt = grasp_figure(pts[i].numpy(), heat=gt[i].numpy(), views=("front", "side"), surface=surface,
+fig_gt = grasp_figure(pts[i].numpy(), heat=gt[i].numpy(), views=views, surface=surface,
                       title="ground-truth contact map")
 print("fingers in this SCM:", [f for f, c in zip(FINGERS, scm[i].sum(0)) if c > 0])
 fig_scm

@@ -55,13 +55,12 @@ import time
 import numpy as np
 import torch
 
-from clickdiff_lite.data import load_samples
+from clickdiff_lite.data import load_samples, object_surface
 from clickdiff_lite.evaluate import available_data
 from clickdiff_lite.hand import load_hand
 from clickdiff_lite.metrics import cdev, mpjpe
 from clickdiff_lite.models import ContactModule
 from clickdiff_lite.models.dual import train_module
-from clickdiff_lite.objects import load_object
 from clickdiff_lite.tgc import compute_pads, finger_centroids
 from clickdiff_lite.train import TrainConfig
 from clickdiff_lite.viz import Figure, grasp_figure
@@ -154,8 +153,7 @@ assert c_t < c_u
 
 # %%
 i = 0
-name_i = test.object_names[int(rep[i])]
-surface = load_object(name_i) if SOURCE == "synthetic" else None  # the object behind its points
+surface = object_surface(test, int(rep[i]))  # the object's surface behind its points
 fig = grasp_figure(test.obj_points[rep[i]].numpy(), hand_vertices=out.vertices[i].detach().numpy(), surface=surface,
                    hand_faces=hand.faces, finger_labels=hand.finger_labels, heat=test.contact_heatmap[rep[i]].numpy(),
                    title=f"generated grasp of unseen '{test.object_names[int(rep[i])]}' from its contact map "

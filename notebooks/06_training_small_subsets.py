@@ -51,12 +51,11 @@ import numpy as np
 import torch
 
 from clickdiff_lite import ClickDiff
-from clickdiff_lite.data import load_samples
+from clickdiff_lite.data import load_samples, object_surface
 from clickdiff_lite.evaluate import ObjectSDFs, available_data, score
 from clickdiff_lite.hand import load_hand
 from clickdiff_lite.models import ContactModule, SemanticModule
 from clickdiff_lite.models.dual import bundled_checkpoint_dir, train_module
-from clickdiff_lite.objects import load_object
 from clickdiff_lite.train import TrainConfig
 from clickdiff_lite.viz import Figure, grasp_figure
 
@@ -175,7 +174,7 @@ else:
 
 # %%
 i = 0
-surface = load_object(test.objects[0]) if SOURCE == "synthetic" else None  # the object behind its points
+surface = object_surface(test, int(rows[0]))  # the object's surface behind its points
 fig = grasp_figure(test.obj_points[rows[0]].numpy(), hand_vertices=v_dual[i].numpy(), hand_faces=hand.faces,
                    surface=surface,
                    finger_labels=hand.finger_labels, scm=test.scm[rows[0]].numpy(),

@@ -204,7 +204,7 @@ assert w.current == 0
 
 # %%
 what = (f"grasp 1 of 4 from {out['label']}" if TRAINED else "grasp 1 of 4 from the PLACEHOLDER generator") + (
-    " (stand-in hand, not MANO)" if hand.is_standin else "")
+    "; stand-in hand, not MANO" if hand.is_standin else "")
 fig = grasp_figure(mesh, scm=scm, obj_points=points, click_points=[p for p, _ in clicks], click_fingers=[0, 1, 2],
                    title=f"clicks -> SCM; {what}", hand_vertices=out["vertices"][0], hand_faces=hand.faces,
                    finger_labels=hand.finger_labels)

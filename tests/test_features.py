@@ -180,3 +180,31 @@ def test_torch_dataset_rotates_consistently(bundle, hand):
     assert batch["obj_points"].shape == (3, N, 3)
     with pytest.raises(IndexError):
         ds[len(ds)]
+
+
+def _distance_to_surface(mesh, points):
+    import trimesh
+
+    return trimesh.proximity.closest_point(mesh, np.asarray(points, np.float64))[1]
+
+
+def test_object_surface_lies_under_the_sample_points(bundle, hand):
+    from clickdiff_lite.data import object_surface
+
+    s = load_samples("synthetic", "test", N, root=bundle.parent, hand=hand)
+    m = object_surface(s, 0)
+    assert m is not None and m.is_watertight
+    assert _distance_to_surface(m, s.obj_points[0].numpy()).max() < 1e-6
+    # a sample whose points were moved no longer matches its mesh: no wrong surface is drawn
+    moved = s.subset([0])
+    moved.obj_points[0, :5] += 0.01
+    assert object_surface(moved, 0) is None
+
+
+def test_object_surface_of_a_posed_grab_frame(grab_subset, hand):
+    from clickdiff_lite.data import object_surface
+
+    s = load_samples("grab", "test", N, root=grab_subset, hand=hand)
+    for i in (0, len(s) - 1):
+        m = object_surface(s, i)
+        assert m is not None and _distance_to_surface(m, s.obj_points[i].numpy()).max() < 1e-5

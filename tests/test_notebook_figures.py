@@ -64,4 +64,4 @@ def test_bare_figures_and_missing_pictures_fail(tmp_path):
     assert "PASSED notebooks/02_shown.py::figures" in out, out
     assert "FAILED notebooks/03_short.py::figures" in out and "declares 2" in out, out
     assert "PASSED notebooks/04_pyplot.py::figures" in out, out  # MPLBACKEND=Agg did not reach the kernel
-    assert "[notebook] 02_shown.py: 1 cells in" in out and "1 images (declared 1)" in out
+    assert "[notebook] 02_shown.py: 1 cells in" in out and "1 image (declared 1)" in out

@@ -7,6 +7,6 @@ every training and evaluation stage uses.
 from __future__ import annotations
 
 from .dataset import GraspBatchSource, GraspDataset, GraspSamples, rotate_grasp_z  # noqa: F401
-from .features import FeatureConfig, compute_features, load_samples  # noqa: F401
+from .features import FeatureConfig, compute_features, load_samples, object_surface  # noqa: F401
 from .grab import (GrabFrames, RawSelection, load_grab, load_grab_raw, load_grab_split, load_object_mesh,  # noqa: F401
                    object_mesh_path, pose_object)

@@ -390,3 +390,40 @@ def load_samples(source: str = "synthetic", split: str = "train", n_points: int 
         if cache:
             atomic_save_npz(path, compressed=False, **arrays)
     return expand_features(arrays, config, split=split, source=source, meta=meta)
+
+
+def object_surface(samples: GraspSamples, i: int, tol: float = 1e-4):
+    """The object mesh of sample ``i`` posed in the frame of its points, to draw its surface behind them
+    (``clickdiff_lite.viz.grasp_figure(..., surface=...)``); ``None`` when the mesh cannot be found (e.g. GRAB
+    read from raw sequences).
+
+    The sample's points are the mesh's seeded surface points (:func:`~clickdiff_lite.objects.sample_points` with the
+    sample's ``point_seed``) posed as ``p @ R + t``; R and t are recovered from the two point sets (Kabsch) and
+    checked to ``tol`` metres, so the surface lies exactly under the points. Returns a ``trimesh.Trimesh``.
+    """
+    from ..objects import load_object, sample_points
+
+    name = samples.object_names[int(i)]
+    try:
+        if samples.source == "synthetic":
+            mesh = load_object(name)
+        elif samples.source == "grab" and samples.meta.get("layout", "grabnet") != "raw":
+            from .grab import load_object_mesh
+
+            mesh = load_object_mesh(samples.meta["root"], name)
+        else:
+            return None
+    except (DataError, KeyError, OSError):
+        return None
+    seed = int(samples.meta.get("config", {}).get("point_seed", FeatureConfig().point_seed))
+    tpl = sample_points(mesh, samples.n_points, seed=seed)[0].astype(np.float64)
+    obs = samples.obj_points[int(i)].double().numpy()
+    a, b = tpl - tpl.mean(0), obs - obs.mean(0)
+    u, _, vt = np.linalg.svd(a.T @ b)
+    R = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt  # obs ~ tpl @ R + t
+    t = obs.mean(0) - tpl.mean(0) @ R
+    if np.abs(tpl @ R + t - obs).max() > tol:
+        return None
+    posed = mesh.copy()
+    posed.vertices = np.asarray(mesh.vertices) @ R + t
+    return posed

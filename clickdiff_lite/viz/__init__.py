@@ -11,7 +11,7 @@ Convention everywhere: object-frame metres drawn as they are, +Z up; views are (
 from __future__ import annotations
 
 from .colors import FINGER_RGB, heat_colors, hand_colors, scm_colors  # noqa: F401
-from .figures import Figure, grasp_figure, heat_colorbar, plot_grasp, save_png  # noqa: F401
+from .figures import Figure, grasp_figure, heat_colorbar, plot_grasp, save_png, view_towards  # noqa: F401
 from .scene import DEFAULT_VIEW, Scene, show_grasp  # noqa: F401
 
 

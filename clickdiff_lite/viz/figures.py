@@ -60,6 +60,14 @@ class Figure(_MplFigure):
         return png_bytes(self)
 
 
+def view_towards(p) -> tuple[float, float]:
+    """(elevation, azimuth) degrees of a view that looks at the origin from direction ``p`` (3,), e.g. the
+    centroid of the touched points, so the contact faces the camera (elevation clipped to -60..70)."""
+    p = np.asarray(p, np.float64)
+    elev = np.degrees(np.arcsin(np.clip(p[2] / max(np.linalg.norm(p), 1e-9), -1, 1)))
+    return (float(np.clip(elev, -60, 70)), float(np.degrees(np.arctan2(p[1], p[0]))))
+
+
 def view_basis(view) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(right, up, towards_camera) unit vectors (3,) of a view; +Z is up on screen, as in meshcat."""
     if isinstance(view, str):
