@@ -8,7 +8,7 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .errors import ClickDiffError, InputError, ModelFileError, DataError, CheckpointError  # noqa: F401
+from .errors import CacheError, ClickDiffError, InputError, ModelFileError, DataError, CheckpointError  # noqa: F401
 
 
 def __getattr__(name):  # ClickDiff pulls in torch and the models: import it on first use

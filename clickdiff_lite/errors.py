@@ -28,6 +28,10 @@ class CheckpointError(ClickDiffError):
     """A checkpoint file is missing, corrupt, or does not match the model it is loaded into."""
 
 
+class CacheError(ClickDiffError, OSError):
+    """The cache folder (``CLICKDIFF_CACHE_DIR``) cannot be used: not a folder, or not writable."""
+
+
 def check_shape(name: str, x, expected: tuple, hint: str = "") -> None:
     """Raise :class:`InputError` unless ``x.shape`` matches ``expected``.
 

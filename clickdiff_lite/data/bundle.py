@@ -90,6 +90,23 @@ def _object_seed(seed: int, name: str) -> int:
                .generate_state(1)[0] % (2 ** 31))
 
 
+_PART_KEYS = ("params", "chosen", "touching", "scm_touching", "finger_distance_mm", "penetration_mm",
+              "self_overlap_mm", "attempt", "report")
+
+
+def _part_ok(part: Path) -> bool:
+    """Whether a cached per-object part file reads back whole (every array, the report JSON)."""
+    try:
+        with np.load(part, allow_pickle=False) as z:
+            if any(k not in z.files for k in _PART_KEYS):
+                return False
+            n = {len(z[k]) for k in _PART_KEYS if k != "report"}
+            json.loads(str(z["report"]))
+        return len(n) == 1
+    except Exception:  # noqa: BLE001 - any failure to read means: make it again
+        return False
+
+
 def _make_part(args) -> Path:
     name, n, spec, part = args
     import torch
@@ -97,7 +114,10 @@ def _make_part(args) -> Path:
     if os.environ.get("CLICKDIFF_WORKER_THREADS"):
         torch.set_num_threads(int(os.environ["CLICKDIFF_WORKER_THREADS"]))
     if part.is_file():
-        return part
+        if _part_ok(part):
+            return part
+        log.warning("make-data: part file %s is unreadable or incomplete (an interrupted or damaged write); "
+                    "synthesising %s again", part, name)
     res = synthesize_grasps(name, n, seed=_object_seed(spec.seed, name), config=spec.synthesis,
                             max_attempts=spec.max_attempts_per_object, object_name=name, progress=False)
     if len(res) < n:

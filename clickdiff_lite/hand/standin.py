@@ -389,21 +389,59 @@ def standin_dir() -> Path:
     return cache_dir() / "standin_hand" / f"v{GENERATOR_VERSION}-{_cache_key()}"
 
 
+_STANDIN_FILES = ("MANO_RIGHT.pkl", "MANO_LEFT.pkl")
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _standin_problem(folder: Path) -> str | None:
+    """Why the cached stand-in in ``folder`` cannot be used (None if it can): a file missing, or a file whose
+    SHA-256 differs from the one the generator recorded in ``manifest.json`` (truncated, damaged or replaced).
+    Nothing is unpickled before this check passes."""
+    manifest = folder / "manifest.json"
+    if not manifest.is_file():
+        return None if not folder.exists() else f"{manifest} is missing"
+    try:
+        digests = json.loads(manifest.read_text()).get("sha256", {})
+    except (ValueError, OSError) as e:
+        return f"{manifest} is unreadable ({e})"
+    for name in _STANDIN_FILES:
+        p = folder / name
+        if not p.is_file():
+            return f"{p} is missing"
+        if name not in digests:
+            return f"{manifest} records no SHA-256 for {name} (written by an older version)"
+        if _sha256(p) != digests[name]:
+            return f"{p} does not match its recorded SHA-256 (truncated, damaged or replaced)"
+    return None
+
+
 def ensure_standin() -> Path:
-    """Build the stand-in model files once (atomically) and return their folder."""
+    """Build the stand-in model files once (atomically) and return their folder.
+
+    The folder's ``manifest.json`` records each file's SHA-256; a cached file that no longer matches (a truncated
+    or damaged pickle, a file someone replaced) is never unpickled: it is rebuilt, with one warning naming it.
+    """
     folder = standin_dir()
     manifest = folder / "manifest.json"
-    if manifest.is_file() and (folder / "MANO_RIGHT.pkl").is_file() and (folder / "MANO_LEFT.pkl").is_file():
-        return folder
+    if manifest.is_file():
+        problem = _standin_problem(folder)
+        if problem is None:
+            return folder
+        log.warning("stand-in hand cache: %s; rebuilding it in %s (a few seconds)", problem, folder)
     log.info("building the stand-in hand model in %s", folder)
     right = build_standin()
     left = mirror_model(right)
     folder.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(folder / "MANO_RIGHT.pkl", pickle.dumps(right, protocol=4))
-    atomic_write_bytes(folder / "MANO_LEFT.pkl", pickle.dumps(left, protocol=4))
+    blobs = {"MANO_RIGHT.pkl": pickle.dumps(right, protocol=4), "MANO_LEFT.pkl": pickle.dumps(left, protocol=4)}
+    for name, blob in blobs.items():
+        atomic_write_bytes(folder / name, blob)
     atomic_write_text(manifest, json.dumps({
         "what": "clickdiff_lite stand-in hand in MANO's pickle layout. NOT MANO.",
         "generator_version": GENERATOR_VERSION, "key": _cache_key(),
         "shape_directions": list(SHAPE_DIRECTIONS),
+        "sha256": {name: hashlib.sha256(blob).hexdigest() for name, blob in blobs.items()},
     }, indent=1))
     return folder
