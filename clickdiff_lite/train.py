@@ -16,7 +16,11 @@ What it does, in order, each step ``k``:
 3. forward + backward (optionally under CUDA autocast: ``precision="bf16"|"fp16"``), gradient clipping, Adam step,
    EMA update of the weights;
 4. every ``ckpt_every`` steps and at the end, rank 0 writes ``<out_dir>/last.pt`` atomically (model, EMA,
-   optimiser, step, loss history, config).
+   optimiser, step, loss history, config, training-set size), plain values only, so that :func:`load_checkpoint`
+   reads it with ``weights_only=True``.
+
+A resume first compares the saved config with the requested one (:func:`check_resume_config`); while a run writes
+``out_dir``, rank 0 holds the folder's :class:`RunLock` (``<out_dir>/.lock``).
 
 Multi-process data parallel: launch with ``torchrun --nproc_per_node=P -m clickdiff_lite.train ...``; the loop
 reads ``WORLD_SIZE``/``RANK``/``LOCAL_RANK``, initialises ``torch.distributed`` (NCCL on CUDA, gloo on CPU) and
@@ -29,7 +33,9 @@ import dataclasses
 import json
 import logging
 import math
+import numbers
 import os
+import pickle
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +46,7 @@ from torch import nn
 
 from ._io import atomic_torch_save, atomic_write_text
 from .errors import CheckpointError, InputError
+from .runlock import RunLock  # noqa: F401 - re-exported: the lock train() holds on its out_dir
 
 log = logging.getLogger(__name__)
 
@@ -93,6 +100,20 @@ class TrainConfig:
         "paper": dict(n_points=2048, batch_size=256, steps=600_000, lr=1e-5, warmup_steps=0, lr_decay="none",
                       width="paper", ckpt_every=10_000, log_every=100),
     }
+
+    def __post_init__(self):
+        if not isinstance(self.preset, str):
+            # the field's default ("quick") is shadowed by the ``preset()`` classmethod below, so a bare
+            # ``TrainConfig()`` got the bound method (unpicklable with weights_only=True); its defaults are "quick"'s
+            self.preset = "quick"
+        steps = self.steps
+        if isinstance(steps, bool) or not isinstance(steps, numbers.Integral) or steps < 1:
+            last = Path(self.out_dir) / "last.pt"
+            hint = (f" {last} already exists: to continue that run pass steps greater than the step it reached; to "
+                    f"use it as it is, load it (load_checkpoint / ClickDiff.from_pretrained) instead of training."
+                    if last.is_file() else "")
+            raise InputError(f"TrainConfig.steps (--steps) must be an integer >= 1 (the total number of training "
+                             f"steps), got {steps!r}.{hint}")
 
     @classmethod
     def preset(cls, name: str = "quick", **overrides) -> "TrainConfig":
@@ -267,9 +288,13 @@ class _LossForward(nn.Module):
 # ------------------------------------------------------------------------------------------------- checkpoints
 def save_checkpoint(path: str | os.PathLike, model: nn.Module, cfg: TrainConfig, *, ema: EMA | None = None,
                     optimizer: torch.optim.Optimizer | None = None, step: int = 0,
-                    history: list[dict[str, float]] | None = None) -> Path:
+                    history: list[dict[str, float]] | None = None, n_samples: int | None = None) -> Path:
     """Write a checkpoint atomically. ``model.checkpoint_extra()`` (if defined) is stored too (e.g. normaliser
-    statistics and network sizes needed to rebuild the module)."""
+    statistics and network sizes needed to rebuild the module); ``n_samples`` is the training set size (a resume
+    on another number of samples draws other batches).
+
+    Everything but the tensors is plain Python (dict, list, str, int, float, bool, None), so the file loads with
+    ``torch.load(..., weights_only=True)`` (:func:`load_checkpoint`)."""
     extra = model.checkpoint_extra() if hasattr(model, "checkpoint_extra") else {}
     state = {
         "format": CKPT_FORMAT,
@@ -281,24 +306,143 @@ def save_checkpoint(path: str | os.PathLike, model: nn.Module, cfg: TrainConfig,
         "optimizer": optimizer.state_dict() if optimizer is not None else None,
         "history": history or [],
         "extra": extra,
+        "n_samples": None if n_samples is None else int(n_samples),
     }
     return atomic_torch_save(state, path)
 
 
+def _first_non_finite(weights: dict | None) -> str | None:
+    """The key of the first floating-point tensor of ``weights`` (a state dict) holding NaN or inf, else None."""
+    for k, v in (weights or {}).items():
+        if isinstance(v, torch.Tensor) and (v.is_floating_point() or v.is_complex()) and not bool(torch.isfinite(v).all()):
+            return k
+    return None
+
+
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """Read a checkpoint written by :func:`save_checkpoint`; raise :class:`CheckpointError` on anything else."""
+    """Read a checkpoint written by :func:`save_checkpoint` (or :func:`~clickdiff_lite.models.dual.export_checkpoint`)
+    and return its dict; raise :class:`CheckpointError` (naming the file and the fix) on anything else.
+
+    Every model-loading entry point goes through here (resume, ``*.from_checkpoint``, ``ClickDiff.from_pretrained``,
+    the demo, eval). In order:
+
+    1. the SHA-256 and size, when the folder's ``MANIFEST.json`` lists the file (:mod:`clickdiff_lite.manifest`);
+    2. the zip container's CRC-32 of every record (``torch.load`` does not check them);
+    3. ``torch.load(..., weights_only=True)``: a pickle that references anything but tensors and plain Python
+       values (e.g. ``os.system`` through ``__reduce__``) is refused *before* any of it runs;
+    4. the format tag, and finite values (no NaN / inf) in the ``model`` and ``ema`` weights.
+    """
+    from .manifest import check_zip_crc, verify_manifest
+
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist: train one first (clickdiff-lite train ...) or pass "
                               f"the path of an existing .pt file.")
+    if not verify_manifest(path):
+        check_zip_crc(path)
     try:
-        state = torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as e:  # noqa: BLE001 - any unpickling failure means a bad file
+        state = torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as e:
+        text = str(e)
+        # weights_only refusals name the global or call the pickle wanted ("Unsupported global: GLOBAL os.system",
+        # "... unsupported GLOBAL posix.system whose module posix is blocked", "... call reduce ..."); other
+        # messages ("Unsupported operand 110") mean bytes that are no pickle at all
+        detail = next((ln.strip() for ln in text.splitlines() if "GLOBAL" in ln or "global" in ln.lower()
+                       or "reduce" in ln.lower()), "")
+        if "Weights only load failed" in text and detail:
+            raise CheckpointError(
+                f"checkpoint {path} is not a plain-tensor checkpoint: its pickle needs more than tensors and plain "
+                f"Python values ({detail}), and such a pickle can run code when it is loaded, "
+                f"so it was refused without running it. Use a checkpoint written by clickdiff_lite (train / "
+                f"export_checkpoint) from a source you trust.") from e
+        first = next((ln.strip() for ln in reversed(text.splitlines()) if ln.strip() and "documentation" not in ln),
+                     text)
+        raise CheckpointError(f"checkpoint {path} could not be read (UnpicklingError: {first}); it is corrupt or not "
+                              f"a clickdiff_lite checkpoint: restore or re-export it.") from e
+    except Exception as e:  # noqa: BLE001 - any other unpickling failure means a bad file
         raise CheckpointError(f"checkpoint {path} could not be read ({type(e).__name__}: {e}); it is corrupt or "
                               f"not a clickdiff_lite checkpoint.") from e
     if not isinstance(state, dict) or state.get("format") != CKPT_FORMAT:
         raise CheckpointError(f"{path} is not a clickdiff_lite checkpoint (expected format {CKPT_FORMAT!r}).")
+    for part in ("model", "ema"):
+        bad = _first_non_finite(state.get(part))
+        if bad is not None:
+            raise CheckpointError(f"checkpoint {path} holds non-finite weights (NaN or inf): {part}[{bad!r}] is the "
+                                  f"first such tensor. The run diverged or the file is damaged: use an earlier "
+                                  f"checkpoint, or retrain with a lower lr.")
     return state
+
+
+# ------------------------------------------------------------------------------------------------ resume checks
+#: TrainConfig fields that may differ between the run saved in ``last.pt`` and the call that resumes it, because
+#: they do not change the computation of a step: ``steps`` (extends or shortens the run; with ``lr_decay="cosine"``
+#: the schedule is recomputed for the new length from the resume step on, which is logged as a warning),
+#: ``ckpt_every`` / ``log_every`` (when to write and log), ``out_dir`` (a moved folder), ``device`` (the same
+#: computation elsewhere; floating-point results may differ in the last bits) and ``preset`` (a label: the values it
+#: sets are compared field by field). Every other field (data, module, condition, n_points, batch_size, lr, betas,
+#: weight_decay, warmup_steps, lr_decay, grad_clip, ema_decay, seed, precision, augment, timesteps, schedule,
+#: lambda_*, width, extra) changes what a step computes, and so does the number of training samples.
+RESUME_FREE_FIELDS = ("steps", "ckpt_every", "log_every", "out_dir", "device", "preset")
+
+
+def _plain(x):
+    """Tuples as lists, recursively, so a saved (JSON-like) config compares equal to a live one."""
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    return x
+
+
+def resume_differences(saved: dict[str, Any], cfg: TrainConfig, *, saved_n_samples: int | None = None,
+                       n_samples: int | None = None) -> list[tuple[str, Any, Any]]:
+    """``(field, saved value, requested value)`` for every field outside :data:`RESUME_FREE_FIELDS` in which the
+    saved config (``state["config"]``; a field it lacks counts as the dataclass default) and ``cfg`` differ, plus
+    ``("training samples", saved, requested)`` when both sizes are known and differ."""
+    now = cfg.to_dict()
+    out = []
+    for f in dataclasses.fields(TrainConfig):
+        if f.name in RESUME_FREE_FIELDS:
+            continue
+        if f.name in saved:
+            old = saved[f.name]
+        elif f.default is not dataclasses.MISSING:
+            old = f.default
+        else:
+            old = f.default_factory()  # type: ignore[misc]
+        if _plain(old) != _plain(now[f.name]):
+            out.append((f.name, _plain(old), _plain(now[f.name])))
+    if saved_n_samples is not None and n_samples is not None and int(saved_n_samples) != int(n_samples):
+        out.append(("training samples", int(saved_n_samples), int(n_samples)))
+    return out
+
+
+def check_resume_config(ckpt_path: Path, state: dict[str, Any], cfg: TrainConfig, *, n_samples: int | None = None,
+                        resume_anyway: bool = False) -> list[tuple[str, Any, Any]]:
+    """Compare the config saved in ``state`` (a :func:`load_checkpoint` dict from ``ckpt_path``) with ``cfg``.
+
+    Differences that break an exact resume (:func:`resume_differences`) are a :class:`CheckpointError` listing each
+    field with its saved and requested value and the fixes; with ``resume_anyway=True`` they are logged as one
+    warning instead (the run continues with the requested values). Returns the differences."""
+    diffs = resume_differences(state.get("config") or {}, cfg, saved_n_samples=state.get("n_samples"),
+                               n_samples=n_samples)
+    listing = "; ".join(f"{k}: saved {a!r}, requested {b!r}" for k, a, b in diffs)
+    if diffs and not resume_anyway:
+        raise CheckpointError(
+            f"{ckpt_path} was written by a run with another configuration, so resuming it with this one would not "
+            f"continue that run exactly: {listing}. Fix: train into another folder (--out DIR / TrainConfig.out_dir), "
+            f"pass the saved values, start over here (--fresh / resume=False: overwrites {ckpt_path}), or continue "
+            f"with the new values anyway (--resume-anyway / resume_anyway=True; impossible when the network size "
+            f"differs).")
+    if diffs:
+        log.warning("resuming %s with a changed configuration (not an exact continuation): %s", ckpt_path, listing)
+    saved_steps = (state.get("config") or {}).get("steps")
+    if (saved_steps is not None and saved_steps != cfg.steps and cfg.lr_decay == "cosine"
+            and cfg.warmup_steps < cfg.steps and int(state.get("step", 0)) < cfg.steps):
+        log.warning("resuming %s with steps=%d instead of %d: the cosine learning-rate schedule is recomputed for %d "
+                    "steps from step %s on, so the result matches neither an uninterrupted run of %d nor one of %d "
+                    "steps", ckpt_path, cfg.steps, saved_steps, cfg.steps, state.get("step"), saved_steps, cfg.steps)
+    return diffs
 
 
 # --------------------------------------------------------------------------------------------------- the loop
@@ -306,23 +450,44 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
 class TrainResult:
     model: nn.Module                   # the trained module with EMA weights loaded (ready to sample)
     history: list[dict[str, float]]    # one row per logged step: step, loss, lr, and the module's own logs
-    checkpoint: Path | None
+    checkpoint: Path | None            # <out_dir>/last.pt on rank 0 when it exists, else None
     seconds: float
+    start_step: int = 0                # the step this call started from (> 0 when it resumed)
+    end_step: int = 0                  # the step the run is at when this call returns
 
 
 def train(cfg: TrainConfig, model: nn.Module, source: BatchSource, *, resume: bool = True, progress: bool = True,
-          stop_after: int | None = None, on_log: Callable[[dict[str, float]], None] | None = None) -> TrainResult:
+          stop_after: int | None = None, on_log: Callable[[dict[str, float]], None] | None = None,
+          resume_anyway: bool = False) -> TrainResult:
     """Train ``model`` on ``source`` as configured; resume from ``<out_dir>/last.pt`` when it exists.
 
     ``stop_after=k`` interrupts the run after step ``k`` (checkpointed): calling ``train`` again with the same
-    config continues it exactly (the learning-rate schedule still spans ``cfg.steps``).
+    config continues it exactly (the learning-rate schedule still spans ``cfg.steps``). A resume first compares
+    the saved config with ``cfg`` (:func:`check_resume_config`; fields in :data:`RESUME_FREE_FIELDS` may differ):
+    a difference that breaks exactness is a :class:`CheckpointError` unless ``resume_anyway``. While the run writes
+    ``out_dir``, rank 0 holds its :class:`RunLock` (``<out_dir>/.lock``; released on return and on exceptions), so a
+    second run into the same folder is an error. A resume of a run that already reached ``cfg.steps`` trains
+    nothing (``start_step == end_step``) and says so in the log.
     Returns the module with its EMA weights loaded, the loss history and the checkpoint path (rank 0).
     """
-    from tqdm.auto import tqdm
-
     if not hasattr(model, "training_loss"):
         raise InputError(f"{type(model).__name__} has no training_loss(batch, generator) method.")
     info = init_distributed(cfg)
+    lock = RunLock(cfg.out_dir).acquire() if info.rank == 0 else None
+    try:
+        return _train_loop(cfg, model, source, info, resume=resume, resume_anyway=resume_anyway, progress=progress,
+                           stop_after=stop_after, on_log=on_log)
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _train_loop(cfg: TrainConfig, model: nn.Module, source: BatchSource, info: DistInfo, *, resume: bool,
+                resume_anyway: bool, progress: bool, stop_after: int | None,
+                on_log: Callable[[dict[str, float]], None] | None) -> TrainResult:
+    """The body of :func:`train` (run while rank 0 holds the run folder's lock)."""
+    from tqdm.auto import tqdm
+
     model = model.to(info.device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas), weight_decay=cfg.weight_decay)
     ema = EMA(model, cfg.ema_decay)
@@ -334,12 +499,24 @@ def train(cfg: TrainConfig, model: nn.Module, source: BatchSource, *, resume: bo
         if state["module"] != cfg.module:
             raise CheckpointError(f"{ckpt_path} holds a {state['module']!r} module, not {cfg.module!r}: use another "
                                   f"out_dir or resume=False.")
-        model.load_state_dict(state["model"])
-        ema.load_state_dict(state["ema"])
-        opt.load_state_dict(state["optimizer"])
+        check_resume_config(ckpt_path, state, cfg, n_samples=len(source), resume_anyway=resume_anyway)
+        try:
+            model.load_state_dict(state["model"])
+            ema.load_state_dict(state["ema"])
+            opt.load_state_dict(state["optimizer"])
+        except (RuntimeError, KeyError, ValueError, TypeError, AttributeError) as e:
+            first = " ".join(ln.strip() for ln in str(e).strip().splitlines()[:2]) or type(e).__name__
+            raise CheckpointError(f"{ckpt_path} does not fit this module ({type(e).__name__}: {first}): it holds "
+                                  f"another network (or no training state) and cannot be resumed, not even with "
+                                  f"resume_anyway. Train into another folder (--out DIR) or start over here "
+                                  f"(--fresh / resume=False).") from e
         start, history = int(state["step"]), list(state["history"])
         if info.rank == 0:
-            log.info("resuming %s from step %d (%s)", cfg.module, start, ckpt_path)
+            if start >= cfg.steps:
+                log.info("%s is already at step %d >= steps=%d: nothing to train (pass a larger steps to continue)",
+                         ckpt_path, start, cfg.steps)
+            else:
+                log.info("resuming %s from step %d (%s)", cfg.module, start, ckpt_path)
     wrapped: nn.Module = _LossForward(model)
     if info.world > 1:
         from torch.nn.parallel import DistributedDataParallel as DDP
@@ -387,7 +564,8 @@ def train(cfg: TrainConfig, model: nn.Module, source: BatchSource, *, resume: bo
                 on_log(row)
             bar.set_postfix(loss=f"{running:.4f}")
         if info.rank == 0 and (done % cfg.ckpt_every == 0 or done == end):
-            save_checkpoint(ckpt_path, model, cfg, ema=ema, optimizer=opt, step=done, history=history)
+            save_checkpoint(ckpt_path, model, cfg, ema=ema, optimizer=opt, step=done, history=history,
+                            n_samples=len(source))
     bar.close()
     if info.rank == 0 and start < cfg.steps:
         atomic_write_text(out_dir / "config.json", json.dumps(cfg.to_dict(), indent=2))
@@ -398,5 +576,6 @@ def train(cfg: TrainConfig, model: nn.Module, source: BatchSource, *, resume: bo
 
         dist.barrier()
         dist.destroy_process_group()
-    return TrainResult(model=model, history=history, checkpoint=ckpt_path if info.rank == 0 else None,
-                       seconds=time.time() - t0)
+    return TrainResult(model=model, history=history,
+                       checkpoint=ckpt_path if info.rank == 0 and ckpt_path.is_file() else None,
+                       seconds=time.time() - t0, start_step=start, end_step=max(start, end))
