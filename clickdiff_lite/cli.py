@@ -84,31 +84,69 @@ command("info", "print versions, the hand model in use and the data folders foun
 
 # ------------------------------------------------------------------------------------------------------ make-data
 def _configure_make_data(p: argparse.ArgumentParser) -> None:
+    from . import cli_types as T
     from .data.bundle import BundleSpec
 
     d = BundleSpec()
-    p.add_argument("--out", default=None, help="output folder (default: data_samples/synthetic)")
-    p.add_argument("--seed", type=int, default=d.seed, help=f"seed of everything random (default {d.seed})")
-    p.add_argument("--per-train-object", type=int, default=d.per_train_object, help="grasps per training object")
-    p.add_argument("--per-test-object", type=int, default=d.per_test_object, help="grasps per unseen test object")
+    p.add_argument("--out", default=None, type=T.out_dir,
+                   help=f"output folder (default: ./{DEFAULT_MAKE_DATA_OUT}); the bundled data_samples/synthetic is "
+                        "written only with --force")
+    p.add_argument("--seed", type=T.seed, default=d.seed, help=f"seed of everything random (default {d.seed})")
+    p.add_argument("--per-train-object", type=T.positive_int, default=d.per_train_object,
+                   help="grasps per training object")
+    p.add_argument("--per-test-object", type=T.positive_int, default=d.per_test_object,
+                   help="grasps per unseen test object")
     p.add_argument("--objects-train", nargs="*", default=None, help="training objects (default: the library's)")
     p.add_argument("--objects-test", nargs="*", default=None, help="test objects (default: the library's)")
-    p.add_argument("--workers", type=int, default=2, help="parallel processes, one object each (default 2)")
+    p.add_argument("--workers", type=T.int_in(1, 64, "parallel processes"), default=2,
+                   help="parallel processes, one object each (default 2)")
+    p.add_argument("--force", action="store_true",
+                   help="regenerate the bundled dataset (data_samples/synthetic, the default --out then), or replace "
+                        "a grasps.npz of another spec in --out")
     p.add_argument("--datasheet-only", action="store_true",
                    help="only rewrite the datasheet (README.md + gallery) from an existing grasps.npz")
 
 
-def cmd_make_data(args: argparse.Namespace) -> int:
-    """Synthesise the bundled dataset (resumable), then write its datasheet."""
+#: Where ``make-data`` writes without ``--out`` (relative to the working folder; never the bundled data).
+DEFAULT_MAKE_DATA_OUT = "runs/synthetic_data"
+
+
+def _make_data_target(args: argparse.Namespace, spec):
+    """The output folder (a ``Path``) of ``make-data``, refusing to replace data that was not asked to be replaced."""
     from pathlib import Path
 
-    from .data.bundle import FILE_NAME, BundleSpec, default_dir, make_bundle
+    from .data.bundle import FILE_NAME, default_dir, read_bundle
+    from .errors import InputError
 
-    out = Path(args.out) if args.out else default_dir()
+    bundled = default_dir()
+    out = Path(args.out) if args.out else (bundled if args.force else Path(DEFAULT_MAKE_DATA_OUT))
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out} is a file; give a folder (grasps.npz and the datasheet are written into it).")
+    existing = out / FILE_NAME
+    what = (f"the bundled dataset {existing}" if out.resolve() == bundled.resolve() else f"{existing}")
+    if out.resolve() == bundled.resolve() and not args.force:
+        n = len(read_bundle(existing)["object"]) if existing.is_file() else 0
+        raise InputError(f"make-data would write into {what}" + (f" ({n} grasps)" if n else "") + ": pass --force to "
+                         f"regenerate the bundle, or --out FOLDER (default ./{DEFAULT_MAKE_DATA_OUT}) for your own.")
+    if spec is not None and existing.is_file() and not args.force:
+        old = read_bundle(existing)["meta"]
+        if old.get("key") != spec.resolved().key():
+            raise InputError(f"{what} holds another dataset ({len(read_bundle(existing)['object'])} grasps, spec key "
+                             f"{old.get('key')}; this command's is {spec.resolved().key()}): pass --force to replace "
+                             "it, or choose another --out.")
+    return out
+
+
+def cmd_make_data(args: argparse.Namespace) -> int:
+    """Synthesise a grasp dataset (resumable), then write its datasheet. Writes ``./runs/synthetic_data`` by
+    default; the bundled ``data_samples/synthetic`` only with ``--force`` (nothing is replaced silently)."""
+    from .data.bundle import FILE_NAME, BundleSpec, make_bundle
+
+    spec = None if args.datasheet_only else BundleSpec(
+        per_train_object=args.per_train_object, per_test_object=args.per_test_object, seed=args.seed,
+        objects_train=tuple(args.objects_train or ()), objects_test=tuple(args.objects_test or ()))
+    out = _make_data_target(args, spec)
     if not args.datasheet_only:
-        spec = BundleSpec(per_train_object=args.per_train_object, per_test_object=args.per_test_object,
-                          seed=args.seed, objects_train=tuple(args.objects_train or ()),
-                          objects_test=tuple(args.objects_test or ()))
         path = make_bundle(spec, out, workers=args.workers)
         print(f"wrote {path}")
     try:
@@ -121,7 +159,8 @@ def cmd_make_data(args: argparse.Namespace) -> int:
 
 
 cmd_make_data.configure = _configure_make_data
-command("make-data", "synthesise the bundled grasp dataset (data_samples/synthetic) and its datasheet")(cmd_make_data)
+command("make-data", "synthesise a grasp dataset and its datasheet (./runs/synthetic_data; the bundled "
+                     "data_samples/synthetic with --force)")(cmd_make_data)
 
 
 # ------------------------------------------------------------------------------------------ train / sample / eval
@@ -176,6 +215,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _check_cache_env() -> None:
+    """Before any command runs: ``CLICKDIFF_CACHE_DIR`` naming a file is an error naming the variable and the fix
+    (:func:`clickdiff_lite._io.cache_dir` raises it), not a traceback from whichever cache is written first."""
+    import os
+    from pathlib import Path
+
+    env = os.environ.get("CLICKDIFF_CACHE_DIR")
+    if env and Path(env).expanduser().exists() and not Path(env).expanduser().is_dir():
+        from ._io import cache_dir
+
+        cache_dir()  # raises CacheError: "CLICKDIFF_CACHE_DIR=... is a file, not a folder: set ... to a folder"
+        from .errors import InputError  # pragma: no cover - cache_dir() always refuses a file
+
+        raise InputError(f"CLICKDIFF_CACHE_DIR={env} is a file, not a folder: set CLICKDIFF_CACHE_DIR to a "
+                         "writable folder (e.g. export CLICKDIFF_CACHE_DIR=/tmp/clickdiff_cache).")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -185,6 +241,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     _, _, fn = _COMMANDS[args.command]
     try:
+        _check_cache_env()
         return fn(args)
     except ClickDiffError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -48,3 +48,6 @@ TAU_CONTACT = 0.003
 TAU_HEATMAP = 0.02
 #: Binary-map threshold (the paper's tau_threshold in L_C and the BM condition).
 TAU_BINARY = 0.005
+#: Hard cap of grasps per ``ClickDiff.generate`` call (and of ``--n`` / ``--samples`` on the command line); above
+#: ``models.dual.GENERATE_CHUNK`` they are generated in chunks with a progress bar.
+MAX_SAMPLES = 1024

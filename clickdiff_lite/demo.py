@@ -252,7 +252,8 @@ def _figures(mesh, pts, scm, clicks, verts, hand, title: str, out_dir: Path) -> 
 
 def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, samples: int = DEFAULT_SAMPLES,
              seed: int = 0, *, checkpoint=None, clicks: Optional[Sequence] = None, n_points: int = 2048,
-             steps: Optional[int] = None, volume: bool = False, progress: bool = False, model=None) -> DemoResult:
+             steps: Optional[int] = None, volume: bool = False, progress: Optional[bool] = None, model=None,
+             check_size: bool = True) -> DemoResult:
     """Run the demo (module docstring) and write its files into ``out_dir``. Returns :class:`DemoResult`.
 
     Args:
@@ -262,6 +263,8 @@ def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, sample
             ``data_samples/checkpoints/`` or a folder; ``model``: an already loaded ClickDiff instead.
         clicks: ``[(point (3,) or index, finger, radius), ...]``; default :func:`default_clicks`.
         steps: DDIM steps (default: ClickDiff's). volume: also the intersection volume (slower).
+        progress: ClickDiff.generate's (None: a progress bar only when the samples are generated in chunks).
+        check_size: refuse a mesh whose size is implausible in metres (``clickdiff_lite.objects.check_object_size``).
     """
     from ._io import atomic_save_npz, atomic_write_text
     from .objects import load_object, sample_points, sdf_grid
@@ -274,13 +277,13 @@ def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, sample
     model = model if model is not None else load_demo_model(checkpoint)
     hand = model.hand()
     timings["load_model_s"] = time.perf_counter() - t0
-    mesh = load_object(object_name, center=True)
+    mesh = load_object(object_name, center=True, check_size=check_size)
     name = str(mesh.metadata.get("name", object_name))
     pts, nrm = sample_points(mesh, n_points, seed=seed)
     clicks = list(clicks) if clicks is not None else default_clicks(pts)
     t1 = time.perf_counter()
     grasps = model.generate_from_clicks(pts, clicks, int(samples), normals=nrm, seed=int(seed), steps=steps,
-                                        progress=progress)
+                                        progress=progress, check_size=check_size)
     timings["generate_s"] = time.perf_counter() - t1
     info = grasps.info
     clicked = [dict(point=np.asarray(c["point"], dtype=np.float64), finger=FINGERS.index(c["finger"])
@@ -335,18 +338,23 @@ def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, sample
 # ------------------------------------------------------------------------------------------------ the command
 def configure_parser(p) -> None:
     """Flags of ``clickdiff-lite demo``."""
-    p.add_argument("--out", default="clickdiff_demo", help="output folder (default: ./clickdiff_demo)")
-    p.add_argument("--object", default=DEFAULT_OBJECT,
+    from . import cli_types as T
+
+    p.add_argument("--out", default="clickdiff_demo", type=T.out_dir, help="output folder (default: ./clickdiff_demo)")
+    p.add_argument("--object", default=DEFAULT_OBJECT, type=T.object_arg,
                    help=f"library object (see `clickdiff-lite info`) or a mesh file (default: {DEFAULT_OBJECT})")
-    p.add_argument("--samples", type=int, default=DEFAULT_SAMPLES, help=f"grasps to generate (default {DEFAULT_SAMPLES})")
-    p.add_argument("--seed", type=int, default=0, help="seed of the point sampling and the diffusion noise (default 0)")
-    p.add_argument("--checkpoint", default=None,
+    p.add_argument("--samples", type=T.n_samples, default=DEFAULT_SAMPLES,
+                   help=f"grasps to generate (default {DEFAULT_SAMPLES}, at most {T.MAX_SAMPLES})")
+    p.add_argument("--seed", type=T.seed, default=0, help="seed of the point sampling and the diffusion noise (default 0)")
+    p.add_argument("--checkpoint", default=None, type=T.checkpoint,
                    help="ClickDiff checkpoint folder or a name under data_samples/checkpoints/ (default: the bundled "
                         f"'{CHECKPOINT_NAME}')")
-    p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: ClickDiff's default)")
+    p.add_argument("--steps", type=T.positive_int, default=None, help="DDIM steps (default: ClickDiff's default)")
     p.add_argument("--volume", action="store_true",
                    help="also compute the hand/object intersection volume (several CPU seconds per grasp)")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    p.add_argument("--threads", type=T.threads, default=None, help="torch CPU threads (default: torch's)")
+    p.add_argument("--any-size", action="store_true",
+                   help="accept a mesh whose size is implausible in metres (default: refuse, e.g. a mesh in mm)")
 
 
 def main(args) -> int:
@@ -356,7 +364,7 @@ def main(args) -> int:
     if args.threads:
         torch.set_num_threads(int(args.threads))
     r = run_demo(args.out, args.object, args.samples, args.seed, checkpoint=args.checkpoint, steps=args.steps,
-                 volume=args.volume)
+                 volume=args.volume, check_size=not getattr(args, "any_size", False))
     rep = r.report
     print(f"clickdiff-lite demo: {rep['samples']} grasps of the {r.object_name} from {len(r.clicks)} clicks "
           f"({', '.join(FINGERS[c['finger']] for c in r.clicks)}), {rep['hand']}")

@@ -19,6 +19,8 @@ import sys
 import time
 from pathlib import Path
 
+from . import cli_types as T
+
 
 def _threads(n) -> None:
     if n:
@@ -34,24 +36,29 @@ def configure_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default=os.environ.get("CLICKDIFF_PRESET", "quick"), choices=["quick", "paper"],
                    help="quick: CPU minutes (N=512, small nets); paper: Adam 1e-5, batch 256, 600k steps, N=2048")
     p.add_argument("--data", default="synthetic", choices=["synthetic", "grab"], help="training data (train split)")
-    p.add_argument("--root", default=None, help="data location (default: data_samples/ or ../shared GRAB subset)")
-    p.add_argument("--condition", default="scm",
+    p.add_argument("--root", default=None, type=T.existing_dir,
+                   help="data location (default: data_samples/ or ../shared GRAB subset)")
+    p.add_argument("--condition", default="scm", choices=["scm", "bm", "gm", "none"],
                    help="semantic: scm | bm | gm | none; contact: scm (conditioned on the contact map, the dual "
                         "model's) | none (the unconditioned single-stage baseline)")
-    p.add_argument("--out", default=None, help="run folder for last.pt / config.json (default runs/<data>_<module>_<condition>)")
-    p.add_argument("--export", default=None, help="also write the EMA-only inference checkpoint here (.pt)")
-    p.add_argument("--steps", type=int, default=None, help="training steps (overrides the preset)")
-    p.add_argument("--batch-size", type=int, default=None)
-    p.add_argument("--n-points", type=int, default=None)
-    p.add_argument("--lr", type=float, default=None)
-    p.add_argument("--warmup-steps", type=int, default=None)
-    p.add_argument("--ema-decay", type=float, default=None)
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--device", default=None, help="auto | cpu | cuda | cuda:1 ...")
+    p.add_argument("--out", default=None, type=T.out_dir,
+                   help="run folder for last.pt / config.json (default runs/<data>_<module>_<condition>)")
+    p.add_argument("--export", default=None, type=T.out_file, help="also write the EMA-only inference checkpoint here (.pt)")
+    p.add_argument("--steps", type=T.positive_int, default=None, help="training steps (overrides the preset)")
+    p.add_argument("--batch-size", type=T.positive_int, default=None)
+    p.add_argument("--n-points", type=T.n_points, default=None)
+    p.add_argument("--lr", type=T.lr, default=None, help=f"learning rate in (0, {T.MAX_LR:g}]")
+    p.add_argument("--warmup-steps", type=T.nonnegative_int, default=None)
+    p.add_argument("--ema-decay", type=T.ema_decay, default=None, help="in [0, 1)")
+    p.add_argument("--seed", type=T.seed, default=None)
+    p.add_argument("--device", default=None, type=T.device, help="auto | cpu | cuda | cuda:1 ...")
     p.add_argument("--precision", default=None, choices=["fp32", "bf16", "fp16"])
     p.add_argument("--width", default=None, choices=["quick", "paper"], help="network size (default: the preset's)")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--threads", type=T.threads, default=None, help="torch CPU threads")
     p.add_argument("--fresh", action="store_true", help="start over instead of resuming from <out>/last.pt")
+    p.add_argument("--resume-anyway", action="store_true",
+                   help="resume <out>/last.pt even when its saved config differs in fields that break an exact "
+                        "resume (batch size, lr, seed, ...; see clickdiff_lite.train.RESUME_FREE_FIELDS)")
     p.add_argument("--no-augment", action="store_true", help="no random z-rotation of the training grasps")
 
 
@@ -74,10 +81,14 @@ def cmd_train(args: argparse.Namespace) -> int:
     samples = load_training_samples(cfg.data, "train", cfg.n_points, args.root)
     print(f"train {cfg.module} (condition {cond}) on {cfg.data} train: {len(samples)} grasps, N={cfg.n_points}, "
           f"{cfg.steps} steps of batch {cfg.batch_size}, preset {cfg.preset}, out {out}")
-    res = train_module(cfg, samples, resume=not args.fresh)
-    last = res.history[-1] if res.history else {}
-    print(f"done in {res.seconds:.0f} s; last logged loss {last.get('loss', float('nan')):.4f} at step "
-          f"{last.get('step', 0)}; checkpoint {res.checkpoint}")
+    res = train_module(cfg, samples, resume=not args.fresh, resume_anyway=args.resume_anyway)
+    if res.start_step >= cfg.steps:
+        print(f"nothing to train: {res.checkpoint} is already at step {res.start_step} >= --steps {cfg.steps} "
+              f"(pass a larger --steps to continue it, or --fresh to start over)")
+    else:
+        last = res.history[-1] if res.history else {}
+        print(f"done in {res.seconds:.0f} s: steps {res.start_step} -> {res.end_step}; last logged loss "
+              f"{last.get('loss', float('nan')):.4f} at step {last.get('step', 0)}; checkpoint {res.checkpoint}")
     if args.export:
         command = "clickdiff-lite " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv else ""
         path = export_checkpoint(res.checkpoint, args.export,
@@ -91,31 +102,36 @@ cmd_train.configure = configure_train
 
 # ------------------------------------------------------------------------------------------------------ sample
 def configure_sample(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--checkpoint", default=None, help="checkpoint folder (default: the bundled synthetic one)")
+    p.add_argument("--checkpoint", default=None, type=T.checkpoint,
+                   help="checkpoint folder (default: the bundled synthetic one)")
     p.add_argument("--baseline", action="store_true", help="use the unconditioned baseline (contact_none.pt)")
-    p.add_argument("--object", default=None, help="a library object name (with --click)")
-    p.add_argument("--click", action="append", default=[],
+    p.add_argument("--any-size", action="store_true",
+                   help="accept an object whose size is implausible in metres (default: refuse, e.g. a mesh in mm)")
+    p.add_argument("--object", default=None, type=T.object_arg, help="a library object name (with --click)")
+    p.add_argument("--click", action="append", default=[], type=T.click,
                    help="INDEX:FINGER[:RADIUS] or X,Y,Z:FINGER[:RADIUS] (metres; finger 0-4 or thumb..pinky); repeat")
     p.add_argument("--data", default=None, choices=["synthetic", "grab"], help="or: take a test grasp's SCM")
-    p.add_argument("--index", type=int, default=0, help="which test grasp (with --data)")
-    p.add_argument("--n", type=int, default=8, help="grasps to generate")
-    p.add_argument("--n-points", type=int, default=2048, help="object points sampled from --object")
+    p.add_argument("--index", type=T.nonnegative_int, default=0, help="which test grasp (with --data)")
+    p.add_argument("--n", type=T.n_samples, default=8, help=f"grasps to generate (1..{T.MAX_SAMPLES})")
+    p.add_argument("--n-points", type=T.n_points, default=2048, help="object points sampled from --object")
     p.add_argument("--sampler", default="ddim", choices=["ddim", "ddpm"])
-    p.add_argument("--steps", type=int, default=None)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default=None, help="folder for grasps.npz and grasps.png")
-    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--steps", type=T.positive_int, default=None)
+    p.add_argument("--seed", type=T.seed, default=0)
+    p.add_argument("--out", default=None, type=T.out_dir, help="folder for grasps.npz and grasps.png")
+    p.add_argument("--threads", type=T.threads, default=None)
 
 
-def _parse_click(text: str):
-    parts = text.split(":")
-    if len(parts) not in (2, 3):
+def _parse_click(text):
+    """A ``--click`` value (already parsed by :func:`cli_types.click` at parse time, or a string) -> the click tuple;
+    a bad string is an :class:`~clickdiff_lite.errors.InputError` naming the bad part."""
+    if isinstance(text, tuple):
+        return text
+    try:
+        return T.click(text)
+    except argparse.ArgumentTypeError as e:
         from .errors import InputError
 
-        raise InputError(f"--click {text!r}: expected INDEX:FINGER[:RADIUS] or X,Y,Z:FINGER[:RADIUS].")
-    where = [float(x) for x in parts[0].split(",")] if "," in parts[0] else int(parts[0])
-    finger = int(parts[1]) if parts[1].isdigit() else parts[1]
-    return (where, finger) if len(parts) == 2 else (where, finger, float(parts[2]))
+        raise InputError(f"--click {e}") from None
 
 
 def cmd_sample(args: argparse.Namespace) -> int:
@@ -148,20 +164,20 @@ def cmd_sample(args: argparse.Namespace) -> int:
         from .objects import load_object
 
         name = args.object
-        mesh = load_object(name)
+        mesh = load_object(name, check_size=not args.any_size)
         if not args.click and not args.baseline:
             raise InputError("--object needs at least one --click INDEX:FINGER (or use --data synthetic --index I).")
         t0 = time.perf_counter()
         if args.click:
             g = model.generate_from_clicks(mesh, [_parse_click(c) for c in args.click], args.n,
                                            n_points=args.n_points, sampler=args.sampler, steps=args.steps,
-                                           seed=args.seed)
+                                           seed=args.seed, check_size=not args.any_size)
         else:
             from .objects import sample_points
 
             pts, _ = sample_points(mesh, args.n_points, seed=0)
             g = model.generate(torch.as_tensor(pts), None, args.n, sampler=args.sampler, steps=args.steps,
-                               seed=args.seed)
+                               seed=args.seed, check_size=not args.any_size)
     else:
         raise InputError("give --object NAME with --click ..., or --data synthetic|grab --index I.")
     seconds = time.perf_counter() - t0
@@ -203,17 +219,45 @@ def configure_eval(p: argparse.ArgumentParser) -> None:
     d = EvalConfig()
     p.add_argument("--data", default="synthetic", choices=["synthetic", "grab"])
     p.add_argument("--split", default="test", choices=["train", "val", "test"])
-    p.add_argument("--checkpoint", default=None, help="checkpoint folder (default data_samples/checkpoints/<data>)")
-    p.add_argument("--root", default=None, help="data location")
+    p.add_argument("--checkpoint", default=None, type=T.checkpoint,
+                   help="checkpoint folder (default data_samples/checkpoints/<data>)")
+    p.add_argument("--root", default=None, type=T.existing_dir, help="data location")
     p.add_argument("--json", default=None, help="write every method's metrics to this JSON file")
-    p.add_argument("--n-per-condition", type=int, default=d.n_per_condition, help="grasps per test grasp's SCM")
-    p.add_argument("--max-per-object", type=int, default=d.max_per_object,
+    p.add_argument("--n-per-condition", type=T.n_samples, default=d.n_per_condition,
+                   help="grasps per test grasp's SCM")
+    p.add_argument("--max-per-object", type=T.nonnegative_int, default=d.max_per_object,
                    help="test grasps per object (0 = all)")
     p.add_argument("--sampler", default=d.sampler, choices=["ddim", "ddpm"])
-    p.add_argument("--steps", type=int, default=None)
-    p.add_argument("--batch", type=int, default=d.batch, help="rows per sampling call")
-    p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--steps", type=T.positive_int, default=None)
+    p.add_argument("--batch", type=T.n_samples, default=d.batch, help="rows per sampling call")
+    p.add_argument("--seed", type=T.seed, default=d.seed)
+    p.add_argument("--threads", type=T.threads, default=None)
+
+
+def _check_output_file(path: str, option: str) -> Path:
+    """Before a long run: ``path`` must not be a folder and the nearest existing folder above it must be writable
+    (a real probe write: permission bits say nothing for root or a read-only file system). Raises
+    :class:`~clickdiff_lite.errors.InputError` naming the option and the path."""
+    import tempfile
+
+    from .errors import InputError
+
+    p = Path(path).expanduser()
+    if p.is_dir():
+        raise InputError(f"{option} {path}: is a folder; give a file path such as {p / 'eval.json'}.")
+    folder = p.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        raise InputError(f"{option} {path}: {folder} is a file, not a folder; choose a path in a folder.")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".write-probe.", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise InputError(f"{option} {path}: the folder {folder} is not writable ({e.strerror}); choose a path in a "
+                         f"writable folder.") from e
+    return p
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
@@ -223,6 +267,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     _threads(args.threads)
     cfg = EvalConfig(n_per_condition=args.n_per_condition, max_per_object=args.max_per_object or None,
                      sampler=args.sampler, steps=args.steps, batch=args.batch, seed=args.seed)
+    if args.json:
+        _check_output_file(args.json, "--json")
     report = evaluate(args.data, args.split, folder=args.checkpoint, cfg=cfg, root=args.root)
     print(format_table(report))
     if args.json:

@@ -261,7 +261,7 @@ def compute_features(records: GraspRecords, hand, config: FeatureConfig = Featur
     from tqdm.auto import tqdm
 
     from ..contact import contact_distance, semantic_contact_map
-    from ..objects import sample_points
+    from ..objects import check_object_size, sample_points
 
     S, N = len(records), config.n_points
     if S == 0:
@@ -272,6 +272,7 @@ def compute_features(records: GraspRecords, hand, config: FeatureConfig = Featur
     tpl_n = np.zeros((len(objects), N, 3), np.float32)
     for o, name in enumerate(objects):
         tpl_p[o], tpl_n[o] = sample_points(records.mesh(name), N, seed=config.point_seed)
+        check_object_size(tpl_p[o], f"{records.source} object {name!r} (its mesh)")  # metres, or a clear error
     R = torch.as_tensor(records.obj_rotmat, dtype=torch.float32)
     t = torch.as_tensor(records.obj_transl, dtype=torch.float32)
     params = torch.as_tensor(records.params, dtype=torch.float32)

@@ -35,6 +35,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from ..constants import MAX_SAMPLES as _MAX_SAMPLES
 from ..constants import N_FINGERS, N_MANO
 from ..errors import CheckpointError, InputError
 from .contact_module import ContactModule, ContactModuleConfig
@@ -120,8 +121,40 @@ def interpolate_from_subset(values: Tensor, points: Tensor, subset: Tensor, k: i
     return (values[:, ik] * w[None]).sum(-1)
 
 
+#: :meth:`ClickDiff.generate` samples at most this many grasps per batch; more are generated in chunks of this size
+#: (one generator, chunk after chunk, so the first chunk is what ``n_samples = GENERATE_CHUNK`` gives) with a
+#: progress bar, so memory stays bounded.
+GENERATE_CHUNK = 64
+#: Hard cap of ``n_samples`` per :meth:`ClickDiff.generate` call (more: call again with other seeds).
+MAX_SAMPLES = _MAX_SAMPLES
+
+
+def _check_n_samples(n_samples) -> int:
+    """``n_samples`` as an int in 1..MAX_SAMPLES, else an InputError naming the value and the fix."""
+    if isinstance(n_samples, (bool, np.bool_)) or not isinstance(n_samples, (int, np.integer)):
+        raise InputError(f"n_samples must be a positive int (grasps to generate), got {n_samples!r} "
+                         f"({type(n_samples).__name__}); e.g. n_samples=8.")
+    n = int(n_samples)
+    if n < 1:
+        raise InputError(f"n_samples must be a positive int (grasps to generate), got {n}.")
+    if n > MAX_SAMPLES:
+        raise InputError(f"n_samples={n} is above the cap of {MAX_SAMPLES} grasps per call (MAX_SAMPLES): call "
+                         f"generate several times with different seeds (e.g. seed=0, 1, ...) and concatenate.")
+    return n
+
+
 def _points_tensor(name: str, x) -> Tensor:
-    t = x.detach() if isinstance(x, Tensor) else torch.as_tensor(np.asarray(x))
+    if isinstance(x, (str, bytes, os.PathLike)):
+        raise InputError(
+            f"{name} must be object points (N, 3) in metres (a numpy array or tensor), got the {type(x).__name__} "
+            f"{x!r}. Load the object first: mesh = clickdiff_lite.objects.load_object({str(x)!r}) (a library name "
+            "or a mesh file), then pts, normals = clickdiff_lite.objects.sample_points(mesh, 2048, seed=0) and pass "
+            "pts (or pass the mesh and clicks to ClickDiff.generate_from_clicks).")
+    try:
+        t = x.detach() if isinstance(x, Tensor) else torch.as_tensor(np.asarray(x, dtype=np.float32))
+    except (TypeError, ValueError) as e:
+        raise InputError(f"{name} must be object points (N, 3) in metres (a numpy array or tensor), got "
+                         f"{type(x).__name__} {_short(x)} ({e}).") from None
     t = t.float().cpu()
     if t.dim() == 3 and t.shape[0] == 1:
         t = t[0]
@@ -131,6 +164,11 @@ def _points_tensor(name: str, x) -> Tensor:
     if t.shape[0] < 8 or not bool(torch.isfinite(t).all()):
         raise InputError(f"{name} needs at least 8 finite points, got {t.shape[0]} (or NaN/inf values).")
     return t
+
+
+def _short(x, n: int = 60) -> str:
+    r = repr(x)
+    return r if len(r) <= n else r[: n - 3] + "..."
 
 
 # ---------------------------------------------------------------------------------------------- the framework
@@ -301,19 +339,28 @@ class ClickDiff(nn.Module):
     @torch.no_grad()
     def generate(self, obj_points, scm=None, n_samples: int = 8, *, sampler: str = "ddim",
                  steps: Optional[int] = None, seed: int = 0, eta: Optional[float] = None, mode: str = "interleaved",
-                 progress: bool = False) -> Grasps:
+                 progress: Optional[bool] = None, check_size: bool = True) -> Grasps:
         """Generate ``n_samples`` grasps of one object for one SCM.
+
+        ``n_samples``: 1 .. :data:`MAX_SAMPLES` (1024; an int, not a bool). Above :data:`GENERATE_CHUNK` (64) the
+        grasps are generated in chunks of that size, one after the other from one generator, with a progress bar
+        over the grasps (``progress=None``, the default; ``True`` adds per-step bars, ``False`` shows none).
 
         obj_points (N, 3) metres. The modules work in the object frame centred on the object (training data): the
         points are centred on their centroid for sampling and the grasps moved back, so the outputs are always in
         the frame of the given points (and shifting the points shifts the grasps alike). scm (N, 5) in {0, 1},
         1 = touched (or click weights in [0, 1], thresholded at 0); not needed by an unconditioned model.
         sampler "ddim" (default, ``steps`` default :data:`DEFAULT_DDIM_STEPS`) | "ddpm" (T = 1000 steps, the
-        paper's). ``seed`` fixes the point subset and all noise. Returns :class:`Grasps` with the contact maps on
-        all N given points.
+        paper's). ``seed`` fixes the point subset and all noise. ``check_size``: refuse points whose size is
+        implausible in metres (:func:`clickdiff_lite.objects.check_object_size`; e.g. millimetres). Returns
+        :class:`Grasps` with the contact maps on all N given points.
         """
+        from ..objects import check_object_size
+
         t0 = time.perf_counter()
+        n_samples = _check_n_samples(n_samples)
         pts = _points_tensor("obj_points", obj_points)
+        check_object_size(pts.numpy(), "obj_points", check=check_size)
         N = pts.shape[0]
         scm_t = None
         if scm is not None:
@@ -327,30 +374,46 @@ class ClickDiff(nn.Module):
                 raise InputError("the SCM touches no point: click on the object first (or use an unconditioned model).")
         elif self.condition != "none":
             raise InputError(f"this ClickDiff is conditioned on {self.condition!r}: pass scm (N, 5), e.g. ClickSCM.scm.")
-        if not isinstance(n_samples, int) or n_samples < 1:
-            raise InputError(f"n_samples must be a positive int, got {n_samples!r}.")
         centre = pts.mean(0)
         subset = subsample_indices(N, self.n_points, seed)
         sub_pts = pts[subset] - centre
         sub_scm = pool_to_subset(scm_t, pts, subset) if (scm_t is not None and len(subset) < N) else scm_t
         cond = (self.semantic.condition_from_scm(sub_scm[None] if sub_scm is not None else None, sub_pts[None])
                 if self.semantic is not None else None)
-        S = n_samples
-        batch_pts = sub_pts[None].expand(S, -1, -1).contiguous()
-        batch_cond = cond.expand(S, *cond.shape[1:]).contiguous() if cond is not None else None
         g = torch.Generator().manual_seed(int(seed))
-        heat, params = self.sample_batch(batch_pts, batch_cond, sampler=sampler, steps=steps, eta=eta, generator=g,
-                                         mode=mode, progress=progress)
-        params = params.cpu()
-        params[:, 48:51] += centre  # MANO's transl moves every vertex and joint alike
-        out = self.hand()(params.to(self.device))
-        maps = interpolate_from_subset(heat.cpu(), pts, subset) if heat is not None else None
+        sizes = [min(GENERATE_CHUNK, n_samples - i) for i in range(0, n_samples, GENERATE_CHUNK)]
+        bar = None
+        if len(sizes) > 1 and progress is not False:  # chunked: a bar over the grasps (progress=False: none)
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=n_samples, desc=f"ClickDiff generate ({len(sizes)} chunks of <= {GENERATE_CHUNK})",
+                       unit="grasp", leave=False)
+        parts = []
+        try:
+            for S in sizes:  # one generator throughout: chunk after chunk
+                batch_pts = sub_pts[None].expand(S, -1, -1).contiguous()
+                batch_cond = cond.expand(S, *cond.shape[1:]).contiguous() if cond is not None else None
+                heat, params = self.sample_batch(batch_pts, batch_cond, sampler=sampler, steps=steps, eta=eta,
+                                                 generator=g, mode=mode, progress=bool(progress))
+                params = params.cpu()
+                params[:, 48:51] += centre  # MANO's transl moves every vertex and joint alike
+                out = self.hand()(params.to(self.device))
+                maps = interpolate_from_subset(heat.cpu(), pts, subset) if heat is not None else None
+                parts.append((maps, params, out.vertices.cpu(), out.joints.cpu()))
+                del batch_pts, batch_cond, heat, out
+                if bar is not None:
+                    bar.update(S)
+        finally:
+            if bar is not None:
+                bar.close()
+        maps = None if parts[0][0] is None else torch.cat([q[0] for q in parts])
+        params, vertices, joints = (torch.cat([q[k] for q in parts]) for k in (1, 2, 3))
         hand = self.hand()
         info = {"sampler": sampler, "steps": steps if steps is not None else
                 (DEFAULT_DDIM_STEPS if sampler == "ddim" else self.T), "seed": seed, "mode": mode,
                 "n_points_model": int(len(subset)), "condition": self.condition, "centre": centre.tolist(),
                 "hand": "stand-in (not MANO)" if hand.is_standin else "MANO", "seconds": time.perf_counter() - t0}
-        return Grasps(contact_maps=maps, mano=params, vertices=out.vertices.cpu(), joints=out.joints.cpu(),
+        return Grasps(contact_maps=maps, mano=params, vertices=vertices, joints=joints,
                       obj_points=pts, scm=scm_t, subset=subset, info=info)
 
     def widget_generate_fn(self, **kwargs):
@@ -386,6 +449,9 @@ class ClickDiff(nn.Module):
         """
         from ..contact import ClickSCM
 
+        _check_n_samples(n_samples)  # before the (slower) point sampling and geodesics
+        if isinstance(mesh_or_points, (str, bytes, os.PathLike)):
+            mesh_or_points = _load_mesh_arg(mesh_or_points, kwargs.get("check_size", True))
         if hasattr(mesh_or_points, "vertices") and hasattr(mesh_or_points, "faces"):
             from ..objects import sample_points
 
@@ -405,6 +471,21 @@ class ClickDiff(nn.Module):
                                  for c in cs.clicks]
         grasps.info["click_weights"] = cs.weights
         return grasps
+
+
+def _load_mesh_arg(path, check_size: bool = True):
+    """``generate_from_clicks(path, ...)``: an existing mesh file is loaded with ``objects.load_object``; any other
+    string is an InputError saying what to pass."""
+    from ..objects import load_object
+
+    text = os.fsdecode(path)
+    if Path(text).expanduser().is_file():
+        return load_object(Path(text).expanduser(), check_size=check_size)
+    raise InputError(
+        f"mesh_or_points is the string {text!r}, which is not an existing mesh file. Pass a trimesh mesh or object "
+        f"points (N, 3) in metres: mesh = clickdiff_lite.objects.load_object('mug') (a library name, see "
+        "clickdiff_lite.objects.list_objects()) or load_object('path/to/mesh.ply'), then "
+        "generate_from_clicks(mesh, clicks).")
 
 
 # -------------------------------------------------------------------------------------------------- training glue
@@ -444,8 +525,10 @@ def load_training_samples(data: str, split: str, n_points: int, root=None):
 
 
 def train_module(cfg, samples=None, *, hand=None, progress: bool = True, resume: bool = True, stop_after=None,
-                 on_log=None):
-    """Train the module ``cfg`` describes with :func:`clickdiff_lite.train.train` and return its ``TrainResult``.
+                 on_log=None, resume_anyway: bool = False):
+    """Train the module ``cfg`` describes with :func:`clickdiff_lite.train.train` and return its ``TrainResult``
+    (``resume`` / ``resume_anyway``: see there: a resume with a config that breaks exactness is an error unless
+    ``resume_anyway``).
 
     samples: the training :class:`~clickdiff_lite.data.dataset.GraspSamples` (default: ``load_samples(cfg.data,
     "train", cfg.n_points)``). The batch source applies the z-rotation augmentation when ``cfg.augment``.
@@ -471,7 +554,8 @@ def train_module(cfg, samples=None, *, hand=None, progress: bool = True, resume:
     source = GraspBatchSource(samples, augment=cfg.augment, hand=hand, fields=fields)
     if isinstance(module, SemanticModule) and getattr(module.net_config, "local_k", 0) > 0:
         source = KnnBatchSource(source, samples.obj_points, module.net_config.local_k)
-    return train(cfg, module, source, resume=resume, progress=progress, stop_after=stop_after, on_log=on_log)
+    return train(cfg, module, source, resume=resume, progress=progress, stop_after=stop_after, on_log=on_log,
+                 resume_anyway=resume_anyway)
 
 
 class KnnBatchSource:
@@ -498,8 +582,14 @@ class KnnBatchSource:
 def export_checkpoint(src, dst, *, extra_meta: Optional[dict[str, Any]] = None) -> Path:
     """Write a small inference checkpoint from a training checkpoint: the EMA weights as ``model``, no optimiser or
     EMA copy, the loss history and config kept (loadable by ``*.from_checkpoint``). ``extra_meta`` is stored
-    under ``extra["meta"]`` (e.g. the command that trained it)."""
+    under ``extra["meta"]`` (e.g. the command that trained it), converted to plain JSON values so the file loads
+    with ``weights_only=True``. The SHA-256 and size of ``dst`` are then recorded in ``MANIFEST.json`` of its
+    folder (:func:`clickdiff_lite.manifest.update_manifest`, atomic), which :func:`~clickdiff_lite.train.load_checkpoint`
+    checks."""
+    import json
+
     from .._io import atomic_torch_save
+    from ..manifest import update_manifest
     from ..train import load_checkpoint
 
     state = load_checkpoint(src)
@@ -511,5 +601,8 @@ def export_checkpoint(src, dst, *, extra_meta: Optional[dict[str, Any]] = None) 
     out["optimizer"] = None
     out["extra"] = dict(state["extra"])
     if extra_meta:
-        out["extra"]["meta"] = dict(extra_meta)
-    return atomic_torch_save(out, dst)
+        out["extra"]["meta"] = json.loads(json.dumps(dict(extra_meta), default=lambda o: o.item() if hasattr(o, "item")
+                                                     else str(o)))
+    path = atomic_torch_save(out, dst)
+    update_manifest(path.parent, [path])
+    return path

@@ -3,6 +3,7 @@
 ```
 list_objects(split=None) -> list[str]              procedural library names ("train" / "test" subsets)
 load_object(name_or_path, center=False) -> trimesh.Trimesh   library name, or .ply/.obj/.stl/... (metres)
+check_object_size(points, what) -> float          bounding-box diagonal (m); InputError outside 1 cm - 1.5 m
 object_info(name) -> ObjectInfo                    family, split, description, extents, volume, faces
 TRAIN_OBJECTS, TEST_OBJECTS, FAMILIES              the split (test families never appear in train)
 sample_points(mesh, n, seed) -> (points (n,3) float32, normals (n,3) float32)   area-weighted
@@ -15,7 +16,7 @@ Library frame: metres, Z up, origin at the area-weighted surface centroid (``mes
 """
 from __future__ import annotations
 
-from .io import MESH_SUFFIXES, load_object
+from .io import MESH_SUFFIXES, SIZE_RANGE, check_object_size, load_object
 from .library import FAMILIES, TEST_OBJECTS, TRAIN_OBJECTS, ObjectInfo, list_objects, object_info
 from .sampling import sample_points
 from .sdf import DEFAULT_PADDING, DEFAULT_RESOLUTION, SDFGrid, sdf_grid, signed_distance

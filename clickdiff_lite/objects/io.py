@@ -16,8 +16,35 @@ log = logging.getLogger(__name__)
 #: File types accepted by :func:`load_object` (what trimesh reads as triangle meshes).
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off", ".glb", ".gltf")
 
+#: Plausible size of a hand-held object, metres: the diagonal of its bounding box (a 1 cm bead .. a 1.5 m pole).
+SIZE_RANGE = (0.01, 1.5)
 
-def load_object(name_or_path: str | os.PathLike, center: bool = False, process: bool = False) -> trimesh.Trimesh:
+
+def check_object_size(points, what: str = "the object", check: bool = True) -> float:
+    """The bounding-box diagonal (m) of an object's points or mesh vertices ``(N, 3)``; raises
+    :class:`~clickdiff_lite.errors.InputError` when it lies outside :data:`SIZE_RANGE` (the workbook works in
+    metres: a mug is about 0.15 m across its diagonal), naming the size and the unit it probably is in.
+
+    ``check=False`` returns the size without checking (for a deliberately tiny or huge object).
+    """
+    p = np.asarray(getattr(points, "vertices", points), dtype=np.float64).reshape(-1, 3)
+    if len(p) == 0 or not np.isfinite(p).all():
+        raise InputError(f"{what}: its points are empty or not finite; pass finite (N, 3) coordinates in metres.")
+    diag = float(np.linalg.norm(p.max(0) - p.min(0)))
+    lo, hi = SIZE_RANGE
+    if not check or lo <= diag <= hi:
+        return diag
+    guesses = [f"in {unit} (divide by {k}: {diag / k:.3g} m)" for unit, k in (("millimetres", 1000), ("centimetres", 100))
+               if lo <= diag / k <= hi] if diag > hi else [f"in kilometres or scaled down (multiply by {k}: "
+                                                           f"{diag * k:.3g} m)" for k in (1000,) if lo <= diag * k <= hi]
+    hint = (" It looks like it is " + " or ".join(guesses) + ".") if guesses else ""
+    raise InputError(f"{what} is {diag:.4g} units across (bounding-box diagonal), outside the {lo} - {hi} m of a "
+                     f"hand-held object: coordinates must be in metres.{hint} If the size is right, turn the check "
+                     "off (check_size=False in Python, --any-size on the command line).")
+
+
+def load_object(name_or_path: str | os.PathLike, center: bool = False, process: bool = False,
+                check_size: bool = True) -> trimesh.Trimesh:
     """A triangle mesh in metres: a procedural library object by name, or a mesh file.
 
     Args:
@@ -30,11 +57,13 @@ def load_object(name_or_path: str | os.PathLike, center: bool = False, process: 
         process: for files, let trimesh merge duplicate vertices and drop unused ones. Off by default:
             the file's vertices are kept as they are and in their order, because datasets index them
             (ClickDiff's GRAB object points are contact-mesh vertices).
+        check_size: for files, refuse a mesh whose size is implausible in metres (:func:`check_object_size`:
+            a mesh in millimetres is an error that says to divide by 1000); ``False`` skips the check.
     Returns:
         ``trimesh.Trimesh``; ``mesh.metadata`` has ``name``, ``source`` and, for library objects,
         ``family`` and ``split``.
     Raises:
-        InputError: unknown name (the message lists the valid ones).
+        InputError: unknown name (the message lists the valid ones); a mesh not in metres (see ``check_size``).
         DataError: a path that does not exist or cannot be read as a triangle mesh.
     """
     if isinstance(name_or_path, str) and is_library_name(name_or_path):
@@ -60,9 +89,7 @@ def load_object(name_or_path: str | os.PathLike, center: bool = False, process: 
         raise DataError(f"mesh file {path} holds no triangles; expected a triangle mesh in metres.")
     if not np.isfinite(mesh.vertices).all():
         raise DataError(f"mesh file {path} has non-finite vertex coordinates.")
-    if mesh.extents.max() > 5.0:
-        log.warning("mesh %s is %.1f units across: it is probably not in metres (load_object does not rescale)",
-                    path, mesh.extents.max())
+    check_object_size(mesh.vertices, f"mesh file {path}", check=check_size)
     mesh.metadata.update({"name": path.stem, "source": str(path)})
     if center:
         c = mesh.centroid.copy()
