@@ -211,20 +211,51 @@ def test_scm_colors():
     assert np.allclose(C.to_rgb("#ff0000"), [1, 0, 0]) and np.allclose(C.to_rgb("index"), FINGER_COLORS[1])
 
 
-def test_send_to_a_live_meshcat_server():
-    """A real meshcat server (its own subprocess, localhost) stores exactly our bytes: its static page has them."""
-    import base64
-    import warnings
+def _listening_addresses(pid: int) -> list[str]:
+    """The local addresses ("ip:port") the TCP sockets of process ``pid`` listen on (from /proc)."""
+    import os
+    import socket
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        import meshcat
+    inodes = set()
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        try:
+            target = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    out = []
+    for table, family in (("/proc/net/tcp", socket.AF_INET), ("/proc/net/tcp6", socket.AF_INET6)):
+        if not os.path.exists(table):
+            continue
+        for line in open(table).read().splitlines()[1:]:
+            f = line.split()
+            if f[3] != "0A" or f[9] not in inodes:  # 0A = LISTEN
+                continue
+            ip_hex, port = f[1].split(":")
+            raw = bytes.fromhex(ip_hex)
+            raw = b"".join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))  # /proc prints 32-bit words host-endian
+            out.append(f"{socket.inet_ntop(family, raw)}:{int(port, 16)}")
+    return out
+
+
+def test_send_to_a_live_meshcat_server():
+    """A real meshcat server (its own subprocess) stores exactly our bytes: its static page has them. It listens on
+    127.0.0.1 only (meshcat's own ``Visualizer()`` server listens on every interface: 0.0.0.0 and [::])."""
+    import base64
+    import sys
+
+    from clickdiff_lite.viz.meshcat_server import local_visualizer
+
     try:
-        vis = meshcat.Visualizer()
+        vis = local_visualizer()
     except Exception as e:  # noqa: BLE001
         pytest.skip(f"could not start a local meshcat server: {e}")
     proc = getattr(vis.window, "server_proc", None)
     try:
+        if sys.platform.startswith("linux") and proc is not None:
+            addrs = _listening_addresses(proc.pid)
+            assert len(addrs) == 2 and all(a.startswith("127.0.0.1:") for a in addrs), addrs  # ZMQ and web
         s = Scene()
         s.add_points("pts", np.random.default_rng(0).normal(size=(10, 3)) * 0.01, color="index")
         s.add_sphere("clicks/0", [0.01, 0, 0])

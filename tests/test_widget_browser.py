@@ -193,6 +193,22 @@ def test_click_picks_the_raycast_surface_point(page, widget, obj):
     assert np.linalg.norm(widget.clicks[-1]["point"] - np.asarray(msgs[-1]["point"])) < 0.01
 
 
+def test_click_marker_sits_at_the_clicked_point(page, widget):
+    """A click marker is one command (Scene.add_marker: the position is the object's own matrix); meshcat's viewer
+    places it at the clicked point (object frame Z-up -> three.js world Y-up)."""
+    from clickdiff_lite.viz.scene import object_to_three
+
+    pos = page.execute_script("""
+        const v = globalThis.__clickdiffViews[0];
+        const node = v.viewer.scene_tree.find(['clickdiff', 'clicks', '0']);
+        let mesh = null;
+        node.object.traverse(o => { if (o.isMesh) mesh = o; });
+        mesh.updateMatrixWorld(true);
+        return Array.from(mesh.matrixWorld.elements.slice(12, 15));""")
+    want = object_to_three(widget.clicks[0]["point"])
+    assert np.allclose(pos, want, atol=1e-6), (pos, want)
+
+
 def test_drag_orbits_and_is_not_a_click(page, obj):
     canvas = _canvas(page)
     cam0 = _camera(page)[0]

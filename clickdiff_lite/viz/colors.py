@@ -107,7 +107,17 @@ def hand_colors(finger_labels=None, n_vertices: int | None = None, color=None) -
 def transfer_colors(src_points, src_colors, dst_points, k: int = 8, sigma: float | None = None) -> np.ndarray:
     """Carry per-point colours (N, 3) at ``src_points`` (N, 3) to ``dst_points`` (M, 3) (e.g. an SCM on sampled
     object points -> the displayed mesh's vertices): Gaussian-weighted mean of the ``k`` nearest source points,
-    ``sigma`` (m) defaulting to the source's median nearest-neighbour spacing (smooth, no bull's-eyes)."""
+    ``sigma`` (m) defaulting to the source's median nearest-neighbour spacing (smooth, no bull's-eyes).
+
+    The same as ``apply_transfer(transfer_weights(src_points, dst_points, k, sigma), src_colors)``: repainting one
+    geometry many times (the click widget) computes :func:`transfer_weights` once."""
+    return apply_transfer(transfer_weights(src_points, dst_points, k, sigma), src_colors)
+
+
+def transfer_weights(src_points, dst_points, k: int = 8, sigma: float | None = None):
+    """The geometry part of :func:`transfer_colors`: a sparse (M, N) matrix (``scipy.sparse.csr_matrix``, rows sum
+    to 1) whose row m holds the weights of destination point m's ``k`` nearest source points."""
+    from scipy.sparse import csr_matrix
     from scipy.spatial import cKDTree
 
     src = np.asarray(src_points, dtype=np.float64)
@@ -120,4 +130,10 @@ def transfer_colors(src_points, src_colors, dst_points, k: int = 8, sigma: float
         d, i = d[:, None], i[:, None]
     w = np.exp(-0.5 * (d - d[:, :1]) ** 2 / max(sigma, 1e-6) ** 2)  # relative to the nearest: never all zero
     w /= w.sum(1, keepdims=True)
-    return (np.asarray(src_colors, dtype=np.float32)[i] * w[..., None]).sum(1).astype(np.float32)
+    m = len(i)
+    return csr_matrix((w.ravel(), i.ravel(), np.arange(0, m * k + 1, k)), shape=(m, len(src)))
+
+
+def apply_transfer(transfer, src_colors) -> np.ndarray:
+    """Colours (N, 3) at the source points -> (M, 3) at the destination, with ``transfer = transfer_weights(...)``."""
+    return np.asarray(transfer @ np.asarray(src_colors, dtype=np.float64), dtype=np.float32)

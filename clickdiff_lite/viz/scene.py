@@ -158,6 +158,20 @@ def _roll(a: np.ndarray, r: np.ndarray) -> np.ndarray:
     return np.take_along_axis(a, idx, 1)
 
 
+class _PlacedSphere(g.Sphere):
+    """A sphere geometry whose object matrix moves it to ``center``: meshcat writes ``intrinsic_transform()``
+    flattened row by row into the object's ``matrix``, which three.js reads column by column, hence the transpose."""
+
+    def __init__(self, radius: float, center):
+        super().__init__(radius)
+        self.center = np.asarray(center, dtype=np.float64).reshape(3)
+
+    def intrinsic_transform(self):
+        m = np.eye(4)
+        m[:3, 3] = self.center
+        return m.T
+
+
 @dataclass
 class _Entry:
     id: int
@@ -182,7 +196,8 @@ class Scene:
                  background: bool = False, grid: bool = False):
         self.root = "/" + root.strip("/")
         self.uid = uuid.uuid4().hex
-        self._entries: list[_Entry] = []
+        self._live: dict[int, _Entry] = {}  # id -> entry, in id order
+        self._by_path: dict[str, set[int]] = {}  # path -> ids of its live entries (so add() is O(1) per command)
         self._next_id = 0
         self.view = tuple(view)
         self.radius = float(radius)
@@ -207,20 +222,37 @@ class Scene:
         key = low.get("property")
         data = umsgpack.packb(low)
         if typ == "delete":
-            drop = lambda e: _under(e.path, path)  # noqa: E731
+            paths = [p for p in self._by_path if _under(p, path)]
+            drop = lambda e: True  # noqa: E731
         elif typ == "set_object":
+            paths = [path, path + "/<object>"]
             drop = lambda e: (e.type == "set_object" and e.path == path) or (  # noqa: E731
                 e.type == "set_property" and e.path == path + "/<object>")
         elif typ == "set_transform":
+            paths = [path]
             drop = lambda e: e.type == "set_transform" and e.path == path  # noqa: E731
         elif typ == "set_property":
+            paths = [path]
             drop = lambda e: e.type == "set_property" and e.path == path and e.key == key  # noqa: E731
         else:
             raise InputError(f"Scene.add takes SetObject/SetTransform/SetProperty/Delete, got {typ!r}.")
-        self._entries = [e for e in self._entries if not drop(e)]
-        self._entries.append(_Entry(self._next_id, typ, path, key, data))
+        for p in paths:
+            ids = self._by_path.get(p)
+            for i in [i for i in ids or () if drop(self._live[i])]:
+                del self._live[i]
+                ids.discard(i)
+            if ids is not None and not ids:
+                del self._by_path[p]
+        e = _Entry(self._next_id, typ, path, key, data)
+        self._live[e.id] = e
+        self._by_path.setdefault(path, set()).add(e.id)
         self._next_id += 1
         return self._next_id - 1
+
+    @property
+    def _entries(self) -> list[_Entry]:
+        """The live entries, oldest first."""
+        return list(self._live.values())
 
     def set_object(self, name: str, obj, material=None) -> int:
         """``SetObject`` of a meshcat Object, or a Geometry with an optional Material, at ``name``."""
@@ -247,12 +279,12 @@ class Scene:
     @property
     def commands(self) -> list[bytes]:
         """The current commands, oldest first, each ``umsgpack.packb(cmd.lower())``."""
-        return [e.data for e in self._entries]
+        return [e.data for e in self._live.values()]
 
     @property
     def ids(self) -> list[int]:
         """Increasing id of each entry of :attr:`commands`."""
-        return [e.id for e in self._entries]
+        return list(self._live)
 
     def paths(self, type: str | None = None) -> list[str]:
         return [e.path for e in self._entries if type is None or e.type == type]
@@ -262,7 +294,7 @@ class Scene:
         return [umsgpack.unpackb(b) for b in self.commands]
 
     def __len__(self) -> int:
-        return len(self._entries)
+        return len(self._live)
 
     def __repr__(self) -> str:
         n = sum(len(e.data) for e in self._entries)
@@ -330,6 +362,15 @@ class Scene:
         m[:3, 3] = c
         self.set_transform(name, m)
 
+    def add_marker(self, name: str, center, radius: float = 0.003, color=(0.1, 0.1, 0.1)) -> int:
+        """A marker sphere of ``radius`` (m) at ``center`` (3,) m in one command (the position is the object's own
+        matrix, not a separate ``SetTransform``): the click widget's click markers. Returns the command id."""
+        c = np.asarray(center, dtype=np.float64).reshape(3)
+        if not np.isfinite(c).all():
+            raise InputError(f"marker centre must be 3 finite coordinates in metres, got {c.tolist()}.")
+        return self.set_object(name, g.Mesh(_PlacedSphere(float(radius), c), g.MeshLambertMaterial(
+            color=C.rgb_to_int(color))))
+
     def add_object(self, obj, scm=None, weights=None, heat=None, obj_points=None, name: str = "object",
                    color=C.OBJECT_RGB, point_size: float = 0.003, subdivide: bool = True):
         """The object: a trimesh mesh, or points (N, 3). Optionally painted with an SCM (N, 5) (+ ``weights``)
@@ -376,7 +417,10 @@ class Scene:
     # ------------------------------------------------------------------ outputs
     def send(self, vis, clear: bool = True) -> None:
         """Replay the scene on a live ``meshcat.Visualizer``: the same bytes, through meshcat's ZMQ protocol
-        (type, path, msgpack data). ``clear`` deletes the scene's root there first."""
+        (type, path, msgpack data). ``clear`` deletes the scene's root there first.
+
+        Start the viewer with :func:`clickdiff_lite.viz.meshcat_server.local_visualizer` (it listens on 127.0.0.1
+        only); a bare ``meshcat.Visualizer()`` starts a server whose web page listens on every interface."""
         window = getattr(vis, "window", vis)
         sock = getattr(window, "zmq_socket", None)
         if sock is None:

@@ -226,6 +226,8 @@ class ClickWidget(W.VBox):
         self.messages: list[tuple[str, str]] = []
         self._finger = 0
         self._n_generated = 0
+        self._transfer = None
+        self._reset_click_cache()
         self.scene = Scene()
         self.view = MeshcatView(self.scene, height=height, pick_path=self.scene.path(OBJECT_NAME))
         self.view.observe(self._on_last_click, names="last_click")
@@ -334,26 +336,51 @@ class ClickWidget(W.VBox):
         return self.messages[-1][0] if self.messages else "info"
 
     # ------------------------------------------------------------------ object
-    def set_object(self, obj, obj_points=None, normals=None) -> None:
-        """Show ``obj`` (trimesh mesh, metres, centred) and start a new, empty SCM on ``obj_points`` (N, 3)."""
+    def set_object(self, obj, obj_points=None, normals=None, *, check_size: bool = True) -> None:
+        """Show ``obj`` (trimesh mesh, metres, centred) and start a new, empty SCM on ``obj_points`` (N, 3).
+
+        ``check_size``: refuse a mesh whose size is implausible in metres (e.g. millimetres;
+        :func:`clickdiff_lite.objects.check_object_size`), ``False`` to accept it.
+
+        All or nothing: the mesh, the points and the normals are checked (shapes, finite values, face indices) and
+        the new SCM builder, display mesh and colour transfer are built *before* anything is replaced. On an error
+        (an :class:`~clickdiff_lite.errors.InputError` naming the input) the widget keeps its previous object, clicks,
+        grasps and scene exactly. On success the clicks and grasps of the previous object are cleared (they refer
+        to its points).
+        """
         if not (hasattr(obj, "vertices") and hasattr(obj, "faces")):
-            raise InputError(f"set_object needs a triangle mesh (trimesh.Trimesh), got {type(obj).__name__}.")
+            raise InputError(f"set_object needs a triangle mesh (trimesh.Trimesh), got {type(obj).__name__}: "
+                             "load one with clickdiff_lite.objects.load_object(name_or_path).")
+        verts = _finite_array("the mesh's vertices (obj.vertices)", obj.vertices, (None, 3), np.float64)
+        from ..objects import check_object_size
+
+        check_object_size(verts, "the mesh (set_object)", check=check_size)
+        faces = np.asarray(obj.faces)
+        if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0 or not np.issubdtype(faces.dtype, np.integer):
+            raise InputError(f"the mesh's faces (obj.faces) must be a non-empty (F, 3) integer array, got shape "
+                             f"{faces.shape} dtype {faces.dtype}: pass a triangle mesh (trimesh.Trimesh).")
+        if faces.min() < 0 or faces.max() >= len(verts):
+            raise InputError(f"the mesh's faces index vertices {faces.min()}..{faces.max()}, but it has {len(verts)} "
+                             "vertices: repair the mesh (e.g. trimesh's mesh.remove_unreferenced_vertices()).")
         if obj_points is None:
             obj_points, normals = _sample(obj, self.n_points, self.seed)
-        pts = np.asarray(obj_points, dtype=np.float32)
-        if pts.ndim != 2 or pts.shape[1] != 3:
-            raise InputError(f"obj_points must have shape (N, 3), got {pts.shape}.")
+        pts = _finite_array("obj_points", obj_points, (None, 3), np.float32)
+        nrm = None if normals is None else _finite_array("normals", normals, pts.shape, np.float32)
         factory = self.scm_factory
         if factory is None:
             from ..contact import ClickSCM
 
             factory = lambda p, n: ClickSCM(p, normals=n)  # noqa: E731
-        self.obj, self.obj_points = obj, pts
-        self.clicker = factory(pts, normals)
-        self._display_v, self._display_f = display_mesh(obj.vertices, obj.faces, max_faces=40000)
+        clicker = factory(pts, nrm)
+        display_v, display_f = display_mesh(verts, faces, max_faces=40000)
+        transfer = C.transfer_weights(pts, display_v)
+        radius = float(np.linalg.norm(display_v, axis=1).max())
+        # everything is checked and built: commit
+        self.obj, self.obj_points, self.clicker = obj, pts, clicker
+        self._display_v, self._display_f, self._transfer = display_v, display_f, transfer
+        self._reset_click_cache()
         self.samples = None
         self.current = 0
-        radius = float(np.linalg.norm(self._display_v, axis=1).max())
         self.scene = Scene(radius=1.3 * radius)
         self._paint()
         self.view.show(self.scene)
@@ -361,13 +388,21 @@ class ClickWidget(W.VBox):
         self._say(f"Object shown ({len(pts)} points). Pick a finger, then click on the object.", "info")
 
     def _paint(self) -> None:
-        """Repaint the object with the current SCM and redraw the click markers."""
-        scm, w = self.scm, self.weights
-        vc = C.transfer_colors(self.obj_points, C.scm_colors(scm, w), self._display_v)
-        self.scene.add_mesh(OBJECT_NAME, self._display_v, self._display_f, vertex_colors=vc, material="phong")
-        self.scene.delete("clicks")
-        for k, c in enumerate(self.clicks):
-            self.scene.add_sphere(f"clicks/{k}", c["point"], 0.0025, color=C.marker_rgb(c["finger"]))
+        """Repaint the object with the current SCM and update the click markers: only the markers of clicks added
+        or removed since the last paint are drawn or deleted, so one click costs the same at any click count."""
+        self.scene.add_mesh(OBJECT_NAME, self._display_v, self._display_f, vertex_colors=self.vertex_colors(),
+                            material="phong")
+        raw = self._raw_clicks()
+        keep = _common_prefix(self._markers, raw)
+        if keep == 0 and self._markers:
+            self.scene.delete("clicks")
+        else:
+            for k in range(len(self._markers) - 1, keep - 1, -1):
+                self.scene.delete(f"clicks/{k}")
+        for k in range(keep, len(raw)):
+            c = _click_dict(raw[k])
+            self.scene.add_marker(f"clicks/{k}", c["point"], 0.0025, color=C.marker_rgb(c["finger"]))
+        self._markers = list(raw)
 
     # ------------------------------------------------------------------ SCM state
     @property
@@ -375,32 +410,61 @@ class ClickWidget(W.VBox):
         """(N, 5) float32 in {0, 1} (1 = touched), or zeros (0, 5) before an object is shown."""
         if self.clicker is None:
             return np.zeros((0, N_FINGERS), np.float32)
-        return _np(self.clicker.scm)
+        if getattr(self.clicker, "click_weights", None) is None:
+            return _np(self.clicker.scm).astype(np.float32)
+        return (self._current_weights() > 0).astype(np.float32)
 
     @property
     def weights(self) -> np.ndarray:
-        """(N, 5) float32 in [0, 1]: each click's fall-off."""
+        """(N, 5) float32 in [0, 1]: each click's fall-off (per finger, the maximum over its clicks)."""
         if self.clicker is None:
             return np.zeros((0, N_FINGERS), np.float32)
-        return _np(self.clicker.weights)
+        return self._current_weights().copy()
+
+    def _reset_click_cache(self) -> None:
+        self._wcache: list[tuple[object, int, np.ndarray]] = []  # (click, finger, (N,) float32 weights) per click
+        self._wmax: np.ndarray | None = None  # (N, 5) float32: per finger, the maximum of the cached weights
+        self._markers: list = []  # the clicks whose markers are drawn, in order
+
+    def _raw_clicks(self) -> list:
+        return list(getattr(self.clicker, "clicks", [])) if self.clicker is not None else []
+
+    def _current_weights(self) -> np.ndarray:
+        """(N, 5) float32 weights of the current clicks, cached per click.
+
+        With a builder that exposes ``click_weights(click)`` (``contact.ClickSCM``), each click's (N,) weights are
+        computed once, when it is first seen, and kept; a new click costs one geodesic row and one maximum (O(N),
+        whatever the number of earlier clicks). Undo/clear (or any change of the builder's click list, detected by
+        identity) drops the cache entries from the first changed click on and rebuilds the maximum from the kept
+        ones, so the result is always exactly the builder's own ``weights`` (float32 rounding is monotonic, so the
+        maximum of rounded weights is the rounded maximum). Other builders: their ``weights``, as they are.
+        """
+        per_click = getattr(self.clicker, "click_weights", None)
+        if per_click is None:
+            return _np(self.clicker.weights).astype(np.float32)
+        raw = self._raw_clicks()
+        keep = _common_prefix([e[0] for e in self._wcache], raw)
+        if keep < len(self._wcache) or self._wmax is None:
+            del self._wcache[keep:]
+            w = np.zeros((int(self.obj_points.shape[0]), N_FINGERS), np.float32)
+            for _, f, wc in self._wcache:
+                np.maximum(w[:, f], wc, out=w[:, f])
+            self._wmax = w
+        for c in raw[keep:]:
+            f = int(c["finger"] if isinstance(c, dict) else c.finger)
+            wc = np.asarray(per_click(c), dtype=np.float64).astype(np.float32).reshape(-1)
+            self._wcache.append((c, f, wc))
+            np.maximum(self._wmax[:, f], wc, out=self._wmax[:, f])
+        return self._wmax
 
     @property
     def clicks(self) -> list[dict]:
         """The clicks so far: dicts with ``point`` (3,) m, ``finger`` (0..4), ``radius`` m, ``index``."""
-        if self.clicker is None:
-            return []
-        out = []
-        for c in getattr(self.clicker, "clicks", []):
-            if isinstance(c, dict):
-                out.append(c)
-            else:
-                out.append({"point": np.asarray(c.point, float), "finger": int(c.finger),
-                            "radius": float(c.radius), "index": int(c.index)})
-        return out
+        return [_click_dict(c) for c in self._raw_clicks()]
 
     def vertex_colors(self) -> np.ndarray:
         """(V, 3) colours currently painted on the displayed object mesh."""
-        return C.transfer_colors(self.obj_points, C.scm_colors(self.scm, self.weights), self._display_v)
+        return C.apply_transfer(self._transfer, C.scm_colors(self.scm, self.weights))
 
     # ------------------------------------------------------------------ actions
     def click(self, point, finger=None, radius: float | None = None) -> bool:
@@ -418,7 +482,7 @@ class ClickWidget(W.VBox):
             self._say(f"Click ignored: {e}", "warn")
             return False
         self._scm_changed()
-        c = self.clicks[-1]
+        c = _click_dict(self._raw_clicks()[-1])
         n = int(self.scm[:, c["finger"]].sum())
         p = np.asarray(c["point"]) * 1000
         self._say(f"{FINGERS[c['finger']]} click at ({p[0]:.0f}, {p[1]:.0f}, {p[2]:.0f}) mm, radius "
@@ -428,7 +492,7 @@ class ClickWidget(W.VBox):
 
     def undo(self) -> bool:
         """Remove the last click. Returns False (and says so) when there is none."""
-        if self.clicker is None or not self.clicks:
+        if self.clicker is None or not self._raw_clicks():
             self._say("Nothing to undo.", "info")
             return False
         self.clicker.undo()
@@ -448,7 +512,7 @@ class ClickWidget(W.VBox):
     def _scm_summary(self) -> str:
         per = self.scm.sum(0).astype(int)
         parts = [f"{FINGERS[f]} {per[f]}" for f in range(N_FINGERS) if per[f]]
-        return f"SCM: {len(self.clicks)} clicks, points per finger: " + (", ".join(parts) if parts else "none") + "."
+        return f"SCM: {len(self._raw_clicks())} clicks, points per finger: " + (", ".join(parts) if parts else "none") + "."
 
     def _scm_changed(self) -> None:
         self._drop_samples()
@@ -488,8 +552,12 @@ class ClickWidget(W.VBox):
             verts = _np(out["vertices"]).astype(np.float32)
             if verts.ndim == 2:
                 verts = verts[None]
-            if verts.ndim != 3 or verts.shape[-1] != 3:
+            if verts.ndim != 3 or verts.shape[-1] != 3 or len(verts) == 0:
                 raise InputError(f"generate_fn returned vertices of shape {verts.shape}, expected (S, 778, 3).")
+            finite = np.isfinite(verts).all(axis=(1, 2))
+            if not finite.any():
+                raise InputError(f"generate_fn returned non-finite vertices (NaN or inf) for all {len(verts)} grasps; "
+                                 "nothing is drawn. Check the model (a checkpoint with NaN weights?) and its inputs.")
             faces = out.get("faces", self.hand_faces)
             labels = out.get("finger_labels", self.finger_labels)
             if faces is None or labels is None:
@@ -504,7 +572,14 @@ class ClickWidget(W.VBox):
             return None
         self._n_generated += 1
         self._drop_samples()
-        self.samples = dict(out, vertices=verts, faces=np.asarray(faces), finger_labels=np.asarray(labels), seed=s)
+        bad = np.flatnonzero(~finite)
+        if len(bad):  # drop the broken grasps (and their rows of the per-grasp outputs): never drawn, never browsed
+            keep = np.flatnonzero(finite)
+            out = {k: (_np(v)[keep] if k not in _PER_HAND and _is_per_grasp(v, len(verts)) else v)
+                   for k, v in out.items()}
+            verts = verts[keep]
+        self.samples = dict(out, vertices=verts, faces=np.asarray(faces), finger_labels=np.asarray(labels), seed=s,
+                            n_nonfinite=int(len(bad)))
         for i, v in enumerate(verts):
             self.scene.add_hand(f"hands/{i}", v, self.samples["faces"], finger_labels=self.samples["finger_labels"])
         self.current = 0
@@ -517,9 +592,11 @@ class ClickWidget(W.VBox):
         self._update_browser()
         label = out.get("label") or getattr(self.generate_fn, "label", "")
         dist = self.click_distances(0)
+        failed = (f" {len(bad)} of {len(bad) + len(verts)} grasps FAILED (non-finite vertices, not drawn)."
+                  if len(bad) else "")
         self._say(f"{len(verts)} grasps generated (seed {s})" + (f" [{label}]" if label else "")
-                  + f". Grasp 1: clicked fingers are {np.mean(dist) * 1000:.1f} mm from their clicks on average.",
-                  "warn" if label == PLACEHOLDER_LABEL else "ok")
+                  + f".{failed} Grasp 1: clicked fingers are {np.mean(dist) * 1000:.1f} mm from their clicks on "
+                  "average.", "error" if len(bad) else ("warn" if label == PLACEHOLDER_LABEL else "ok"))
         return self.samples
 
     def click_distances(self, sample: int | None = None) -> np.ndarray:
@@ -543,7 +620,11 @@ class ClickWidget(W.VBox):
         return 0 if self.samples is None else len(self.samples["vertices"])
 
     def show_sample(self, i: int) -> None:
-        """Show grasp ``i`` (wraps around)."""
+        """Show grasp ``i`` (an int; wraps around). A non-integer ``i`` is an InputError naming it."""
+        if isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)):
+            msg = f"show_sample(i): i must be an integer grasp index (0 = the first grasp), got {i!r}."
+            self._say(msg, "warn")
+            raise InputError(msg)
         if self.n_grasps == 0:
             self._say("No grasps to browse: press Generate first.", "info")
             return
@@ -597,6 +678,57 @@ def _np(x) -> np.ndarray:
     if hasattr(x, "detach"):
         x = x.detach().cpu().numpy()
     return np.asarray(x)
+
+
+_PER_HAND = {"faces", "finger_labels", "scm_labels"}  # generate_fn outputs shared by every grasp
+
+
+def _is_per_grasp(v, n: int) -> bool:
+    """Whether a generate_fn output value has one row per grasp (an array or tensor with first dimension n)."""
+    return (hasattr(v, "shape") and hasattr(v, "__getitem__") and len(getattr(v, "shape", ())) > 0
+            and v.shape[0] == n)
+
+
+def _click_dict(c) -> dict:
+    """A click of the SCM builder (a ``contact.Click`` or a dict) as a dict: point, finger, radius, index."""
+    if isinstance(c, dict):
+        return c
+    return {"point": np.asarray(c.point, float), "finger": int(c.finger), "radius": float(c.radius),
+            "index": int(c.index)}
+
+
+def _common_prefix(a: list, b: list) -> int:
+    """Length of the longest common prefix of two lists, items compared by identity."""
+    n = 0
+    for x, y in zip(a, b):
+        if x is not y:
+            break
+        n += 1
+    return n
+
+
+def _finite_array(name: str, x, shape: tuple, dtype) -> np.ndarray:
+    """``x`` as a numpy array of ``dtype`` with ``shape`` (None = any size, at least 1) and only finite values,
+    else an :class:`InputError` naming ``name``, what was given and the fix."""
+    try:
+        a = np.asarray(_np(x), dtype=dtype)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"{name} must be a numeric array of shape {_shape_text(shape)}, got {type(x).__name__} "
+                         f"({e}).") from None
+    ok = a.ndim == len(shape) and all(e is None or e == n for e, n in zip(shape, a.shape))
+    if not ok or a.size == 0:
+        raise InputError(f"{name} must have shape {_shape_text(shape)} with at least one row, got {a.shape}.")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        rows = np.flatnonzero(bad.reshape(len(a), -1).any(1))
+        raise InputError(f"{name} has {len(rows)} rows with NaN or inf values (first: row {rows[0]} = "
+                         f"{a[rows[0]].tolist()}): pass finite coordinates in metres (drop or repair those rows, "
+                         f"e.g. {name}[np.isfinite({name}).all(1)]).")
+    return a
+
+
+def _shape_text(shape: tuple) -> str:
+    return "(" + ", ".join("N" if e is None else str(e) for e in shape) + ")"
 
 
 def _sample(mesh, n: int, seed: int):
