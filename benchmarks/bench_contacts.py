@@ -11,7 +11,8 @@ time, which shows how much a loaded machine distorts the wall clock):
   * batched:      ``contact.semantic_contact_map`` on the whole (B, N, 3) / (B, V, 3) batch;
   * cKDTree (a):  per sample and finger a tree over that finger's vertices, nearest-vertex query of the N object
                   points with ``distance_upper_bound=tau`` (the direct reading of "within tau of a vertex labelled
-                  f", and the form the tests use);
+                  f", and the form the tests use): ``contact.semantic_contact_map_naive``, the slow reference beside
+                  the fast kernel;
   * cKDTree (b):  per sample a tree over the N object points (``balanced_tree=False, compact_nodes=False``: the
                   fastest build we found) and one ``query_ball_point`` of all fingertip vertices;
   * cKDTree (c):  per sample two trees and ``sparse_distance_matrix`` between them.
@@ -19,8 +20,8 @@ The acceptance line uses reference (a), the cKDTree reference (the definition re
 the speed-up against the fastest of (a)-(c) is printed beside it (a stricter bar, not met on CPU: about 2x).
 Default: one torch thread, the fair comparison with single-threaded scipy (on a 2-core machine shared with
 another busy process, two torch threads spin-wait and run ~10x slower). All references must equal the batched SCM exactly
-(pairs within 1e-6 m of tau excepted). Also times ``contact_distance`` (B, N) against cKDTree nearest queries
-(informative: no acceptance bar on it).
+(pairs within 1e-6 m of tau excepted). Also times ``contact_distance`` (B, N) against its cKDTree reference
+``contact.contact_distance_naive`` (informative: no acceptance bar on it).
 
 Acceptance (issue 3): batched SCM >= 5x faster than the cKDTree reference (a) and < 1 s for the batch, on
 the project's 2-core machine. Report the load average with the numbers: the wall clock of a multi-threaded torch
@@ -58,17 +59,6 @@ def grasp_batch(B: int, N: int, seed: int = 0):
     p = torch.randn(B, N, 3, generator=g)
     obj = centre + radius * p / p.norm(dim=-1, keepdim=True)
     return obj.float(), verts.float(), np.asarray(hand.scm_labels), ("stand-in" if hand.is_standin else "MANO")
-
-
-def scm_ckdtree_a(obj: np.ndarray, verts: np.ndarray, labels: np.ndarray, tau: float) -> np.ndarray:
-    """Per sample and finger: tree over the finger's vertices, nearest query of every object point."""
-    B, N, _ = obj.shape
-    out = np.zeros((B, N, 5), dtype=np.float32)
-    for b in range(B):
-        for f in range(5):
-            d, _ = cKDTree(verts[b, labels == f]).query(obj[b], k=1, distance_upper_bound=tau)
-            out[b, :, f] = d < tau
-    return out
 
 
 def scm_ckdtree_b(obj: np.ndarray, verts: np.ndarray, labels: np.ndarray, tau: float) -> np.ndarray:
@@ -152,7 +142,7 @@ def main(argv=None) -> int:
     t_batched, c_batched, scm = best_time(lambda: contact.semantic_contact_map(o_t, v_t, l_t), args.repeats, sync)
     scm = scm.cpu().numpy()
     refs = {}
-    for name, fn in (("a", scm_ckdtree_a), ("b", scm_ckdtree_b), ("c", scm_ckdtree_c)):
+    for name, fn in (("a", contact.semantic_contact_map_naive), ("b", scm_ckdtree_b), ("c", scm_ckdtree_c)):
         refs[name] = best_time(lambda: fn(o_np, v_np, labels, TAU_SCM), max(1, min(args.repeats, 3)))
 
     dist = contact.finger_distance(obj, verts, labels).double().numpy()
@@ -172,7 +162,7 @@ def main(argv=None) -> int:
 
     if not args.skip_distance:
         t_cd, _, d = best_time(lambda: contact.contact_distance(o_t, v_t), max(1, min(args.repeats, 2)), sync)
-        t_cdr, _, dref = best_time(lambda: np.stack([cKDTree(v_np[b]).query(o_np[b])[0] for b in range(B)]), 1)
+        t_cdr, _, dref = best_time(lambda: contact.contact_distance_naive(o_np, v_np), 1)
         err = float(np.abs(d.cpu().double().numpy() - dref).max())
         print(f"  contact_distance (B,N)       : {t_cd * 1000:8.1f} ms vs cKDTree {t_cdr * 1000:.1f} ms "
               f"({t_cdr / t_cd:.1f}x), max |diff| {err:.1e} m   (informative, no bar)")

@@ -40,7 +40,8 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
     from clickdiff_lite.data import load_samples
     from clickdiff_lite.evaluate import EvalConfig, ObjectSDFs, evaluate_model, select_conditions
-    from clickdiff_lite.models.dual import DEFAULT_DDIM_STEPS, ClickDiff, bundled_checkpoint_dir
+    from clickdiff_lite.models.dual import DEFAULT_DDIM_STEPS, ClickDiff
+    from clickdiff_lite.pipeline import bundled_checkpoint_dir
 
     folder = args.checkpoint or bundled_checkpoint_dir(args.data)
     model = ClickDiff.from_pretrained(folder)

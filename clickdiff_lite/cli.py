@@ -63,7 +63,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         print(f"hand model: {kind} from {hand.model_path}{why}")
     except ClickDiffError as e:
         print(f"hand model: ERROR {e}")
-    except ImportError as e:  # pragma: no cover - during development
+    except ImportError as e:  # smplx missing (load_hand imports it): the version list above says NOT INSTALLED
         print(f"hand model: unavailable ({e})")
     print("data folders:")
     rows = [
@@ -149,10 +149,8 @@ def cmd_make_data(args: argparse.Namespace) -> int:
     if not args.datasheet_only:
         path = make_bundle(spec, out, workers=args.workers)
         print(f"wrote {path}")
-    try:
-        from .data.datasheet import write_datasheet
-    except ImportError:  # pragma: no cover - datasheet module not installed
-        return 0
+    from .viz.datasheet import write_datasheet
+
     sheet = write_datasheet(out / FILE_NAME)
     print(f"wrote {sheet}")
     return 0

@@ -13,7 +13,8 @@ import re
 from pathlib import Path
 from typing import Callable
 
-from .constants import FINGERS, MAX_SAMPLES
+from .constants import FINGERS, MAX_SAMPLES, finger_index
+from .errors import InputError
 
 #: Largest learning rate the CLI accepts (Adam diverges far below it; the paper's is 1e-5, the quick preset's 1e-3).
 MAX_LR = 1.0
@@ -196,14 +197,14 @@ def click(text: str):
         if not re.fullmatch(r"\d+", where_s):
             raise _Error(f"{text!r}: the point index {where_s!r} is not a non-negative integer; {form}.")
         where = int(where_s)
-    if re.fullmatch(r"\d+", finger_s):
-        finger = int(finger_s)
-        if not 0 <= finger < len(FINGERS):
-            raise _Error(f"{text!r}: the finger {finger_s!r} is not 0-4; use 0-4 or one of {', '.join(FINGERS)}.")
-    elif finger_s.lower() in FINGERS:
-        finger = finger_s.lower()
-    else:
-        raise _Error(f"{text!r}: the finger {finger_s!r} is not 0-4 or one of {', '.join(FINGERS)}.")
+    try:
+        f = finger_index(finger_s)  # the library's one finger parser (0-4 or a name, any case)
+    except InputError:
+        if re.fullmatch(r"\d+", finger_s):
+            raise _Error(f"{text!r}: the finger {finger_s!r} is not 0-4; use 0-4 or one of "
+                         f"{', '.join(FINGERS)}.") from None
+        raise _Error(f"{text!r}: the finger {finger_s!r} is not 0-4 or one of {', '.join(FINGERS)}.") from None
+    finger = f if re.fullmatch(r"\d+", finger_s) else FINGERS[f]  # as given: an id stays an id, a name a name
     if len(parts) == 2:
         return (where, finger)
     r_s = parts[2].strip()

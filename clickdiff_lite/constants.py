@@ -1,9 +1,33 @@
-"""Conventions shared by every module (design.md section 3). Units: metres, radians."""
+"""Conventions shared by every module (finger order, the 61 MANO parameters, thresholds). Units: metres, radians."""
 from __future__ import annotations
 
 #: Finger order everywhere (SCM column order).
 FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 N_FINGERS = 5
+
+
+def finger_index(finger) -> int:
+    """Finger id 0..4 from an int (numpy ints too, not a bool), its digits ("3", as on the command line) or a name in
+    :data:`FINGERS` (case-insensitive, spaces stripped: "Index" is 1). The library's one finger parser (re-exported
+    as ``clickdiff_lite.contact.finger_index``; used by ``Click``, ``ClickSCM``, the widget, the demo and
+    ``cli_types.click``); anything else is an :class:`~clickdiff_lite.errors.InputError`. Here, in the base layer,
+    because the command line's parse-time checks may import nothing heavier."""
+    from numbers import Integral
+
+    from .errors import InputError
+
+    if isinstance(finger, str):
+        name = finger.strip().lower()
+        if name in FINGERS:
+            return FINGERS.index(name)
+        if not (name.isascii() and name.isdigit()):
+            raise InputError(f"finger must be one of {FINGERS} or 0..4, got {finger!r}.")
+        finger = int(name)
+    if isinstance(finger, bool) or not isinstance(finger, Integral):
+        raise InputError(f"finger must be an int 0..4 or a name in {FINGERS}, got {finger!r} ({type(finger).__name__}).")
+    if not 0 <= int(finger) < N_FINGERS:
+        raise InputError(f"finger must be in 0..4 ({', '.join(f'{i} {n}' for i, n in enumerate(FINGERS))}), got {finger}.")
+    return int(finger)
 
 #: One colour per finger (RGB in [0, 1]), used by every plot and the click widget.
 FINGER_COLORS = (

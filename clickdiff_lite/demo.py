@@ -25,7 +25,8 @@ Metrics (all per grasp, then the mean over grasps):
 - **click deviation** (mm): for each click, the distance from the clicked point to the nearest vertex of the
   clicked finger's fingertip region (its distal segment, ``hand.scm_labels``). It is the click-time analogue of
   the paper's CDev, which needs a ground-truth hand (there is none for clicks): CDev averages the distance of
-  ground-truth contact vertices to their object points; here the "contacts" are the clicks.
+  ground-truth contact vertices to their object points; here the "contacts" are the clicks
+  (:func:`clickdiff_lite.metrics.click_deviation`, also what the click widget's status line reports).
 - **penetration** (mm, %, cm^3): deepest hand vertex inside the object (SDF grid,
   :func:`clickdiff_lite.metrics.penetration_depth`) and the share of hand vertices inside it; with ``volume=True``
   (``--volume``) also the hand/object intersection volume on 2 mm voxels
@@ -46,7 +47,6 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .constants import FINGERS
 from .errors import CheckpointError, InputError
 
 log = logging.getLogger(__name__)
@@ -107,7 +107,8 @@ def default_clicks(points, radius: float = CLICK_RADIUS, spacing: float = FINGER
 def load_demo_model(checkpoint=None, device: str = "cpu"):
     """``ClickDiff.from_pretrained(checkpoint)``; the bundled one by default. A missing checkpoint raises
     :class:`CheckpointError` naming the missing file(s) and the command that trains the bundled one."""
-    from .models.dual import ClickDiff, bundled_checkpoint_dir
+    from .models.dual import ClickDiff
+    from .pipeline import bundled_checkpoint_dir
 
     if checkpoint is None:
         folder = bundled_checkpoint_dir(CHECKPOINT_NAME)
@@ -126,25 +127,11 @@ def load_demo_model(checkpoint=None, device: str = "cpu"):
 
 
 # ------------------------------------------------------------------------------------------------ metrics
-def click_deviation(vertices, clicks, scm_labels) -> np.ndarray:
-    """(S, K) mm: for grasp s and click k, the distance from the clicked point to the nearest vertex of the
-    clicked finger's fingertip region (``scm_labels == finger``) of grasp s. vertices (S, 778, 3) m;
-    clicks: dicts or tuples with ``point`` (3,) and ``finger`` (0..4 or name)."""
-    v = np.asarray(vertices, dtype=np.float64)
-    lab = np.asarray(scm_labels)
-    out = np.zeros((len(v), len(clicks)))
-    for k, c in enumerate(clicks):
-        point, finger = (c["point"], c["finger"]) if isinstance(c, dict) else (c[0], c[1])
-        f = FINGERS.index(finger) if isinstance(finger, str) else int(finger)
-        region = v[:, lab == f]  # (S, R, 3)
-        out[:, k] = np.linalg.norm(region - np.asarray(point, dtype=np.float64), axis=-1).min(1) * 1000.0
-    return out
-
-
 def grasp_report(vertices, joints, mesh, clicks, hand, *, sdf=None, volume: bool = False) -> dict:
     """The demo's numbers for S grasps of one object (see the module docstring): a dict of floats (means over
-    grasps) and ``per_grasp`` lists. vertices (S, 778, 3), joints (S, 21, 3) metres, object frame. ``volume``: also
-    the intersection volume (seconds of CPU per grasp; NaN when not computed)."""
+    grasps) and ``per_grasp`` lists. vertices (S, 778, 3), joints (S, 21, 3) metres, object frame; clicks: what
+    :func:`clickdiff_lite.metrics.click_deviation` takes (:class:`~clickdiff_lite.contact.Click` objects). ``volume``:
+    also the intersection volume (seconds of CPU per grasp; NaN when not computed)."""
     import torch
 
     from . import metrics
@@ -153,7 +140,7 @@ def grasp_report(vertices, joints, mesh, clicks, hand, *, sdf=None, volume: bool
     v = torch.as_tensor(np.asarray(vertices), dtype=torch.float32)
     j = torch.as_tensor(np.asarray(joints), dtype=torch.float32)
     sdf = sdf if sdf is not None else sdf_grid(mesh)
-    dev = click_deviation(v.numpy(), clicks, hand.scm_labels)
+    dev = metrics.click_deviation(v, clicks, hand.scm_labels)
     with torch.no_grad():
         inside = (sdf.query(v) < 0).double().mean(1).numpy() * 100.0  # (S,) % of hand vertices in the object
     depth = metrics.penetration_depth(v, sdf, reduction="none")
@@ -218,8 +205,8 @@ class DemoResult:
     out_dir: Path
     files: dict
     report: dict
-    grasps: object
-    clicks: list
+    grasps: object  # clickdiff_lite.grasps.Grasps
+    clicks: list  # the clicks as applied: clickdiff_lite.contact.Click objects
     object_name: str
     seconds: float
     timings: dict = field(default_factory=dict)
@@ -228,8 +215,8 @@ class DemoResult:
 def _figures(mesh, pts, scm, clicks, verts, hand, title: str, out_dir: Path) -> tuple[Path, Path]:
     from .viz import Figure, grasp_figure, plot_grasp, save_png
 
-    cp = [c["point"] for c in clicks]
-    cf = [c["finger"] for c in clicks]
+    cp = [np.asarray(c.point) for c in clicks]
+    cf = [c.finger for c in clicks]
     fig = grasp_figure(mesh, verts[0], hand.faces, scm=scm, obj_points=pts, finger_labels=hand.finger_labels,
                        click_points=cp, click_fingers=cf, title=f"grasp 1 of {len(verts)}: {title}")
     png = save_png(fig, out_dir / "demo.png")
@@ -261,12 +248,14 @@ def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, sample
         samples: grasps to generate (>= 1). seed: the point sampling, the model's point subset and all noise.
         checkpoint: None (bundled ``data_samples/checkpoints/synthetic``), a name under
             ``data_samples/checkpoints/`` or a folder; ``model``: an already loaded ClickDiff instead.
-        clicks: ``[(point (3,) or index, finger, radius), ...]``; default :func:`default_clicks`.
+        clicks: :class:`~clickdiff_lite.contact.Click` objects (e.g. a widget's ``clicks``) or tuples
+            ``(point (3,) or index, finger[, radius])``; default :func:`default_clicks`.
         steps: DDIM steps (default: ClickDiff's). volume: also the intersection volume (slower).
         progress: ClickDiff.generate's (None: a progress bar only when the samples are generated in chunks).
         check_size: refuse a mesh whose size is implausible in metres (``clickdiff_lite.objects.check_object_size``).
     """
     from ._io import atomic_save_npz, atomic_write_text
+    from .contact.clicks import Click
     from .objects import load_object, sample_points, sdf_grid
     from .viz import show_grasp
 
@@ -286,9 +275,7 @@ def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, sample
                                         progress=progress, check_size=check_size)
     timings["generate_s"] = time.perf_counter() - t1
     info = grasps.info
-    clicked = [dict(point=np.asarray(c["point"], dtype=np.float64), finger=FINGERS.index(c["finger"])
-                    if isinstance(c["finger"], str) else int(c["finger"]), radius=float(c["radius"]),
-                    index=int(c["index"])) for c in info["clicks"]]
+    clicked = [Click.from_dict(d, k=k) for k, d in enumerate(info["clicks"])]
     verts = grasps.vertices.numpy()
     scm = grasps.scm.numpy() if grasps.scm is not None else None
     t1 = time.perf_counter()
@@ -304,15 +291,14 @@ def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, sample
     report.update(object=name, samples=int(samples), seed=int(seed), hand=hand_kind,
                   checkpoint=dict(getattr(model, "sources", {})), sampler=info.get("sampler"),
                   steps=info.get("steps"), n_points=int(n_points), n_points_model=info.get("n_points_model"),
-                  clicks=[dict(point=c["point"].round(5).tolist(), finger=FINGERS[c["finger"]], radius=c["radius"])
-                          for c in clicked])
+                  clicks=[c.to_dict() for c in clicked])
 
     t1 = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     png, all_png = _figures(mesh, pts, scm, clicked, verts, hand, title, out)
     scene = show_grasp(mesh, verts, hand.faces, scm=scm, obj_points=pts, finger_labels=hand.finger_labels,
-                       click_points=[c["point"] for c in clicked], click_fingers=[c["finger"] for c in clicked])
+                       click_points=[np.asarray(c.point) for c in clicked], click_fingers=[c.finger for c in clicked])
     for s in range(1, len(verts)):
         scene.set_visible(f"hands/{s}", False)
     html = scene.to_html(out / "demo.html", title=f"clickdiff_lite demo: {name}",
@@ -322,9 +308,9 @@ def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, sample
                           joints=grasps.joints.numpy(), contact_maps=grasps.contact_maps.numpy(),
                           obj_points=np.asarray(pts), obj_normals=np.asarray(nrm),
                           scm=scm if scm is not None else np.zeros((len(pts), 5), np.float32),
-                          click_points=np.stack([c["point"] for c in clicked]),
-                          click_fingers=np.array([c["finger"] for c in clicked]),
-                          click_radii=np.array([c["radius"] for c in clicked]), hand_faces=np.asarray(hand.faces))
+                          click_points=np.stack([np.asarray(c.point) for c in clicked]),
+                          click_fingers=np.array([c.finger for c in clicked]),
+                          click_radii=np.array([c.radius for c in clicked]), hand_faces=np.asarray(hand.faces))
     timings["write_s"] = time.perf_counter() - t1
     seconds = time.perf_counter() - t0
     report["seconds"] = round(seconds, 2)
@@ -367,7 +353,7 @@ def main(args) -> int:
                  volume=args.volume, check_size=not getattr(args, "any_size", False))
     rep = r.report
     print(f"clickdiff-lite demo: {rep['samples']} grasps of the {r.object_name} from {len(r.clicks)} clicks "
-          f"({', '.join(FINGERS[c['finger']] for c in r.clicks)}), {rep['hand']}")
+          f"({', '.join(c.finger_name for c in r.clicks)}), {rep['hand']}")
     print(f"  model: {rep['checkpoint'].get('semantic', '?')} + {rep['checkpoint'].get('contact', '?')}")
     print(f"  sampler: {rep['sampler']} {rep['steps']} steps on {rep['n_points_model']} of {rep['n_points']} "
           f"object points, seed {rep['seed']}")

@@ -9,7 +9,7 @@ MPJPE (mm)             21 joints, wrist-relative (:func:`clickdiff_lite.metrics.
 CDev (mm)              g's hand vertices within 3 mm of the object, paired with their nearest object point;
                        mean distance of the generated hand's same vertices to those points
                        (:func:`~clickdiff_lite.metrics.cdev`, on ``metric_points`` = 2048 surface points)
-Success Rate (%)       ``|A ∩ B| / |A|`` (mode "precision", design.md Sec. 7): A = generated-hand vertices inside the
+Success Rate (%)       ``|A ∩ B| / |A|`` (mode "precision", our reading of paper Sec. 5.1, :func:`clickdiff_lite.metrics.success_rate`): A = generated-hand vertices inside the
                        object or within 3 mm (object SDF), B = the same for g; the IoU mode is reported too
 Penetration (mm)       deepest generated-hand vertex inside the object (SDF)
 Contact ratio (%)      grasps with a vertex inside or within 5 mm of the object
@@ -38,7 +38,7 @@ import torch
 from .errors import DataError, InputError
 
 __all__ = ["available_data", "plot_training_curves", "checkpoint_summary", "EvalConfig", "EvalReport", "ObjectSDFs", "evaluate_model", "evaluate", "default_methods",
-           "format_table", "select_conditions", "PAPER_GRAB", "METRIC_KEYS"]
+           "format_table", "select_conditions", "PAPER_GRAB", "METRIC_KEYS", "grab_click_rebuild_iou"]
 
 #: The paper's GRAB averages (Table 1, "Dual" with SCM): MPJPE, CDev (mm), Success Rate (%).
 PAPER_GRAB = {"mpjpe_mm": 40.57, "cdev_mm": 52.05, "sr_precision_pct": 72.85}
@@ -296,7 +296,8 @@ def default_methods(data: str = "synthetic", folder=None, device="cpu") -> dict[
     """The methods of the table, loaded from ``folder`` (default ``data_samples/checkpoints/<data>``):
     "ClickDiff (SCM, dual)" and "No contact condition (single stage)"; also "Dual, unconditioned semantic module"
     when ``semantic_none.pt`` is there."""
-    from .models.dual import ClickDiff, bundled_checkpoint_dir
+    from .models.checkpoint import bundled_checkpoint_dir
+    from .models.dual import ClickDiff
 
     folder = Path(folder) if folder is not None else bundled_checkpoint_dir(data)
     methods = {"ClickDiff (SCM, dual)": ClickDiff.from_pretrained(folder, condition="scm", device=device)}
@@ -304,7 +305,7 @@ def default_methods(data: str = "synthetic", folder=None, device="cpu") -> dict[
         methods["Dual, no SCM (unconditioned semantic)"] = ClickDiff.from_pretrained(folder, condition="none",
                                                                                       device=device)
     methods["No contact condition (single stage)"] = ClickDiff.from_pretrained(
-        folder, condition="none", contact="contact_none.pt", device=device)
+        folder, condition="none", contact_file="contact_none.pt", device=device)
     return methods
 
 
@@ -339,7 +340,7 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
     notes = [f"SCM from the ground-truth test grasps; {cfg.n_per_condition} grasps generated per condition, "
              f"{len(rows)} conditions on {len(set(metric.object_names[int(i)] for i in rows))} objects; "
              f"sampler {cfg.sampler.upper()} with {steps} steps; hand: {hand_kind}.",
-             "Success Rate = |A∩B|/|A| (precision mode, design.md Sec. 7); IoU mode also shown."]
+             "Success Rate = |A∩B|/|A| (precision mode, our reading of paper Sec. 5.1); IoU mode also shown."]
     ref = {}
     if data == "grab":
         ref = dict(PAPER_GRAB)
@@ -386,7 +387,7 @@ def plot_training_curves(checkpoints: dict, path, title: str = "") -> Path:
     """PNG of the logged training loss (and its terms) of each checkpoint in ``checkpoints`` (name -> .pt path),
     one panel per checkpoint, log-scale loss against the step. Returns the path (written atomically)."""
     from .train import load_checkpoint
-    from .viz.figures import Figure, save_png
+    from ._figure import Figure, save_png
 
     items = list(checkpoints.items())
     fig = Figure(figsize=(4.2 * len(items), 3.4))
@@ -421,6 +422,108 @@ def checkpoint_summary(folder) -> str:
         lines.append(f"| {p.name} | {p.stat().st_size / 1e6:.2f} | {st.get('step')} | {hist[-1].get('loss', float('nan')):.4f} "
                      f"| {meta.get('seconds', float('nan')):.0f} | `{meta.get('command', '?')}` |")
     return "\n".join(lines)
+
+
+# ---------------------------------------------------------------- click-to-SCM on real grasps (GRAB)
+def grab_click_rebuild_iou(root=None, split: str = "train", *, n_points: int = 2048, seed: int = 0,
+                           radius="count", k: int = 16, max_frames: int | None = None, progress: bool | None = None,
+                           hand=None) -> dict:
+    """Real-grasp check of click-to-SCM (paper section 4.1, last paragraph): rebuild each GRAB frame's SCM from one
+    click per touching finger.
+
+    For every frame: pose the default hand with the frame's MANO parameters; sample the frame's GRAB object
+    mesh (``n_points``, seeded, template frame, with normals) and pose the points like the object
+    (``v @ R + t``); the target is ``semantic_contact_map(points, hand vertices, hand.scm_labels)``. Then for each
+    touching finger one click at the centroid of its touched points (snapped to the nearest object point) on a
+    ``ClickSCM`` of the object (kNN graph with ``k`` neighbours, built once per object on the template-frame
+    points: geodesics do not change with the pose), and the per-finger IoU of the click SCM against the target.
+
+    ``radius``, the click size rule:
+      * ``"count"`` (default): the click covers as many points as the finger touched, i.e. the geodesic radius
+        holding the n_f nearest points (``ClickSCM.radius_covering``): a user sizes the brush to the fingertip's
+        contact patch, the location still comes from one click;
+      * ``"area"``: the radius of a flat disc with the finger's contact area, ``sqrt(n_f * A / (N pi))``;
+      * a float: one fixed radius (m) for every click; 5 floats: a fixed radius per finger.
+
+    One disc per finger cannot fit an elongated fingertip footprint: a perfectly centred disc of the same area
+    reaches IoU 0.68 on an ellipse with the fingers' measured axis ratio (1.85) and 0.57 at the thumb's (2.4), before
+    the quantisation of ~15-30 sampled points per patch.
+
+    Returns a dict: ``median_iou``, ``mean_iou``, ``frac_at_least_half``, ``per_finger_median`` (5,), ``ious``
+    (pairs,), ``fingers`` (pairs,), ``n_frames``, ``n_pairs``, ``radius_rule``.
+    """
+    from tqdm.auto import tqdm
+
+    from .constants import FINGERS, N_FINGERS
+    from .contact import ClickSCM, click_radius_from_area, clicks_from_scm, per_finger_iou, semantic_contact_map
+    from .data import grab
+    from .objects import sample_points
+
+    if hand is None:
+        from .hand import load_hand
+
+        hand = load_hand()
+    frames = grab.load_grab_split(root, split)
+    S = len(frames) if max_frames is None else min(len(frames), int(max_frames))
+    labels = torch.as_tensor(np.asarray(hand.scm_labels))
+    if isinstance(radius, str):
+        if radius not in ("count", "area"):
+            raise InputError(f"radius must be 'count', 'area', a float or 5 floats, got {radius!r}.")
+        rule = ("count: the click covers the finger's number of touched points (geodesic radius of the n_f nearest)"
+                if radius == "count" else "area: r = sqrt(n_f * mesh_area / (N pi)) (flat disc of the contact area)")
+    elif np.ndim(radius) == 0:
+        rule = f"fixed {float(radius) * 1000:.1f} mm"
+    else:
+        if len(radius) != N_FINGERS:
+            raise InputError(f"per-finger radius needs 5 values, got {len(radius)}.")
+        rule = "per finger " + ", ".join(f"{FINGERS[f]} {r * 1000:.1f} mm" for f, r in enumerate(radius))
+    rule += f"; kNN graph k={k}, N={n_points}, seed={seed}"
+    params = torch.as_tensor(frames.params[:S])
+    with torch.no_grad():
+        verts = torch.cat([hand(params[i:i + 256]).vertices for i in range(0, S, 256)])
+    objects: dict[str, tuple] = {}
+    ious, fingers = [], []
+    for i in tqdm(range(S), desc=f"GRAB {split} click rebuild", disable=None if progress is None else not progress):
+        name = frames.obj_names[i]
+        if name not in objects:
+            mesh = grab.load_object_mesh(frames.root, name)
+            pts, nrm = sample_points(mesh, n_points, seed=seed)
+            objects[name] = (pts, ClickSCM(pts, nrm, k=k, max_radius=0.05, precompute_max=0), float(mesh.area) / n_points)
+        pts, clicker, apt = objects[name]
+        posed = np.asarray(grab.pose_object(pts, frames.obj_rotmat[i], frames.obj_transl[i]), dtype=np.float32)
+        target = semantic_contact_map(torch.from_numpy(posed)[None], verts[i:i + 1], labels)[0]
+        clicker.clear()
+        for loc, f in clicks_from_scm(target, posed):
+            # snap in the posed frame; the index is the same point in the template frame
+            j = int(np.argmin(np.linalg.norm(posed - loc, axis=1)))
+            n_f = int(target[:, f].sum())
+            if radius == "count":
+                r = clicker.radius_covering(j, n_f)
+            elif radius == "area":
+                r = click_radius_from_area(n_f, apt)
+            elif np.ndim(radius) == 0:
+                r = float(radius)
+            else:
+                r = float(radius[f])
+            clicker.click(j, f, radius=min(max(r, 1e-6), clicker.max_radius))
+        iou = per_finger_iou(clicker.scm, target)
+        for f in range(N_FINGERS):
+            if target[:, f].sum() > 0:
+                ious.append(iou[f])
+                fingers.append(f)
+    ious_a, fingers_a = np.asarray(ious), np.asarray(fingers)
+    per = np.array([np.median(ious_a[fingers_a == f]) if (fingers_a == f).any() else np.nan for f in range(N_FINGERS)])
+    return {
+        "median_iou": float(np.median(ious_a)) if len(ious_a) else float("nan"),
+        "mean_iou": float(np.mean(ious_a)) if len(ious_a) else float("nan"),
+        "frac_at_least_half": float((ious_a >= 0.5).mean()) if len(ious_a) else float("nan"),
+        "per_finger_median": per,
+        "ious": ious_a,
+        "fingers": fingers_a,
+        "n_frames": S,
+        "n_pairs": int(len(ious_a)),
+        "radius_rule": rule,
+    }
 
 
 def _main(argv=None) -> int:

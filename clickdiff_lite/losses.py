@@ -134,6 +134,20 @@ def tgc_term(pred_vertices: Tensor, obj_points: Tensor, scm: Tensor, pads=None, 
     return _batch_mean(per, reduction)
 
 
+def _weighted_sum(like: Tensor, terms) -> tuple[Tensor, dict[str, Tensor]]:
+    """``sum(weight * term())`` over ``terms = [(name, weight, term), ...]``, evaluating only the terms whose
+    weight is > 0 (a weight of 0 turns a term off, as in the paper's ablation, Table 5); logs each evaluated term
+    (detached) under its name."""
+    total = like.new_zeros(())
+    logs: dict[str, Tensor] = {}
+    for name, weight, term in terms:
+        if weight > 0:
+            value = term()
+            total = total + weight * value
+            logs[name] = value.detach()
+    return total, logs
+
+
 def semantic_loss(pred_heatmap: Tensor, gt_heatmap: Tensor, binary: Tensor,
                   weights: LossWeights = LossWeights()) -> tuple[Tensor, dict[str, Tensor]]:
     """L_semantic = lambda_alpha L_R + lambda_beta L_C (paper Eq. 11).
@@ -142,17 +156,10 @@ def semantic_loss(pred_heatmap: Tensor, gt_heatmap: Tensor, binary: Tensor,
     terms that are on.
     """
     check_shape("pred_heatmap", pred_heatmap, (None, None))
-    total = pred_heatmap.new_zeros(())
-    logs: dict[str, Tensor] = {}
-    if weights.alpha > 0:
-        lr = reconstruction_loss(pred_heatmap, gt_heatmap)
-        total = total + weights.alpha * lr
-        logs["L_R"] = lr.detach()
-    if weights.beta > 0:
-        lc = contact_map_loss(pred_heatmap, binary)
-        total = total + weights.beta * lc
-        logs["L_C"] = lc.detach()
-    return total, logs
+    return _weighted_sum(pred_heatmap, [
+        ("L_R", weights.alpha, lambda: reconstruction_loss(pred_heatmap, gt_heatmap)),   # Eq. 6
+        ("L_C", weights.beta, lambda: contact_map_loss(pred_heatmap, binary)),          # Eq. 9
+    ])
 
 
 def contact_loss(pred_params_std: Tensor, gt_params_std: Tensor, weights: LossWeights = LossWeights(), *,
@@ -165,22 +172,12 @@ def contact_loss(pred_params_std: Tensor, gt_params_std: Tensor, weights: LossWe
     layer's output on the *denormalised* predicted params (needed when lambda_beta or lambda_theta > 0);
     gt_vertices (B, 778, 3) for L_V; obj_points (B, N, 3) and scm (B, N, 5) for L_TGC. Returns (loss, logs).
     """
-    total = pred_params_std.new_zeros(())
-    logs: dict[str, Tensor] = {}
-    if weights.alpha > 0:
-        lr = reconstruction_loss(pred_params_std, gt_params_std)
-        total = total + weights.alpha * lr
-        logs["L_R"] = lr.detach()
-    if weights.beta > 0:
-        if pred_vertices is None or gt_vertices is None:
-            raise InputError("L_V (lambda_beta > 0) needs pred_vertices and gt_vertices (B, 778, 3).")
-        lv = vertex_loss(pred_vertices, gt_vertices, unit=unit)
-        total = total + weights.beta * lv
-        logs["L_V"] = lv.detach()
-    if weights.theta > 0:
-        if pred_vertices is None or obj_points is None or scm is None:
-            raise InputError("L_TGC (lambda_theta > 0) needs pred_vertices, obj_points (B, N, 3) and scm (B, N, 5).")
-        lt = tgc_term(pred_vertices, obj_points, scm, pads, unit=unit)
-        total = total + weights.theta * lt
-        logs["L_TGC"] = lt.detach()
-    return total, logs
+    if weights.beta > 0 and (pred_vertices is None or gt_vertices is None):
+        raise InputError("L_V (lambda_beta > 0) needs pred_vertices and gt_vertices (B, 778, 3).")
+    if weights.theta > 0 and (pred_vertices is None or obj_points is None or scm is None):
+        raise InputError("L_TGC (lambda_theta > 0) needs pred_vertices, obj_points (B, N, 3) and scm (B, N, 5).")
+    return _weighted_sum(pred_params_std, [
+        ("L_R", weights.alpha, lambda: reconstruction_loss(pred_params_std, gt_params_std)),    # Eq. 7
+        ("L_V", weights.beta, lambda: vertex_loss(pred_vertices, gt_vertices, unit=unit)),      # Eq. 10
+        ("L_TGC", weights.theta, lambda: tgc_term(pred_vertices, obj_points, scm, pads, unit=unit)),  # Eq. 5
+    ])

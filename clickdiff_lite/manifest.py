@@ -7,7 +7,7 @@ A checkpoint folder may hold ``MANIFEST.json`` beside its ``.pt`` files::
 
 :func:`clickdiff_lite.train.load_checkpoint` checks a file against the manifest of its folder when that manifest
 lists it (:func:`verify_manifest`): a different SHA-256 or size is a :class:`~clickdiff_lite.errors.CheckpointError`
-naming the file, both digests and the fix. :func:`clickdiff_lite.models.dual.export_checkpoint` records every file it
+naming the file, both digests and the fix. :func:`clickdiff_lite.pipeline.export_checkpoint` records every file it
 writes (:func:`update_manifest`); ``python -m clickdiff_lite.manifest DIR [FILE.pt ...]`` (re)records the ``.pt``
 files of a folder by hand, e.g. after replacing a bundled checkpoint on purpose.
 
@@ -133,7 +133,7 @@ def verify_manifest(path: str | os.PathLike) -> bool:
             f"checkpoint {path} does not match its manifest {path.parent / MANIFEST_NAME}: SHA-256 {got} "
             f"({got_size} bytes), the manifest records {want['sha256']} ({want['size']} bytes). The file is damaged "
             f"or was replaced: restore it (e.g. `git checkout -- {path}` for a bundled checkpoint) or re-export it "
-            f"(clickdiff_lite.models.dual.export_checkpoint / `clickdiff-lite train ... --export {path}`, which "
+            f"(clickdiff_lite.pipeline.export_checkpoint / `clickdiff-lite train ... --export {path}`, which "
             f"updates the manifest); if you replaced it on purpose, record it with "
             f"`python -m clickdiff_lite.manifest {path.parent} {path.name}`.")
     return True
@@ -160,7 +160,7 @@ def check_zip_crc(path: str | os.PathLike) -> None:
     except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, ValueError) as e:
         raise CheckpointError(f"checkpoint {path} is damaged: record {record!r} fails its zip CRC-32 check "
                               f"({type(e).__name__}: {e}). Restore the file or re-export it from its training run "
-                              f"(clickdiff_lite.models.dual.export_checkpoint).") from e
+                              f"(clickdiff_lite.pipeline.export_checkpoint).") from e
 
 
 def _main(argv=None) -> int:

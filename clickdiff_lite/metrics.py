@@ -1,4 +1,4 @@
-"""Evaluation metrics (paper section 5.1; design.md section 7; reference/datasets-and-metrics.md section 3).
+"""Evaluation metrics (paper Sec. 5.1, "Evaluation Metrics"; the readings where the paper is silent are stated here).
 
 All inputs are metres (torch tensors or numpy arrays, batch first); outputs are in the units the paper
 reports: **mm** for MPJPE / MRRPE / CDev / penetration depth, **cm^3** for intersection volume, **%** for
@@ -10,6 +10,7 @@ NaN per grasp and skipped by the mean (``nanmean``, as ARCTIC does).
 ``mpjpe``                21 joints, each hand's root (joint 0, wrist) subtracted, mean L2 error (mm)
 ``mrrpe``                ||(J^a - J^b) - (Ĵ^a - Ĵ^b)|| between two roots (hand-hand, hand-object) (mm)
 ``cdev``                 Contact Deviation over ground-truth in-contact pairs (< 3 mm) (mm)
+``click_deviation``      (grasps, clicks) distance of each click to its finger's fingertip region (mm)
 ``success_rate``         contact-set agreement, ``mode="precision"`` (default) or ``"iou"`` (%)
 ``penetration``          max penetration depth (mm) and intersection volume (cm^3)
 ``contact_ratio``        % of grasps with a vertex inside or within 5 mm of the object
@@ -40,6 +41,7 @@ __all__ = [
     "hand_root",
     "object_root",
     "cdev",
+    "click_deviation",
     "contact_vertices",
     "success_rate",
     "penetration",
@@ -54,7 +56,7 @@ __all__ = [
     "CONTACT_RATIO_TOL",
 ]
 
-#: Success-Rate modes: "precision" = |A∩B| / |A| (design.md section 7's reading), "iou" = |A∩B| / |A∪B|.
+#: Success-Rate modes: "precision" = |A∩B| / |A| (our reading of the paper's sentence), "iou" = |A∩B| / |A∪B|.
 SR_MODES = ("precision", "iou")
 #: Contact-ratio tolerance (GraspTTA: inside or within 5 mm counts as contact), metres.
 CONTACT_RATIO_TOL = 0.005
@@ -160,6 +162,35 @@ def cdev(pred_hand_vertices, gt_hand_vertices, obj_points, *, pred_obj_points=No
     return _reduce(per * 1000.0, reduction)
 
 
+def click_deviation(vertices, clicks, scm_labels) -> np.ndarray:
+    """Click deviation (S, K) in mm: for grasp s and click k, the distance from the clicked point to the nearest
+    vertex of the clicked finger's fingertip region (``scm_labels == finger``; all vertices where the labels give
+    the finger none) of grasp s. The click-time analogue of CDev (:func:`cdev` needs a ground-truth hand; here the
+    "contacts" are the clicks). Per grasp: ``.mean(1)``.
+
+    Args:
+        vertices: (S, V, 3) hand vertices, metres (a tensor or an array).
+        clicks: K clicks, each a :class:`~clickdiff_lite.contact.Click`, its ``to_dict()`` form or a tuple
+            ``(point (3,), finger[, radius])`` (:meth:`Click.coerce <clickdiff_lite.contact.Click.coerce>`).
+        scm_labels: (V,) fingertip region per vertex (0..4, -1 elsewhere; ``HandModel.scm_labels``).
+    """
+    from .contact import Click
+
+    v = _t("vertices", vertices, torch.float64).numpy()
+    if v.ndim != 3 or v.shape[-1] != 3:
+        raise InputError(f"vertices must have shape (S, V, 3), got {tuple(v.shape)}.")
+    lab = np.asarray(scm_labels.detach().cpu() if isinstance(scm_labels, torch.Tensor) else scm_labels).reshape(-1)
+    if lab.shape[0] != v.shape[1]:
+        raise InputError(f"scm_labels must have one label per vertex ({v.shape[1]}), got {lab.shape[0]}.")
+    out = np.zeros((v.shape[0], len(clicks)))
+    for k, c in enumerate(clicks):
+        c = Click.coerce(c, k=k)
+        sel = lab == c.finger
+        region = v[:, sel] if sel.any() else v  # (S, R, 3)
+        out[:, k] = np.linalg.norm(region - np.asarray(c.point, dtype=np.float64), axis=-1).min(1) * 1000.0
+    return out
+
+
 def _signed_distance(points: torch.Tensor, obj) -> torch.Tensor:
     """(B, V) signed distance (m, negative inside) from (B, V, 3) points to ``obj`` (see module docstring)."""
     if hasattr(obj, "query") and callable(obj.query):
@@ -190,7 +221,7 @@ def contact_vertices(hand_vertices, obj, tau: float = TAU_CONTACT) -> torch.Tens
 
 def success_rate(pred_hand_vertices, gt_hand_vertices, obj, *, mode: str = "precision", tau: float = TAU_CONTACT,
                  reduction: str = "mean"):
-    """Success Rate (%), paper section 5.1 as read in design.md section 7.
+    """Success Rate (%), paper Sec. 5.1 (its definition is garbled; this is our reading, stated below).
 
     A = generated-hand vertices in contact (inside the object or within ``tau`` = 3 mm), B = the same set
     for the ground-truth hand (vertex indices, same topology).

@@ -1,6 +1,6 @@
 """The model subcommands of ``clickdiff-lite``: ``train``, ``sample`` and ``eval`` (registered in :mod:`.cli`).
 
-Each is a thin wrapper over library functions (:func:`clickdiff_lite.models.dual.train_module`,
+Each is a thin wrapper over library functions (:func:`clickdiff_lite.pipeline.train_module`,
 :meth:`clickdiff_lite.ClickDiff.generate`, :func:`clickdiff_lite.evaluate.evaluate`), so the notebooks and the
 command line share one code path::
 
@@ -63,8 +63,10 @@ def configure_train(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    """Train one module; resumes from ``<out>/last.pt``; optionally exports the EMA weights."""
-    from .models.dual import export_checkpoint, train_module
+    """Train one module; resumes from ``<out>/last.pt``; optionally exports the EMA weights. ``--condition`` is the
+    semantic module's condition; for the contact module "scm" means ``use_contact_map=True`` (the dual model's
+    second stage) and "none" ``use_contact_map=False`` (the unconditioned baseline)."""
+    from .pipeline import export_checkpoint, load_training_samples, train_module
     from .train import TrainConfig
 
     _threads(args.threads)
@@ -73,11 +75,19 @@ def cmd_train(args: argparse.Namespace) -> int:
                                   device=args.device, precision=args.precision, width=args.width).items()
             if v is not None}
     cond = args.condition
-    out = args.out or str(Path("runs") / f"{args.data}_{args.module}_{cond}")
-    cfg = TrainConfig.preset(args.preset, module=args.module, data=args.data, condition=cond, out_dir=out,
-                             augment=not args.no_augment, **over)
-    from .models.dual import load_training_samples
+    if args.module == "contact":
+        if cond not in ("scm", "none"):
+            from .errors import InputError
 
+            raise InputError(f"--condition {cond} is a semantic module's condition; for --module contact give "
+                             "--condition scm (conditioned on the contact map: the dual model's second stage) or "
+                             "none (the unconditioned single-stage baseline).")
+        over.update(use_contact_map=cond == "scm")
+    else:
+        over.update(condition=cond)
+    out = args.out or str(Path("runs") / f"{args.data}_{args.module}_{cond}")
+    cfg = TrainConfig.preset(args.preset, module=args.module, data=args.data, out_dir=out,
+                             augment=not args.no_augment, **over)
     samples = load_training_samples(cfg.data, "train", cfg.n_points, args.root)
     print(f"train {cfg.module} (condition {cond}) on {cfg.data} train: {len(samples)} grasps, N={cfg.n_points}, "
           f"{cfg.steps} steps of batch {cfg.batch_size}, preset {cfg.preset}, out {out}")
@@ -143,7 +153,7 @@ def cmd_sample(args: argparse.Namespace) -> int:
     from .models.dual import ClickDiff
 
     _threads(args.threads)
-    kw = dict(condition="none", contact="contact_none.pt") if args.baseline else {}
+    kw = dict(condition="none", contact_file="contact_none.pt") if args.baseline else {}
     model = ClickDiff.from_pretrained(args.checkpoint, **kw)
     mesh = None
     if args.data is not None:

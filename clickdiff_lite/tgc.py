@@ -1,4 +1,4 @@
-"""Tactile-Guided Constraint, L_TGC (paper section 4.3, Eq. 5; design.md section 3).
+"""Tactile-Guided Constraint, L_TGC (paper Sec. 4.3, Eq. 5).
 
 For each finger a predefined set of **pad vertices** on the inner (palmar) surface of its distal and middle
 segments, each with a weight that falls with distance to the pad centre (the centre of the fingertip pad);
@@ -6,7 +6,7 @@ the finger's **touch centroid** ``H_f`` is the weighted mean of its pad vertices
 
     L_TGC = sum over touched pairs (i, f) of the SCM of || O_i - H_f ||_2        (paper Eq. 5)
 
-normalised here by the number of touched pairs of each sample (design.md: "normalise by pair count"),
+normalised here by the number of touched pairs of each sample (the paper sums; a mean keeps the loss scale independent of how many points are touched),
 then averaged over the batch (``reduction="mean"``); ``reduction="sum"`` keeps the paper's raw per-sample sum.
 
 Pads are computed from the hand model itself (``compute_pads``), so they work for the stand-in and for real
@@ -27,8 +27,8 @@ import numpy as np
 import torch
 
 from .constants import FINGER_JOINTS, FINGERS, HAND_POSE, N_FINGERS, N_MANO
-from .contact import vertex_normals
 from .errors import InputError, check_shape
+from .hand.labels import vertex_normals
 
 log = logging.getLogger(__name__)
 

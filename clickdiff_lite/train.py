@@ -3,8 +3,9 @@
 The loop knows nothing about contact maps or hands: it trains any ``torch.nn.Module`` that has a method
 ``training_loss(batch: dict[str, Tensor], generator: torch.Generator) -> (loss: Tensor, logs: dict[str, float])``
 on batches drawn from a *batch source* (``len(source)`` samples, ``source.batch(indices, generator, device)``
--> dict of tensors). The Semantic and Contact Conditional Modules implement ``training_loss``; the data module
-implements the batch source.
+-> dict of tensors). The Semantic and Contact Conditional Modules implement ``training_loss`` and declare the batch
+fields it reads (``batch_fields``); the data module implements the batch source (its ``fields``: what its batches
+hold). Before the first step :func:`check_batch_fields` compares the two.
 
 What it does, in order, each step ``k``:
 
@@ -46,6 +47,7 @@ from torch import nn
 
 from ._io import atomic_torch_save, atomic_write_text
 from .errors import CheckpointError, InputError
+from .losses import DEFAULT_UNIT
 from .runlock import RunLock  # noqa: F401 - re-exported: the lock train() holds on its out_dir
 
 log = logging.getLogger(__name__)
@@ -65,7 +67,7 @@ class TrainConfig:
 
     module: str = "semantic"            # "semantic" (SCM -> contact map) | "contact" (contact map -> MANO)
     data: str = "synthetic"             # "synthetic" (data_samples/) | "grab"
-    condition: str = "scm"              # semantic module condition: "scm" | "bm" | "gm" | "none"
+    condition: str = "scm"              # the semantic module's condition: "scm" | "bm" | "gm" | "none"
     preset: str = "quick"
     n_points: int = 512                 # object points per sample
     batch_size: int = 64                # global batch (split across ranks)
@@ -93,7 +95,11 @@ class TrainConfig:
     lambda_theta: float = 1.0           # L_TGC (contact)
     # network size: "quick" (CPU minutes) | "paper" (GPU)
     width: str = "quick"
-    extra: dict[str, Any] = field(default_factory=dict)  # module-specific options
+    # module options (checkpoints written before these fields stored them in ``extra``: :func:`upgrade_config_dict`)
+    denoiser: str = "point"             # semantic: "point" (per-point, any N) | "flat" (official layout, fixed N)
+    use_contact_map: bool = True        # contact: condition on the contact map (False: the unconditioned baseline)
+    unit: float = DEFAULT_UNIT          # contact: length unit of L_V and L_TGC in metres (0.01 = cm)
+    net: dict[str, Any] = field(default_factory=dict)  # overrides of the denoiser's config fields
 
     PRESETS = {
         "quick": dict(n_points=512, batch_size=64, steps=3000, lr=1e-3, width="quick", ckpt_every=500),
@@ -106,6 +112,8 @@ class TrainConfig:
             # the field's default ("quick") is shadowed by the ``preset()`` classmethod below, so a bare
             # ``TrainConfig()`` got the bound method (unpicklable with weights_only=True); its defaults are "quick"'s
             self.preset = "quick"
+        if self.module == "contact" and self.condition != "scm":
+            self._legacy_contact_condition()
         steps = self.steps
         if isinstance(steps, bool) or not isinstance(steps, numbers.Integral) or steps < 1:
             last = Path(self.out_dir) / "last.pt"
@@ -115,10 +123,33 @@ class TrainConfig:
             raise InputError(f"TrainConfig.steps (--steps) must be an integer >= 1 (the total number of training "
                              f"steps), got {steps!r}.{hint}")
 
+    def _legacy_contact_condition(self) -> None:
+        """A contact module's ``condition`` "map" / "none" (the old spelling of ``use_contact_map`` True / False):
+        translated, with a DeprecationWarning; any other value but the default "scm" is an error."""
+        if self.condition not in ("map", "none"):
+            raise InputError(f"the contact module's condition is use_contact_map (True: the contact map, False: the "
+                             f"unconditioned baseline); condition is the semantic module's (scm | bm | gm | none), "
+                             f"got condition={self.condition!r} for module='contact'.")
+        import warnings
+
+        use = self.condition == "map"
+        if use and not self.use_contact_map:
+            raise InputError("condition='map' and use_contact_map=False contradict each other: pass "
+                             "use_contact_map only.")
+        warnings.warn(f"TrainConfig(module='contact', condition={self.condition!r}) is deprecated: use "
+                      f"use_contact_map={use}", DeprecationWarning, stacklevel=_caller_level())
+        self.use_contact_map, self.condition = use, "scm"
+
     @classmethod
     def preset(cls, name: str = "quick", **overrides) -> "TrainConfig":
         if name not in cls.PRESETS:
             raise InputError(f"preset must be one of {sorted(cls.PRESETS)}, got {name!r}.")
+        if "extra" in overrides:
+            import warnings
+
+            warnings.warn("TrainConfig(extra={...}) is deprecated: pass denoiser=, net=, unit= as fields",
+                          DeprecationWarning, stacklevel=_caller_level())
+            overrides = upgrade_config_dict(overrides)
         values = {**cls.PRESETS[name], "preset": name, **overrides}
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - known)
@@ -133,18 +164,74 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+        """The config of a saved ``to_dict()`` (a checkpoint's ``config``; old layouts through
+        :func:`upgrade_config_dict`); keys that are no field are dropped."""
         known = {f.name for f in dataclasses.fields(cls)}
-        d = {k: v for k, v in d.items() if k in known}
+        d = {k: v for k, v in upgrade_config_dict(d).items() if k in known}
         if "betas" in d:
             d["betas"] = tuple(d["betas"])
         return cls(**d)
 
 
+def _caller_level() -> int:
+    """The ``stacklevel`` of a warning raised here that names the first caller outside this file (and outside the
+    dataclass-generated ``__init__``)."""
+    import sys
+
+    frame, level = sys._getframe(1), 1
+    while frame is not None and frame.f_code.co_filename in (__file__, "<string>"):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
+#: Keys of the old ``TrainConfig.extra`` dict that are fields now (checkpoints written before keep loading).
+LEGACY_EXTRA_KEYS = ("denoiser", "net", "unit")
+
+
+def upgrade_config_dict(d: dict[str, Any]) -> dict[str, Any]:
+    """A saved TrainConfig dict in today's layout: the old ``extra`` dict's ``denoiser`` / ``net`` / ``unit``
+    (:data:`LEGACY_EXTRA_KEYS`) become the fields of those names (other ``extra`` keys, read by nothing, are
+    dropped with a warning), and a contact module's old ``condition`` ("map" | "scm" | "none") becomes
+    ``use_contact_map`` (True | True | False) with ``condition`` back at its default "scm"."""
+    out = dict(d)
+    extra = out.pop("extra", None) or {}
+    for k in LEGACY_EXTRA_KEYS:
+        if k in extra and k not in out:
+            out[k] = extra[k]
+    ignored = sorted(set(extra) - set(LEGACY_EXTRA_KEYS))
+    if ignored:
+        log.warning("ignoring the old TrainConfig.extra key(s) %s (no field reads them)", ignored)
+    if out.get("module") == "contact" and "use_contact_map" not in out and out.get("condition") in ("map", "scm",
+                                                                                                    "none"):
+        out["use_contact_map"], out["condition"] = out["condition"] != "none", "scm"
+    return out
+
+
 # ------------------------------------------------------------------------------------------------- protocols
 class BatchSource(Protocol):
+    """What :func:`train` draws batches from. ``fields`` (optional): the names of the tensors its batches hold,
+    checked against the module's ``batch_fields`` before the first step (:func:`check_batch_fields`)."""
+
     def __len__(self) -> int: ...
 
     def batch(self, indices: torch.Tensor, generator: torch.Generator, device: torch.device) -> dict[str, torch.Tensor]: ...
+
+
+def check_batch_fields(model: nn.Module, source=None, *, batch: dict | None = None) -> None:
+    """Every field ``model.batch_fields`` declares (what its ``training_loss`` reads) must be among the source's
+    ``fields`` (or the keys of ``batch``, a drawn batch), else an :class:`InputError` naming the missing fields.
+    Nothing is checked when the model or the source does not declare its fields."""
+    need = getattr(model, "batch_fields", None)
+    have = list(batch) if batch is not None else getattr(source, "fields", None)
+    if need is None or have is None:
+        return
+    missing = [f for f in need if f not in set(have)]
+    if missing:
+        what = "the first batch" if batch is not None else f"the batch source ({type(source).__name__})"
+        raise InputError(f"{type(model).__name__}.training_loss reads the batch field(s) {missing}, which {what} "
+                         f"does not provide (it has {sorted(have)}); give the source every field of "
+                         f"{type(model).__name__}.batch_fields = {list(need)} (e.g. GraspBatchSource(samples, "
+                         f"fields=module.batch_fields)).")
 
 
 class TensorBatchSource:
@@ -158,6 +245,11 @@ class TensorBatchSource:
 
     def __len__(self) -> int:
         return next(iter(self.tensors.values())).shape[0]
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        """The names of the tensors its batches hold."""
+        return tuple(self.tensors)
 
     def batch(self, indices, generator, device):
         return {k: v[indices].to(device) for k, v in self.tensors.items()}
@@ -320,7 +412,7 @@ def _first_non_finite(weights: dict | None) -> str | None:
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """Read a checkpoint written by :func:`save_checkpoint` (or :func:`~clickdiff_lite.models.dual.export_checkpoint`)
+    """Read a checkpoint written by :func:`save_checkpoint` (or :func:`clickdiff_lite.pipeline.export_checkpoint`)
     and return its dict; raise :class:`CheckpointError` (naming the file and the fix) on anything else.
 
     Every model-loading entry point goes through here (resume, ``*.from_checkpoint``, ``ClickDiff.from_pretrained``,
@@ -381,7 +473,8 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
 #: computation elsewhere; floating-point results may differ in the last bits) and ``preset`` (a label: the values it
 #: sets are compared field by field). Every other field (data, module, condition, n_points, batch_size, lr, betas,
 #: weight_decay, warmup_steps, lr_decay, grad_clip, ema_decay, seed, precision, augment, timesteps, schedule,
-#: lambda_*, width, extra) changes what a step computes, and so does the number of training samples.
+#: lambda_*, width, denoiser, use_contact_map, unit, net) changes what a step computes, and so does the number of
+#: training samples.
 RESUME_FREE_FIELDS = ("steps", "ckpt_every", "log_every", "out_dir", "device", "preset")
 
 
@@ -397,8 +490,10 @@ def _plain(x):
 def resume_differences(saved: dict[str, Any], cfg: TrainConfig, *, saved_n_samples: int | None = None,
                        n_samples: int | None = None) -> list[tuple[str, Any, Any]]:
     """``(field, saved value, requested value)`` for every field outside :data:`RESUME_FREE_FIELDS` in which the
-    saved config (``state["config"]``; a field it lacks counts as the dataclass default) and ``cfg`` differ, plus
-    ``("training samples", saved, requested)`` when both sizes are known and differ."""
+    saved config (``state["config"]``, old layouts read through :func:`upgrade_config_dict`; a field it lacks counts
+    as the dataclass default) and ``cfg`` differ, plus ``("training samples", saved, requested)`` when both sizes
+    are known and differ."""
+    saved = upgrade_config_dict(saved)
     now = cfg.to_dict()
     out = []
     for f in dataclasses.fields(TrainConfig):
@@ -472,6 +567,7 @@ def train(cfg: TrainConfig, model: nn.Module, source: BatchSource, *, resume: bo
     """
     if not hasattr(model, "training_loss"):
         raise InputError(f"{type(model).__name__} has no training_loss(batch, generator) method.")
+    check_batch_fields(model, source)
     info = init_distributed(cfg)
     lock = RunLock(cfg.out_dir).acquire() if info.rank == 0 else None
     try:
@@ -541,6 +637,8 @@ def _train_loop(cfg: TrainConfig, model: nn.Module, source: BatchSource, info: D
         idx = batch_indices(cfg.seed, step, len(source), cfg.batch_size)[info.rank * per_rank:(info.rank + 1) * per_rank]
         gen = step_generator(cfg.seed, step, info.rank)
         batch = source.batch(idx, gen, info.device)
+        if step == start and getattr(source, "fields", None) is None:
+            check_batch_fields(model, batch=batch)  # a source that does not say what its batches hold
         with torch.autocast(device_type=info.device.type, dtype=amp_dtype, enabled=use_amp):
             loss, logs = wrapped(batch, gen)
         opt.zero_grad(set_to_none=True)

@@ -138,7 +138,7 @@ if grab_root is None:
           "real GRAB frames.")
 else:
     from clickdiff_lite.data.grab import load_grab_split, load_object_mesh
-    from clickdiff_lite.hand.grab_check import grab_contact_check
+    from clickdiff_lite.data.grab_check import grab_contact_check
 
     t0 = time.perf_counter()
     stats = grab_contact_check(hand, grab_root, "train")

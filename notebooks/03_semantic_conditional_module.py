@@ -56,19 +56,14 @@ import torch
 
 from clickdiff_lite.constants import FINGERS
 from clickdiff_lite.data import load_samples, object_surface
-from clickdiff_lite.evaluate import available_data
 from clickdiff_lite.models import SemanticModule
-from clickdiff_lite.models.dual import train_module
+from clickdiff_lite.notebook import notebook_setup
+from clickdiff_lite.pipeline import held_out_loss, train_module
 from clickdiff_lite.train import TrainConfig
 from clickdiff_lite.viz import Figure, grasp_figure, view_towards
 
-torch.set_num_threads(min(2, os.cpu_count() or 1))
-PRESET = os.environ.get("CLICKDIFF_PRESET", "quick")
-SIZE = {"quick": dict(n_points=256, steps=300, batch_size=16, n_train=400),
-        "paper": dict(n_points=512, steps=3000, batch_size=32, n_train=None)}[PRESET if PRESET == "paper" else "quick"]
-SOURCE = available_data()
-print("preset:", PRESET, SIZE, "| data:", SOURCE)
-assert SOURCE is not None, "no training data: run `clickdiff-lite make-data` (or provide ../shared)"
+PRESET, SIZE, SOURCE = notebook_setup({"quick": dict(n_points=256, steps=300, batch_size=16, n_train=400),
+                                       "paper": dict(n_points=512, steps=3000, batch_size=32, n_train=None)})
 
 # %% [markdown]
 # ## Data
@@ -108,15 +103,9 @@ model = res.model
 # the unseen test objects with the same noise draws:
 
 # %%
-def semantic_loss_on(module, samples, draws=4, batch=64):
-    b = {k: getattr(samples, k)[:batch] for k in ("obj_points", "contact_heatmap", "binary", "scm")}
-    with torch.no_grad():
-        return np.mean([float(module.training_loss(b, torch.Generator().manual_seed(s))[0]) for s in range(draws)])
-
-
 torch.manual_seed(0)
 untrained = SemanticModule.from_train_config(cfg).eval()
-l_trained, l_untrained = semantic_loss_on(model, test), semantic_loss_on(untrained, test)
+l_trained, l_untrained = held_out_loss(model, test), held_out_loss(untrained, test)
 print(f"L_semantic on unseen test objects: trained {l_trained:.4f}, untrained {l_untrained:.4f}")
 assert l_trained < 0.7 * l_untrained
 

@@ -52,26 +52,20 @@
 import os
 import time
 
-import numpy as np
 import torch
 
 from clickdiff_lite.data import load_samples, object_surface
-from clickdiff_lite.evaluate import available_data
 from clickdiff_lite.hand import load_hand
 from clickdiff_lite.metrics import cdev, mpjpe
 from clickdiff_lite.models import ContactModule
-from clickdiff_lite.models.dual import train_module
+from clickdiff_lite.notebook import notebook_setup
+from clickdiff_lite.pipeline import held_out_loss, train_module
 from clickdiff_lite.tgc import compute_pads, finger_centroids
 from clickdiff_lite.train import TrainConfig
 from clickdiff_lite.viz import Figure, grasp_figure
 
-torch.set_num_threads(min(2, os.cpu_count() or 1))
-PRESET = os.environ.get("CLICKDIFF_PRESET", "quick")
-SIZE = {"quick": dict(n_points=256, steps=300, batch_size=32, n_train=400),
-        "paper": dict(n_points=512, steps=3000, batch_size=64, n_train=None)}[PRESET if PRESET == "paper" else "quick"]
-SOURCE = available_data()
-print("preset:", PRESET, SIZE, "| data:", SOURCE)
-assert SOURCE is not None, "no training data: run `clickdiff-lite make-data` (or provide ../shared)"
+PRESET, SIZE, SOURCE = notebook_setup({"quick": dict(n_points=256, steps=300, batch_size=32, n_train=400),
+                                       "paper": dict(n_points=512, steps=3000, batch_size=64, n_train=None)})
 hand = load_hand()
 print("hand:", "built-in stand-in (not MANO)" if hand.is_standin else f"MANO from {hand.model_path}")
 
@@ -101,7 +95,7 @@ assert pair_d.mean() < 0.5 * d.mean()
 
 # %%
 out_dir = os.path.join(os.environ.get("CLICKDIFF_CACHE_DIR", ".cache"), "nb04_contact")
-cfg = TrainConfig.preset("quick", module="contact", condition="scm", n_points=N, steps=SIZE["steps"],
+cfg = TrainConfig.preset("quick", module="contact", use_contact_map=True, n_points=N, steps=SIZE["steps"],
                          batch_size=SIZE["batch_size"], ema_decay=0.98, warmup_steps=30, log_every=10, out_dir=out_dir)
 res = train_module(cfg, train, hand=hand, resume=False, progress=False)
 model = res.model
@@ -110,15 +104,9 @@ print(f"trained {cfg.steps} steps in {res.seconds:.0f} s; loss {h[0]['loss']:.2f
       f"(L_R {h[-1]['L_R']:.3f}, L_V {h[-1]['L_V']:.2f} cm^2, L_TGC {h[-1]['L_TGC']:.2f} cm)")
 
 
-def contact_loss_on(module, samples, draws=4, batch=64):
-    b = {k: getattr(samples, k)[:batch] for k in ("obj_points", "mano", "contact_heatmap", "hand_vertices", "scm")}
-    with torch.no_grad():
-        return np.mean([float(module.training_loss(b, torch.Generator().manual_seed(s))[0]) for s in range(draws)])
-
-
 torch.manual_seed(0)
 untrained = ContactModule.from_train_config(cfg, hand=hand).fit_normalizer(train.mano).eval()
-l_t, l_u = contact_loss_on(model, test), contact_loss_on(untrained, test)
+l_t, l_u = held_out_loss(model, test), held_out_loss(untrained, test)
 print(f"L_contact on unseen test objects: trained {l_t:.2f}, untrained {l_u:.2f}")
 assert l_t < 0.7 * l_u
 

@@ -26,7 +26,7 @@
 # where `O_i` are the object points the SCM marks for finger `f` and `H_f` is that finger's **touch centroid**:
 # the weighted mean of a predefined set of *pad vertices* on the inner (palmar) surface of the finger's distal
 # and middle segments, weights falling with distance to the pad centre. We normalise by the number of touched
-# pairs (design.md), so `L_TGC` reads as a mean distance in metres.
+# pairs (the paper sums them), so `L_TGC` reads as a mean distance in metres.
 #
 # This notebook draws the pads and centroids, then runs a small optimisation that moves a hand onto clicked
 # points with `L_TGC` plus a penetration penalty only (no pose prior, no data), to show what the constraint does
@@ -41,13 +41,12 @@ import time
 
 import numpy as np
 import torch
-from IPython.display import display
 
 from clickdiff_lite import contact, metrics, tgc
 from clickdiff_lite.constants import FINGERS, HAND_POSE, TIP_VERTEX_IDS
 from clickdiff_lite.hand import load_grasp_prior, load_hand
 from clickdiff_lite.objects import load_object, sample_points, sdf_grid
-from clickdiff_lite.viz import Figure, grasp_figure, plot_grasp, show_grasp
+from clickdiff_lite.viz import Figure, plot_grasp, show_grasp
 
 torch.set_num_threads(1)  # small problems, and the notebooks run next to other jobs
 QUICK = os.environ.get("CLICKDIFF_PRESET", "quick") == "quick"

@@ -47,26 +47,21 @@ import os
 import time
 
 import matplotlib.ticker
-import numpy as np
 import torch
 
 from clickdiff_lite import ClickDiff
 from clickdiff_lite.data import load_samples, object_surface
-from clickdiff_lite.evaluate import ObjectSDFs, available_data, score
+from clickdiff_lite.evaluate import ObjectSDFs, score
 from clickdiff_lite.hand import load_hand
 from clickdiff_lite.models import ContactModule, SemanticModule
-from clickdiff_lite.models.dual import bundled_checkpoint_dir, train_module
+from clickdiff_lite.notebook import notebook_setup
+from clickdiff_lite.pipeline import bundled_checkpoint_dir, held_out_loss, train_module
 from clickdiff_lite.train import TrainConfig
 from clickdiff_lite.viz import Figure, grasp_figure
 
-torch.set_num_threads(min(2, os.cpu_count() or 1))
-PRESET = os.environ.get("CLICKDIFF_PRESET", "quick")
-SIZE = {"quick": dict(n_points=256, sem_steps=300, con_steps=300, subsets=(50, 400)),
-        "paper": dict(n_points=512, sem_steps=3000, con_steps=3000, subsets=(100, 400, 1600))}[
-    PRESET if PRESET == "paper" else "quick"]
-SOURCE = available_data()
-print("preset:", PRESET, SIZE, "| data:", SOURCE)
-assert SOURCE is not None, "no training data: run `clickdiff-lite make-data` (or provide ../shared)"
+PRESET, SIZE, SOURCE = notebook_setup({
+    "quick": dict(n_points=256, sem_steps=300, con_steps=300, subsets=(50, 400)),
+    "paper": dict(n_points=512, sem_steps=3000, con_steps=3000, subsets=(100, 400, 1600))})
 hand = load_hand()
 N = SIZE["n_points"]
 train_all = load_samples(SOURCE, "train", N)
@@ -85,7 +80,7 @@ small = train_all.subset(perm[:64])
 
 
 def cfg_for(module, name, **kw):
-    base = dict(module=module, condition="scm", n_points=N, batch_size=8, warmup_steps=5, log_every=4,
+    base = dict(module=module, n_points=N, batch_size=8, warmup_steps=5, log_every=4,
                 ckpt_every=1000, ema_decay=0.98, out_dir=os.path.join(RUNS, name))
     return TrainConfig.preset("quick", **{**base, **kw})
 
@@ -121,12 +116,9 @@ scratch = ClickDiff(SemanticModule(n_points=N).eval(),
                     ContactModule(n_points=N, hand=hand).fit_normalizer(sub.mano).eval())
 
 
-def own_losses(model, samples, draws=3, batch=64):
-    b = {k: getattr(samples, k)[:batch] for k in ("obj_points", "mano", "contact_heatmap", "hand_vertices", "scm",
-                                                   "binary")}
-    with torch.no_grad():
-        return [np.mean([float(m.training_loss(b, torch.Generator().manual_seed(s))[0]) for s in range(draws)])
-                for m in (model.semantic, model.contact)]
+def own_losses(model, samples):
+    """Each module's own training loss on held-out samples (Eq. 11, Eq. 12), the same 3 noise draws for all."""
+    return [held_out_loss(m, samples, draws=3) for m in (model.semantic, model.contact)]
 
 
 (ls, lc), (us, uc) = own_losses(dual, test), own_losses(scratch, test)

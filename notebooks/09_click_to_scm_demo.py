@@ -57,8 +57,9 @@ from clickdiff_lite.demo import default_clicks
 from clickdiff_lite.errors import CheckpointError
 from clickdiff_lite.hand import load_hand
 from clickdiff_lite.objects import load_object, sample_points
+from clickdiff_lite.pipeline import widget_generate_fn
 from clickdiff_lite.viz import grasp_figure
-from clickdiff_lite.viz.widget import PLACEHOLDER_LABEL, ClickWidget, clickdiff_generate_fn, placeholder_generate_fn
+from clickdiff_lite.viz.widget import PLACEHOLDER_LABEL, ClickWidget, placeholder_generate_fn
 
 torch.set_num_threads(1)  # small work; CI machines are shared (raise it on your own machine)
 hand = load_hand()
@@ -70,13 +71,14 @@ assert points.shape == (2048, 3) and np.abs(points.mean(0)).max() < 0.01  # cent
 
 # %% [markdown]
 # ## The widget
-# `generate_fn(obj_points (N,3), scm (N,5), n_samples, seed) -> dict(vertices (S,778,3), ...)` is pluggable:
-# `clickdiff_generate_fn()` loads the bundled ClickDiff checkpoint; without one, the placeholder (labelled).
+# `generate_fn(obj_points (N,3), scm (N,5), n_samples, seed) -> Grasps` (`clickdiff_lite.grasps`: `vertices` (S,778,3),
+# the hand's faces and labels, a `label`) is pluggable: `clickdiff_lite.pipeline.widget_generate_fn()` loads the
+# bundled ClickDiff checkpoint; without one, the placeholder (labelled).
 
 # %%
 # NBVAL_IGNORE_OUTPUT
 try:
-    generate_fn = clickdiff_generate_fn()
+    generate_fn = widget_generate_fn()
     TRAINED = True
     print(f"Generate: {generate_fn.label}, {generate_fn.model.sources['semantic']} + "
           f"{generate_fn.model.sources['contact']}")
@@ -150,7 +152,7 @@ assert np.array_equal(w.scm, scm)
 # control: the deviation, from these same clicks, of grasps generated from the *mirrored* clicks (each click moved to
 # the other side of the mug). A model that follows the clicks puts its own grasps much closer than the mirrored ones.
 #
-# What was measured (this machine, `clickdiff_lite.demo.click_deviation`, 4 grasps, seeds 0..7, the clicks below):
+# What was measured (this machine, `clickdiff_lite.metrics.click_deviation`, 4 grasps, seeds 0..7, the clicks below):
 #
 # | checkpoint | own clicks: mean (range) | mirrored clicks | own / mirrored, worst seed |
 # |---|---|---|---|
@@ -164,38 +166,38 @@ assert np.array_equal(w.scm, scm)
 # mirrored < 0.6, what the GRAB checkpoint meets) once the synthetic checkpoint follows the clicks.
 
 # %%
-from clickdiff_lite.demo import click_deviation
+from clickdiff_lite.metrics import click_deviation
 
 CLICK_BOUND_MM = 70.0  # see the table above
 t0 = time.perf_counter()
 out = w.generate(n_samples=4, seed=0)
 print(w.status, f"({time.perf_counter() - t0:.1f} s)")
-assert out is not None and out["vertices"].shape == (4, 778, 3) and w.n_grasps == 4
-dev = click_deviation(out["vertices"], w.clicks, hand.scm_labels)  # (grasps, clicks) mm
+assert out is not None and out.vertices.shape == (4, 778, 3) and w.n_grasps == 4
+dev = click_deviation(out.vertices, w.clicks, hand.scm_labels)  # (grasps, clicks) mm
 print("click deviation (mm), grasp x click (thumb, index, middle):\n", dev.round(1))
 assert np.isfinite(dev).all()
 assert np.allclose(dev[0] / 1000, w.click_distances(0), atol=1e-6)  # what the status line reports
 if TRAINED:
-    assert out["label"].startswith("ClickDiff") and out["label"] != PLACEHOLDER_LABEL
+    assert out.label.startswith("ClickDiff") and out.label != PLACEHOLDER_LABEL
     mirrored = ClickSCM(points, normals=normals)  # each click moved to the other side of the mug (y -> -y)
     for p, f in clicks:
         mirrored.click(points[np.argmin(np.linalg.norm(points - p * [1, -1, 1], axis=1))], f, radius=0.01)
     ctrl = generate_fn(points, np.asarray(mirrored.scm), 4, 0)
-    dev_ctrl = click_deviation(ctrl["vertices"], w.clicks, hand.scm_labels)
+    dev_ctrl = click_deviation(ctrl.vertices, w.clicks, hand.scm_labels)
     print(f"mean click deviation: {dev.mean():.1f} mm from these clicks' grasps, {dev_ctrl.mean():.1f} mm from the "
           f"mirrored clicks' grasps (bound {CLICK_BOUND_MM:.0f} mm)")
     print(f"own / mirrored = {dev.mean() / dev_ctrl.mean():.2f} (a model that follows the clicks: well below 1)")
     assert dev.mean() <= CLICK_BOUND_MM
 else:
-    assert out["label"] == PLACEHOLDER_LABEL and w.status_level == "warn"
+    assert out.label == PLACEHOLDER_LABEL and w.status_level == "warn"
     # the placeholder places the rest-pose fingertips on the per-finger SCM centroids in least squares:
     centroids = np.stack([points[scm[:, f] > 0].mean(0) for f in range(3)])
-    tip_pos = out["vertices"][:, np.asarray(hand.tip_ids)[:3]]
-    assert np.allclose(np.linalg.norm(tip_pos - centroids, axis=-1).mean(1), out["tip_residual_m"], atol=1e-5)
+    tip_pos = out.vertices.numpy()[:, np.asarray(hand.tip_ids)[:3]]
+    assert np.allclose(np.linalg.norm(tip_pos - centroids, axis=-1).mean(1), out.info["tip_residual_m"], atol=1e-5)
 
-w.next_sample()
+w.next_grasp()
 assert w.current == 1 and "Grasp 2 / 4" in w.status
-w.prev_sample()
+w.prev_grasp()
 assert w.current == 0
 
 # %% [markdown]
@@ -203,10 +205,10 @@ assert w.current == 0
 # The same scene as a PNG (matplotlib) and as a standalone HTML page (meshcat's viewer inlined, opens offline).
 
 # %%
-what = (f"grasp 1 of 4 from {out['label']}" if TRAINED else "grasp 1 of 4 from the PLACEHOLDER generator") + (
+what = (f"grasp 1 of 4 from {out.label}" if TRAINED else "grasp 1 of 4 from the PLACEHOLDER generator") + (
     "; stand-in hand, not MANO" if hand.is_standin else "")
 fig = grasp_figure(mesh, scm=scm, obj_points=points, click_points=[p for p, _ in clicks], click_fingers=[0, 1, 2],
-                   title=f"clicks -> SCM; {what}", hand_vertices=out["vertices"][0], hand_faces=hand.faces,
+                   title=f"clicks -> SCM; {what}", hand_vertices=out.vertices[0].numpy(), hand_faces=out.faces,
                    finger_labels=hand.finger_labels)
 with tempfile.TemporaryDirectory() as tmp:
     page = w.to_html(Path(tmp) / "click_demo.html", caption=f"clicks -> SCM; {what}")

@@ -12,7 +12,7 @@ import torch
 from clickdiff_lite.constants import TIP_VERTEX_IDS
 from clickdiff_lite.contact import (binary_map, contact_distance, contact_heatmap, gaussian_map,
                                     semantic_contact_map)
-from clickdiff_lite.data.dataset import GraspSamples, _axis_angle_to_matrix  # noqa: F401
+from clickdiff_lite.data.dataset import GraspSamples
 from clickdiff_lite.hand.prior import load_grasp_prior
 
 

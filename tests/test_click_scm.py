@@ -6,7 +6,6 @@ import pytest
 import torch
 from scipy.sparse.csgraph import dijkstra
 
-from clickdiff_lite import contact
 from clickdiff_lite.contact import ClickSCM
 from clickdiff_lite.errors import InputError
 
@@ -101,6 +100,42 @@ def test_click_errors():
         ClickSCM(np.zeros((1, 10, 3)))
 
 
+def test_one_click_type_its_forms_and_the_one_finger_parser():
+    """Click.coerce reads every accepted form; to_dict / from_dict is the JSON form; one finger rule everywhere."""
+    import json
+
+    from clickdiff_lite import cli_types
+    from clickdiff_lite.contact import CLICK_RADIUS, Click, finger_index
+
+    pts, nrm = _sphere()
+    c = ClickSCM(pts, nrm)
+    rec = c.click(pts[7] * 1.02, "Middle", radius=0.012)
+    assert isinstance(rec, Click) and rec.finger == 2 and rec.snap_distance > 0
+    assert Click.coerce(rec) is rec
+    back = Click.from_dict(json.loads(json.dumps(rec.to_dict())))
+    assert back == rec and rec.to_dict()["finger"] == "middle"
+    t = Click.coerce((7, "ring"), pts)
+    assert (t.index, t.finger, t.radius) == (7, 3, CLICK_RADIUS) and np.allclose(t.point, pts[7])
+    loc = Click.coerce((pts[3], 0, 0.02))
+    assert loc.index == -1 and loc.radius == 0.02 and Click.coerce(dict(point=pts[3], finger=0)).index == -1
+    for bad, named in [(5, "click 0 must be"), ((7, 1), "needs the object points"), ((pts[0][:2], 1), "3 finite"),
+                       ((pts[0], "palm"), "finger must be one of"), ((pts[0], 1, -0.01), "radius"),
+                       ({"finger": 1}, "'point'")]:
+        with pytest.raises(InputError, match=named):
+            Click.coerce(bad)
+    # ClickSCM.add: a Click made on these points applies by its index (snap kept), any other form by location
+    again = ClickSCM(pts, nrm)
+    assert again.add(rec) == rec and again.add(rec.to_dict()) == rec
+    assert again.add((pts[9] * 1.01, 4)).index == 9
+    assert torch.equal(again.weights[:, 2], c.weights[:, 2])
+    # one finger parser: ints (numpy too), digits and names in any case; bools and others refused
+    assert [finger_index(f) for f in (0, np.int64(4), "3", " Thumb ", "INDEX")] == [0, 4, 3, 0, 1]
+    for bad in (True, 5, "5", "palm", 1.0, None):
+        with pytest.raises(InputError, match="finger must be"):
+            finger_index(bad)
+    assert cli_types.click("3:Pinky") == (3, "pinky") and cli_types.click("3:4") == (3, 4)
+
+
 def test_thin_wall_click_does_not_mark_other_side():
     pts, nrm, n_top = _thin_plate()
     top_centre = int(np.argmin(np.linalg.norm(pts[:n_top] - [0, 0, 0.001], axis=1)))
@@ -140,7 +175,7 @@ def test_grab_click_rebuild_iou(grab_subset):
     if not hasattr(hand_mod, "load_hand"):
         pytest.skip("clickdiff_lite.hand.load_hand not built yet")
     pytest.importorskip("clickdiff_lite.data.grab", reason="needs the GRAB reader")
-    from clickdiff_lite.contact import grab_click_rebuild_iou
+    from clickdiff_lite.evaluate import grab_click_rebuild_iou
 
     res = grab_click_rebuild_iou(grab_subset, split="train", seed=0, progress=False)
     print(f"GRAB train click-rebuild: median per-finger IoU {res['median_iou']:.3f} (mean {res['mean_iou']:.3f}, "

@@ -7,15 +7,9 @@ import pytest
 import torch
 
 from clickdiff_lite.contact import contact_distance, semantic_contact_map
-from clickdiff_lite.data.dataset import (GraspBatchSource, GraspSamples, _axis_angle_to_matrix, _matrix_to_axis_angle,
-                                         rotate_grasp_z)
+from clickdiff_lite.data.dataset import GraspBatchSource, GraspSamples, rotate_grasp_z
+from clickdiff_lite.hand.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from clickdiff_lite.errors import InputError
-from clickdiff_lite.hand import load_hand
-
-
-@pytest.fixture(scope="module")
-def hand():
-    return load_hand()
 
 
 def _fake_samples(hand, s=6, n=64, seed=0):
@@ -40,8 +34,8 @@ def test_axis_angle_round_trip():
     aa = torch.randn(500, 3, generator=g)
     aa = aa / aa.norm(dim=-1, keepdim=True) * torch.rand(500, 1, generator=g) * (math.pi - 1e-3)
     aa = torch.cat([aa, torch.tensor([[0.0, 0, 0], [math.pi - 1e-6, 0, 0], [0, 1e-9, 0]])])
-    R = _axis_angle_to_matrix(aa.double())
-    R2 = _axis_angle_to_matrix(_matrix_to_axis_angle(R))
+    R = axis_angle_to_matrix(aa.double())
+    R2 = axis_angle_to_matrix(matrix_to_axis_angle(R))
     assert (R - R2).abs().max() < 1e-9
 
 

@@ -7,14 +7,8 @@ import numpy as np
 import pytest
 
 from clickdiff_lite.data.bundle import BUNDLE_FORMAT
-from clickdiff_lite.data.datasheet import datasheet_stats, write_datasheet
-
-
-@pytest.fixture(scope="module")
-def hand():
-    from clickdiff_lite.hand import load_hand
-
-    return load_hand()
+from clickdiff_lite.data.datasheet import datasheet_stats
+from clickdiff_lite.viz.datasheet import write_datasheet
 
 
 def _bundle(path, S_per=(5, 4, 3)):

@@ -11,9 +11,10 @@ import pytest
 import torch
 
 from clickdiff_lite.cli import main as cli_main
-from clickdiff_lite.demo import FINGER_SPACING, click_deviation, default_clicks, run_demo
+from clickdiff_lite.demo import FINGER_SPACING, default_clicks, run_demo
 from clickdiff_lite.errors import CheckpointError
 from clickdiff_lite.hand import load_hand
+from clickdiff_lite.metrics import click_deviation
 from clickdiff_lite.objects import load_object, sample_points
 
 torch.set_num_threads(1)
@@ -21,16 +22,11 @@ N, T = 64, 50
 
 
 @pytest.fixture(scope="module")
-def hand():
-    return load_hand()
-
-
-@pytest.fixture(scope="module")
 def tiny_checkpoint(hand, tmp_path_factory):
     """semantic_scm.pt + contact.pt trained for 4 steps on toy grasps (a pipeline check, not a usable model)."""
     from _toy_grasps import toy_samples
 
-    from clickdiff_lite.models.dual import export_checkpoint, train_module
+    from clickdiff_lite.pipeline import export_checkpoint, train_module
     from clickdiff_lite.train import TrainConfig
 
     root = tmp_path_factory.mktemp("tiny_ckpt")
@@ -120,7 +116,7 @@ def test_click_deviation_by_hand(hand):
 
 
 def _bundled_or_skip():
-    from clickdiff_lite.models.dual import bundled_checkpoint_dir
+    from clickdiff_lite.pipeline import bundled_checkpoint_dir
 
     folder = bundled_checkpoint_dir("synthetic")
     if not ((folder / "semantic_scm.pt").is_file() and (folder / "contact.pt").is_file()):
@@ -136,7 +132,7 @@ def bundled_demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("bundled_demo")
     r = run_demo(out / "demo", samples=4, seed=0)
     pts = r.grasps.obj_points.numpy()
-    mirrored = [(pts[np.argmin(np.linalg.norm(pts - c["point"] * [1, -1, 1], axis=1))], c["finger"], c["radius"])
+    mirrored = [(pts[np.argmin(np.linalg.norm(pts - np.asarray(c.point) * [1, -1, 1], axis=1))], c.finger, c.radius)
                 for c in r.clicks]
     m = run_demo(out / "mirrored", samples=4, seed=0, clicks=mirrored)
     own = r.report["click_deviation_mm"]

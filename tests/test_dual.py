@@ -8,10 +8,9 @@ import torch
 
 from _toy_grasps import toy_samples
 from clickdiff_lite.errors import CheckpointError, InputError
-from clickdiff_lite.hand import load_hand
 from clickdiff_lite.models.contact_module import ContactModule
-from clickdiff_lite.models.dual import (ClickDiff, export_checkpoint, interpolate_from_subset, pool_to_subset,
-                                        subsample_indices, train_module)
+from clickdiff_lite.models.dual import ClickDiff, interpolate_from_subset, pool_to_subset, subsample_indices
+from clickdiff_lite.pipeline import export_checkpoint, train_module, widget_generate_fn
 from clickdiff_lite.models.semantic_module import SemanticModule
 from clickdiff_lite.train import TrainConfig, load_checkpoint
 
@@ -20,21 +19,13 @@ N, T = 64, 50
 
 
 @pytest.fixture(scope="module")
-def hand():
-    return load_hand()
+def samples(toy):
+    return toy(s=6, n=N, seed=1)
 
 
 @pytest.fixture(scope="module")
-def samples(hand):
-    return toy_samples(hand, s=6, n=N, seed=1)
-
-
-@pytest.fixture(scope="module")
-def model(samples, hand):
-    torch.manual_seed(0)
-    sem = SemanticModule(n_points=N, timesteps=T).eval()
-    con = ContactModule(n_points=N, timesteps=T, hand=hand).fit_normalizer(samples.mano).eval()
-    return ClickDiff(sem, con)
+def model(tiny_clickdiff):
+    return tiny_clickdiff
 
 
 def test_generate_shapes_seeds_and_hand_consistency(model, samples, hand):
@@ -122,11 +113,27 @@ def test_generate_from_clicks(model, samples):
         model.generate_from_clicks(pts, [5])
 
 
+def test_generate_from_clicks_takes_click_objects(model, samples):
+    """The widget's Click objects (and their JSON form) go to generate_from_clicks as they are; info holds to_dict()."""
+    from clickdiff_lite.contact import Click, ClickSCM
+
+    pts = samples.obj_points[0]
+    cs = ClickSCM(pts.numpy())
+    clicks = [cs.click(0, "thumb"), cs.click(pts[10].numpy(), 1, radius=0.015)]
+    g = model.generate_from_clicks(pts, clicks, n_samples=2, steps=3, seed=4)
+    ref = model.generate_from_clicks(pts, [(0, "thumb"), (10, 1, 0.015)], n_samples=2, steps=3, seed=4)
+    assert [Click.from_dict(d) for d in g.info["clicks"]] == clicks
+    assert torch.equal(g.scm, ref.scm) and torch.allclose(g.vertices, ref.vertices)
+    g2 = model.generate_from_clicks(pts, [c.to_dict() for c in clicks], n_samples=2, steps=3, seed=4)
+    assert torch.allclose(g2.vertices, ref.vertices)
+    assert g.faces.shape == (1538, 3) and g.scm_labels.shape == (778,) and len(g) == 2
+
+
 def test_widget_generate_fn(model, samples, hand):
-    fn = model.widget_generate_fn(steps=3)
+    fn = widget_generate_fn(model, steps=3)
     out = fn(samples.obj_points[0].numpy(), samples.scm[0].numpy(), 2, 1)
-    assert out["vertices"].shape == (2, 778, 3) and out["faces"].shape == (1538, 3) and "ClickDiff" in out["label"]
-    assert out["contact_maps"].shape == (2, N) and np.allclose(out["vertices"], hand(torch.as_tensor(out["mano"])).vertices)
+    assert out.vertices.shape == (2, 778, 3) and out.faces.shape == (1538, 3) and "ClickDiff" in out.label
+    assert out.contact_maps.shape == (2, N) and np.allclose(out.vertices, hand(torch.as_tensor(out.mano)).vertices)
 
 
 def test_generate_input_errors(model, samples):

@@ -14,18 +14,12 @@ from clickdiff_lite.evaluate import (EvalConfig, EvalReport, ObjectSDFs, PAPER_G
                                      evaluate_model, format_table, ground_truth_row, plot_training_curves, score,
                                      select_conditions)
 from clickdiff_lite.errors import InputError
-from clickdiff_lite.hand import load_hand
 from clickdiff_lite.models.contact_module import ContactModule
 from clickdiff_lite.models.dual import ClickDiff
 from clickdiff_lite.models.semantic_module import SemanticModule
 
 torch.set_num_threads(1)
 N = 256
-
-
-@pytest.fixture(scope="module")
-def hand():
-    return load_hand()
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +111,7 @@ def test_evaluate_model_and_the_table(samples, sdfs, hand):
 
 
 def test_training_curve_and_summary(tmp_path, samples, hand):
-    from clickdiff_lite.models.dual import export_checkpoint, train_module
+    from clickdiff_lite.pipeline import export_checkpoint, train_module
     from clickdiff_lite.train import TrainConfig
 
     cfg = TrainConfig.preset("quick", module="semantic", n_points=N, batch_size=2, steps=4, warmup_steps=1,

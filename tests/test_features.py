@@ -14,15 +14,9 @@ from clickdiff_lite.data.bundle import BUNDLE_FORMAT
 from clickdiff_lite.data.dataset import GraspBatchSource
 from clickdiff_lite.data.features import FeatureConfig, load_samples
 from clickdiff_lite.errors import DataError, InputError
-from clickdiff_lite.hand import load_hand
 from clickdiff_lite.objects import load_object, sample_points
 
 N = 256
-
-
-@pytest.fixture(scope="module")
-def hand():
-    return load_hand()
 
 
 def _touching_params(hand, name: str, k: int, seed: int) -> np.ndarray:

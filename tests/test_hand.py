@@ -23,11 +23,6 @@ SKELETON = "clickdiff_lite/hand/assets/mano_rest_skeleton.json"
 
 
 @pytest.fixture(scope="module")
-def hand():
-    return load_hand("right")
-
-
-@pytest.fixture(scope="module")
 def left():
     return load_hand("left")
 
@@ -462,7 +457,7 @@ def test_surface_distance_is_exact():
 
 
 def test_standin_sits_on_real_grab_grasps(hand, grab_subset):
-    from clickdiff_lite.hand.grab_check import grab_contact_check
+    from clickdiff_lite.data.grab_check import grab_contact_check
 
     st = grab_contact_check(hand, grab_subset, "train")
     print(f"\n{st.summary()}; penetration quartiles "

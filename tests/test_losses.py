@@ -5,17 +5,11 @@ import pytest
 import torch
 
 from clickdiff_lite.errors import InputError
-from clickdiff_lite.hand import load_hand
 from clickdiff_lite.losses import (DEFAULT_UNIT, LossWeights, contact_loss, contact_map_loss, reconstruction_loss,
                                    semantic_loss, tgc_term, vertex_loss)
 from clickdiff_lite.tgc import compute_pads, tgc_loss
 
 torch.set_num_threads(1)
-
-
-@pytest.fixture(scope="module")
-def hand():
-    return load_hand()
 
 
 @pytest.fixture(scope="module")

@@ -9,19 +9,13 @@ import torch
 
 from _toy_grasps import toy_samples
 from clickdiff_lite.errors import CheckpointError, InputError
-from clickdiff_lite.hand import load_hand
 from clickdiff_lite.models.contact_module import ContactModule, ContactModuleConfig
-from clickdiff_lite.models.dual import KnnBatchSource, build_module, train_module
+from clickdiff_lite.pipeline import KnnBatchSource, build_module, train_module
 from clickdiff_lite.models.semantic_module import SemanticModule, SemanticModuleConfig, condition_channels
 from clickdiff_lite.train import TensorBatchSource, TrainConfig
 
 torch.set_num_threads(1)
 N = 96
-
-
-@pytest.fixture(scope="module")
-def hand():
-    return load_hand()
 
 
 @pytest.fixture(scope="module")

@@ -24,7 +24,7 @@ def test_the_readme_example_is_about_ten_lines():
 
 
 def test_the_readme_example_runs_and_draws_the_grasp(tmp_path, monkeypatch):
-    from clickdiff_lite.models.dual import bundled_checkpoint_dir
+    from clickdiff_lite.pipeline import bundled_checkpoint_dir
 
     if not (bundled_checkpoint_dir("synthetic") / "contact.pt").is_file():
         pytest.skip("the bundled checkpoint is absent")

@@ -24,10 +24,12 @@ import pytest
 import torch
 import trimesh
 
+from _net import listening_addresses
 from clickdiff_lite.cli import main as cli_main
 from clickdiff_lite.errors import CacheError, CheckpointError, InputError
 from clickdiff_lite.manifest import MANIFEST_NAME, read_manifest, sha256_file, verify_manifest
-from clickdiff_lite.models.dual import ClickDiff, bundled_checkpoint_dir, build_module, export_checkpoint
+from clickdiff_lite.models.dual import ClickDiff
+from clickdiff_lite.pipeline import bundled_checkpoint_dir, build_module, export_checkpoint
 from clickdiff_lite.models.semantic_module import SemanticModule
 from clickdiff_lite.objects import check_object_size, load_object, sample_points
 from clickdiff_lite.train import (CKPT_FORMAT, RunLock, TensorBatchSource, TrainConfig, load_checkpoint,
@@ -88,7 +90,7 @@ def test_row2_make_data_writes_elsewhere_by_default(fake_bundled, monkeypatch, c
         return Path(out) / "grasps.npz"
 
     monkeypatch.setattr(bundle, "make_bundle", fake_make_bundle)
-    monkeypatch.setattr("clickdiff_lite.data.datasheet.write_datasheet", lambda p: Path(p).parent / "README.md")
+    monkeypatch.setattr("clickdiff_lite.viz.datasheet.write_datasheet", lambda p: Path(p).parent / "README.md")
     before = _digests(fake_bundled)
     assert cli_main(["make-data", *SMALL]) == 0
     assert calls == [Path("runs/synthetic_data")]  # ./runs/synthetic_data, not data_samples/synthetic
@@ -240,7 +242,7 @@ def test_row5_sample_command_refuses_a_mesh_in_mm(tmp_path, box_cm, capsys):
 
 def test_row5_generate_refuses_points_not_in_metres():
     from clickdiff_lite import ClickDiff
-    from clickdiff_lite.models.dual import bundled_checkpoint_dir
+    from clickdiff_lite.pipeline import bundled_checkpoint_dir
 
     if not (bundled_checkpoint_dir("synthetic") / "contact.pt").is_file():
         pytest.skip("the bundled checkpoint is absent")
@@ -667,15 +669,15 @@ def _wc_points(mesh, n=400, seed=0):
 def _wc_widget_state(w) -> dict:
     """Everything set_object may change: object, points, clicks, SCM, weights, grasps, scene."""
     return {"obj": w.obj, "obj_points": None if w.obj_points is None else w.obj_points.copy(),
-            "clicker": w.clicker, "clicks": [(c["index"], c["finger"], c["radius"]) for c in w.clicks],
-            "scm": w.scm.copy(), "weights": w.weights.copy(), "samples": w.samples, "scene": w.scene,
+            "clicker": w.clicker, "clicks": [(c.index, c.finger, c.radius) for c in w.clicks],
+            "scm": w.scm.copy(), "weights": w.weights.copy(), "grasps": w.grasps, "scene": w.scene,
             "uid": w.scene.uid, "ids": list(w.scene.ids), "view_uid": w.view._scene.get("uid")}
 
 
 def _wc_same_state(a: dict, b: dict) -> bool:
     return (a["obj"] is b["obj"] and a["clicker"] is b["clicker"] and np.array_equal(a["obj_points"], b["obj_points"])
             and a["clicks"] == b["clicks"] and np.array_equal(a["scm"], b["scm"])
-            and np.array_equal(a["weights"], b["weights"]) and a["samples"] is b["samples"]
+            and np.array_equal(a["weights"], b["weights"]) and a["grasps"] is b["grasps"]
             and a["scene"] is b["scene"] and a["uid"] == b["uid"] and a["ids"] == b["ids"]
             and a["view_uid"] == b["view_uid"])
 
@@ -685,9 +687,11 @@ def _wc_fake_hands(vertices_fn):
     tri = trimesh.creation.icosphere(subdivisions=1, radius=0.01)
 
     def gen(obj_points, scm, n_samples, seed):
-        return {"vertices": vertices_fn(n_samples, np.asarray(tri.vertices)), "faces": np.asarray(tri.faces),
-                "finger_labels": np.arange(len(tri.vertices)) % 5, "label": "fake generator",
-                "mano": np.zeros((n_samples, 61), np.float32)}
+        from clickdiff_lite.grasps import Grasps
+
+        return Grasps(vertices=vertices_fn(n_samples, np.asarray(tri.vertices)), faces=np.asarray(tri.faces),
+                      finger_labels=np.arange(len(tri.vertices)) % 5, label="fake generator",
+                      mano=np.zeros((n_samples, 61), np.float32))
 
     return gen
 
@@ -704,28 +708,8 @@ def _wc_cli(argv, capsys) -> tuple[int, str]:
 
 
 def _wc_listening(pid: int) -> list[str]:
-    """The local addresses ("ip:port") the TCP sockets of process ``pid`` listen on, from /proc (Linux)."""
-    inodes = set()
-    for fd in os.listdir(f"/proc/{pid}/fd"):
-        try:
-            target = os.readlink(f"/proc/{pid}/fd/{fd}")
-        except OSError:
-            continue
-        if target.startswith("socket:["):
-            inodes.add(target[8:-1])
-    out = []
-    for table, family in (("/proc/net/tcp", socket.AF_INET), ("/proc/net/tcp6", socket.AF_INET6)):
-        if not os.path.exists(table):
-            continue
-        for line in open(table).read().splitlines()[1:]:
-            f = line.split()
-            if f[3] != "0A" or f[9] not in inodes:  # 0A = LISTEN
-                continue
-            ip_hex, port = f[1].split(":")
-            raw = bytes.fromhex(ip_hex)
-            raw = b"".join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))  # 32-bit words, host byte order
-            out.append(f"{socket.inet_ntop(family, raw)}:{int(port, 16)}")
-    return out
+    """The local addresses ("ip:port") the TCP sockets of process ``pid`` listen on (tests/_net.py)."""
+    return listening_addresses(pid)
 
 
 @pytest.fixture(scope="module")
@@ -929,7 +913,7 @@ def test_row8_nonfinite_grasps_are_a_failure_not_drawn(bad):
         assert w.n_grasps == 0 and hands == []
     else:
         assert out is not None and "1 of 3 grasps FAILED" in w.status
-        assert w.n_grasps == 2 and np.isfinite(w.samples["vertices"]).all() and w.samples["mano"].shape == (2, 61)
+        assert w.n_grasps == 2 and np.isfinite(w.grasps.vertices.numpy()).all() and w.grasps.mano.shape == (2, 61)
         assert hands == ["/clickdiff/hands/0", "/clickdiff/hands/1"]
 
 
@@ -1047,7 +1031,7 @@ def test_row11_generate_from_clicks_loads_an_existing_mesh_file(_wc_model, tmp_p
 
 
 @pytest.mark.parametrize("i", ["a", 1.5, None, True])
-def test_row11_show_sample_needs_an_int(i):
+def test_row11_show_grasp_needs_an_int(i):
     from clickdiff_lite.viz.widget import ClickWidget
 
     box = _wc_box()
@@ -1057,10 +1041,10 @@ def test_row11_show_sample_needs_an_int(i):
     w.click([0.04, 0, 0], 0)
     w.generate()
     with pytest.raises(InputError) as e:
-        w.show_sample(i)
-    assert "show_sample" in str(e.value) and repr(i) in str(e.value)
+        w.show_grasp(i)
+    assert "show_grasp" in str(e.value) and repr(i) in str(e.value)
     assert w.current == 0 and w.n_grasps == 2  # nothing changed
-    w.show_sample(np.int64(1))
+    w.show_grasp(np.int64(1))
     assert w.current == 1
 
 

@@ -12,7 +12,6 @@ import pytest
 import torch
 
 from clickdiff_lite.data.synthetic import REJECTION_REASONS, SynthesisConfig, synthesize_grasps
-from clickdiff_lite.hand import load_hand
 from clickdiff_lite.hand.meshtools import SurfaceDistance
 from clickdiff_lite.hand.prior import load_grasp_prior
 from clickdiff_lite.objects import load_object
@@ -20,11 +19,6 @@ from clickdiff_lite.tgc import compute_pads
 
 OBJECT = "bowl"
 FAST = dict(batch_size=8, steps=100)
-
-
-@pytest.fixture(scope="module")
-def hand():
-    return load_hand()
 
 
 @pytest.fixture(scope="module")

@@ -8,6 +8,7 @@ import umsgpack
 
 from clickdiff_lite.constants import FINGER_COLORS, FINGERS
 from clickdiff_lite.errors import InputError
+from clickdiff_lite.grasps import Grasps
 from clickdiff_lite.viz import colors as C
 from clickdiff_lite.viz.widget import ClickWidget, MeshcatView, esm_source
 
@@ -72,8 +73,8 @@ def fake_generate(calls):
     def gen(obj_points, scm, n_samples, seed):
         calls.append((obj_points.shape, scm.shape, n_samples, seed, scm.sum()))
         v = np.stack([np.asarray(tri.vertices) + [0.05 + 0.01 * s, 0, 0] for s in range(n_samples)])
-        return {"vertices": v, "faces": np.asarray(tri.faces), "finger_labels": np.arange(len(tri.vertices)) % 5,
-                "label": "fake generator"}
+        return Grasps(vertices=v, faces=np.asarray(tri.faces), finger_labels=np.arange(len(tri.vertices)) % 5,
+                      label="fake generator")
 
     return gen
 
@@ -102,7 +103,7 @@ def test_clicks_update_scm_and_paint(box, pts):
 
     assert w.click([0.04, 0.0, 0.0], "index") is True  # centre of the +x face
     scm = w.scm
-    snapped = w.clicks[0]["point"]
+    snapped = np.asarray(w.clicks[0].point)
     assert np.linalg.norm(snapped - [0.04, 0, 0]) < 0.005
     near = np.linalg.norm(pts - snapped, axis=1) < 0.01
     assert scm[:, 1].astype(bool).tolist() == near.tolist() and scm[:, [0, 2, 3, 4]].sum() == 0
@@ -121,7 +122,7 @@ def test_clicks_update_scm_and_paint(box, pts):
     w.finger = "pinky"
     w.radius = 0.015
     assert w.click(int(np.argmax(pts[:, 2])))  # a point index works too, with the selected finger
-    assert w.scm[:, 4].sum() > 0 and w.clicks[-1]["radius"] == pytest.approx(0.015)
+    assert w.scm[:, 4].sum() > 0 and w.clicks[-1].radius == pytest.approx(0.015)
     markers = [c for c in w.scene.decoded() if c["type"] == "set_object" and "/clicks/" in c["path"]]
     assert len(markers) == 2
 
@@ -178,7 +179,7 @@ def test_click_from_the_front_end_goes_through_click(box, pts):
     w.finger = 3
     w.view.last_click = {"seq": 1, "hit": True, "point": [0.0, 0.03, 0.0], "face": 5, "distance": 0.3,
                          "pixel": [100, 120], "size": [640, 480]}
-    assert len(w.clicks) == 1 and w.clicks[0]["finger"] == 3 and w.scm[:, 3].sum() > 0
+    assert len(w.clicks) == 1 and w.clicks[0].finger == 3 and w.scm[:, 3].sum() > 0
 
 
 def test_generate_draws_hands_and_browser_steps(box, pts):
@@ -197,12 +198,12 @@ def test_generate_draws_hands_and_browser_steps(box, pts):
         return [props[f"/clickdiff/hands/{i}"] for i in range(3)]
 
     assert visible() == [True, False, False] and "1 / 3" in w._which.value
-    w.next_sample()
+    w.next_grasp()
     assert w.current == 1 and visible() == [False, True, False] and "2 / 3" in w._which.value
-    w.next_sample()
-    w.next_sample()
+    w.next_grasp()
+    w.next_grasp()
     assert w.current == 0  # wraps
-    w.prev_sample()
+    w.prev_grasp()
     assert w.current == 2 and visible() == [False, False, True]
     w._all.value = True
     assert visible() == [True, True, True]
@@ -216,6 +217,44 @@ def test_generate_draws_hands_and_browser_steps(box, pts):
     # a new click makes the grasps stale: they are removed
     w.click([-0.04, 0, 0], 0)
     assert w.n_grasps == 0 and not [p for p in w.scene.paths("set_object") if "/hands/" in p]
+
+
+def test_the_widget_reads_one_grasps_type_and_keeps_click_objects(box, pts):
+    """Every generator returns Grasps (the placeholder too); anything else is a reported failure; clicks are Clicks."""
+    import torch
+
+    from clickdiff_lite.contact import Click
+    from clickdiff_lite.grasps import GenerateFn
+    from clickdiff_lite.hand import load_hand
+    from clickdiff_lite.metrics import click_deviation
+    from clickdiff_lite.viz.widget import PLACEHOLDER_LABEL, placeholder_generate_fn
+
+    hand = load_hand()
+    gen = placeholder_generate_fn(hand)
+    assert isinstance(gen, GenerateFn)
+    w = ClickWidget(box, obj_points=pts, generate_fn=gen, n_samples=2)
+    assert w.click([0.04, 0.0, 0.0], "thumb") and w.click([-0.04, 0.0, 0.0], 1)
+    assert all(isinstance(c, Click) for c in w.clicks) and [c.finger for c in w.clicks] == [0, 1]
+    g = w.generate(seed=2)
+    assert isinstance(g, Grasps) and g is w.grasps and g.label == PLACEHOLDER_LABEL and len(g) == 2
+    assert g.faces.shape == (1538, 3) and g.scm_labels.shape == (778,) and g.info["seed"] == 2
+    assert g.info["n_nonfinite"] == 0 and g.mano is None and g.obj_points.shape == (800, 3)
+    dev = click_deviation(g.vertices, w.clicks, g.scm_labels)
+    assert dev.shape == (2, 2) and np.allclose(dev[1] / 1000, w.click_distances(1), atol=1e-9)
+    # a generator returning a dict (the old contract) is a failure in the status line, nothing drawn
+    w.generate_fn = lambda p, s, n, seed: {"vertices": np.zeros((n, 778, 3))}
+    assert w.generate() is None and w.status_level == "error" and "not clickdiff_lite.grasps.Grasps" in w.status
+    assert w.grasps is not None and w.n_grasps == 2  # the previous grasps stay
+    # Grasps: one row per grasp checked, select keeps rows, finite() flags NaN grasps
+    v = torch.zeros(3, 5, 3)
+    v[1, 0, 0] = float("nan")
+    gg = Grasps(vertices=v, mano=np.zeros((3, 61)), label="x")
+    assert gg.finite().tolist() == [True, False, True] and len(gg.select(gg.finite())) == 2
+    assert gg.select([2]).mano.shape == (1, 61) and np.isnan(gg.seconds)
+    with pytest.raises(InputError, match="one row per grasp"):
+        Grasps(vertices=v, mano=np.zeros((2, 61)))
+    with pytest.raises(InputError, match=r"\(S, V, 3\)"):
+        Grasps(vertices=np.zeros((5, 3)))
 
 
 def test_views_replay_incrementally(box, pts):
@@ -250,7 +289,7 @@ def test_with_the_real_click_scm(box, pts):
     assert scm.dtype == np.float32 and set(np.unique(scm)) <= {0.0, 1.0}
     touched0 = pts[scm[:, 0] > 0]
     assert len(touched0) > 3 and touched0[:, 0].min() > 0.02  # the thumb area stays on the +x side
-    assert np.linalg.norm(touched0 - w.clicks[0]["point"], axis=1).max() <= 0.012 + 1e-6
+    assert np.linalg.norm(touched0 - w.clicks[0].point, axis=1).max() <= 0.012 + 1e-6
     assert w.click([0.2, 0, 0], "thumb") is False and "mm from the nearest object point" in w.status
     assert w.undo() and len(w.clicks) == 1 and w.scm[:, 1].sum() == 0
 
@@ -273,22 +312,22 @@ def test_placeholder_generate_fn_is_labelled_and_fits_the_tips():
     scm[50:70, 1] = 1
     gen = placeholder_generate_fn(Hand())
     out = gen(pts, scm, 3, 5)
-    assert out["label"] == PLACEHOLDER_LABEL == gen.label and "PLACEHOLDER" in PLACEHOLDER_LABEL
-    assert out["vertices"].shape == (3, 778, 3) and out["vertices"].dtype == np.float32
+    assert out.label == PLACEHOLDER_LABEL == gen.label and "PLACEHOLDER" in PLACEHOLDER_LABEL
+    assert out.vertices.shape == (3, 778, 3) and out.vertices.numpy().dtype == np.float32
     cent = np.stack([pts[:20].mean(0), pts[50:70].mean(0)])
-    tips = out["vertices"][:, Hand.tip_ids[:2]]
+    tips = out.vertices.numpy()[:, Hand.tip_ids[:2]]
     res = np.linalg.norm(tips - cent[None], axis=-1).mean(1)
-    assert np.allclose(res, out["tip_residual_m"], atol=1e-5) and np.all(np.diff(res) >= -1e-9)
+    assert np.allclose(res, out.info["tip_residual_m"], atol=1e-5) and np.all(np.diff(res) >= -1e-9)
     # rigid: every sample keeps the rest shape's pairwise distances
     d0 = np.linalg.norm(Hand.rest_vertices[:50, None] - Hand.rest_vertices[None, :50], axis=-1)
-    d1 = np.linalg.norm(out["vertices"][1, :50, None] - out["vertices"][1, None, :50], axis=-1)
+    d1 = np.linalg.norm(out.vertices.numpy()[1, :50, None] - out.vertices.numpy()[1, None, :50], axis=-1)
     assert np.allclose(d0, d1, atol=1e-5)
-    assert np.array_equal(gen(pts, scm, 3, 5)["vertices"], out["vertices"])  # seeded
+    assert np.array_equal(gen(pts, scm, 3, 5).vertices, out.vertices)  # seeded
     with pytest.raises(InputError, match="touches no point"):
         gen(pts, np.zeros_like(scm), 2, 0)
 
 
-def test_clickdiff_generate_fn_runs_the_model_behind_generate():
+def test_widget_generate_fn_runs_the_model_behind_generate():
     """Generate with a (tiny, untrained) ClickDiff: the widget draws the model's grasps and names the model."""
     import sys
     from pathlib import Path
@@ -302,7 +341,8 @@ def test_clickdiff_generate_fn_runs_the_model_behind_generate():
     from clickdiff_lite.models.contact_module import ContactModule
     from clickdiff_lite.models.dual import ClickDiff
     from clickdiff_lite.models.semantic_module import SemanticModule
-    from clickdiff_lite.viz.widget import PLACEHOLDER_LABEL, clickdiff_generate_fn
+    from clickdiff_lite.pipeline import widget_generate_fn
+    from clickdiff_lite.viz.widget import PLACEHOLDER_LABEL
 
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -310,7 +350,7 @@ def test_clickdiff_generate_fn_runs_the_model_behind_generate():
     samples = toy_samples(hand, s=4, n=64, seed=1)
     model = ClickDiff(SemanticModule(n_points=64, timesteps=20).eval(),
                       ContactModule(n_points=64, timesteps=20, hand=hand).fit_normalizer(samples.mano).eval())
-    gen = clickdiff_generate_fn(model, steps=2)
+    gen = widget_generate_fn(model, steps=2)
     assert gen.label == "ClickDiff (in-memory checkpoint)" and gen.label != PLACEHOLDER_LABEL
     mesh = trimesh.creation.icosphere(subdivisions=3, radius=0.04)
     w = ClickWidget(mesh, generate_fn=gen, n_points=256)
@@ -318,17 +358,17 @@ def test_clickdiff_generate_fn_runs_the_model_behind_generate():
     w.click(w.obj_points[int(np.argmin(w.obj_points @ w.obj_points[0]))], "index", radius=0.015)
     out = w.generate(n_samples=2, seed=3)
     assert out is not None and w.status_level == "ok" and "ClickDiff (in-memory checkpoint)" in w.status
-    assert out["vertices"].shape == (2, 778, 3) and out["mano"].shape == (2, 61)
-    assert out["contact_maps"].shape == (2, 256) and out["info"]["steps"] == 2
+    assert out.vertices.shape == (2, 778, 3) and out.mano.shape == (2, 61)
+    assert out.contact_maps.shape == (2, 256) and out.info["steps"] == 2
     ref = model.generate(w.obj_points, w.scm, 2, seed=3, steps=2)  # exactly the model's output
-    assert np.allclose(out["vertices"], ref.vertices.numpy(), atol=1e-6)
+    assert np.allclose(out.vertices, ref.vertices.numpy(), atol=1e-6)
     assert "hands/0" in " ".join(w.scene.paths("set_object"))
 
 
-def test_clickdiff_generate_fn_without_checkpoint_names_the_file(tmp_path, monkeypatch):
+def test_widget_generate_fn_without_checkpoint_names_the_file(tmp_path, monkeypatch):
     from clickdiff_lite.errors import CheckpointError
-    from clickdiff_lite.viz.widget import clickdiff_generate_fn
+    from clickdiff_lite.pipeline import widget_generate_fn
 
     monkeypatch.setenv("CLICKDIFF_DATA_SAMPLES", str(tmp_path))
     with pytest.raises(CheckpointError, match="semantic_scm.pt"):
-        clickdiff_generate_fn()
+        widget_generate_fn()

@@ -190,7 +190,7 @@ def test_click_picks_the_raycast_surface_point(page, widget, obj):
     before = len(widget.clicks)
     widget.view.last_click = msgs[-1]
     assert len(widget.clicks) == before + 1 and widget.status_level == "ok"
-    assert np.linalg.norm(widget.clicks[-1]["point"] - np.asarray(msgs[-1]["point"])) < 0.01
+    assert np.linalg.norm(np.asarray(widget.clicks[-1].point) - np.asarray(msgs[-1]["point"])) < 0.01
 
 
 def test_click_marker_sits_at_the_clicked_point(page, widget):
@@ -205,7 +205,7 @@ def test_click_marker_sits_at_the_clicked_point(page, widget):
         node.object.traverse(o => { if (o.isMesh) mesh = o; });
         mesh.updateMatrixWorld(true);
         return Array.from(mesh.matrixWorld.elements.slice(12, 15));""")
-    want = object_to_three(widget.clicks[0]["point"])
+    want = object_to_three(widget.clicks[0].point)
     assert np.allclose(pos, want, atol=1e-6), (pos, want)
 
 

@@ -51,7 +51,7 @@ echo "all trainings: $(( $(date +%s) - start )) s wall"
 {
   echo "# Bundled ClickDiff checkpoints ($DATA)"
   echo
-  echo "EMA weights only (\`clickdiff_lite.models.dual.export_checkpoint\`). Stand-in hand (not MANO)."
+  echo "EMA weights only (\`clickdiff_lite.pipeline.export_checkpoint\`). Stand-in hand (not MANO)."
   echo "Trained with \`bash tools/train_bundled.sh $DATA\` (SEM_STEPS=$SEM_STEPS SEM_BATCH=$SEM_BATCH"
   echo "CON_STEPS=$CON_STEPS CON_BATCH=$CON_BATCH EMA=$EMA, two runs at a time, $THREADS torch thread each);"
   echo "the exact command of each file is below. Evaluate with \`clickdiff-lite eval --data $DATA --split test\`."

@@ -14,8 +14,9 @@ opens a notebook that shows a ClickWidget (three programmatic clicks: the demo's
 Chromium, runs it, then: clicks the object in the viewer (a real pointer event) and waits for the status line to
 report the click (front end -> Python -> front end), presses Undo (back to the three clicks), presses Generate and
 waits for the grasps, presses "next grasp" / "previous grasp", and saves a screenshot of the whole widget.
-Generate runs the bundled ClickDiff checkpoint (``clickdiff_generate_fn``); without one it falls back to the
-labelled placeholder, and ``--screenshot`` then refuses to write the README picture (it must show a real grasp).
+Generate runs the bundled ClickDiff checkpoint (``clickdiff_lite.pipeline.widget_generate_fn``); without one it falls
+back to the labelled placeholder, and ``--screenshot`` then refuses to write the README picture (it must show a real
+grasp).
 Prints one line per check; exits non-zero on a failure.
 """
 from __future__ import annotations
@@ -41,10 +42,11 @@ torch.set_num_threads(1)
 from clickdiff_lite.demo import default_clicks
 from clickdiff_lite.errors import CheckpointError
 from clickdiff_lite.objects import load_object
-from clickdiff_lite.viz.widget import ClickWidget, clickdiff_generate_fn, placeholder_generate_fn
+from clickdiff_lite.pipeline import widget_generate_fn
+from clickdiff_lite.viz.widget import ClickWidget, placeholder_generate_fn
 mesh = load_object("mug")
 try:
-    gen = clickdiff_generate_fn()
+    gen = widget_generate_fn()
 except CheckpointError as e:
     print("no trained checkpoint, Generate uses the PLACEHOLDER:", e)
     gen = placeholder_generate_fn()

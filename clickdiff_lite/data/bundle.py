@@ -7,7 +7,7 @@ and cached, so the file stays small):
 ==================  ===========  ==========================================================================
 key                 shape        meaning
 ==================  ===========  ==========================================================================
-params              (S, 61)      MANO parameters in the object frame (design.md section 3), float32
+params              (S, 61)      MANO parameters in the object frame (clickdiff_lite.constants layout), float32
 object              (S,)         object name (library name), str
 split               (S,)         "train" | "val" | "test"
 chosen, touching    (S, 5)       fingers asked to touch / fingers with a pad vertex within 2 mm (bool)

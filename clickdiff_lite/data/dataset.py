@@ -34,6 +34,7 @@ import torch
 
 from ..constants import BETAS, GLOBAL_ORIENT, N_FINGERS, N_MANO, TRANSL
 from ..errors import InputError
+from ..hand.rotations import axis_angle_to_matrix, matrix_to_axis_angle, rotation_z
 
 #: Tensor fields of a sample, with their trailing shapes (``None`` = N).
 TENSOR_FIELDS: dict[str, tuple] = {
@@ -123,52 +124,6 @@ class GraspSamples:
 
 
 # ------------------------------------------------------------------------------------------- augmentation
-def rotation_z(angle: torch.Tensor) -> torch.Tensor:
-    """Rotation matrices about +z: ``(B,)`` radians -> ``(B, 3, 3)``."""
-    c, s = torch.cos(angle), torch.sin(angle)
-    z, o = torch.zeros_like(angle), torch.ones_like(angle)
-    return torch.stack([c, -s, z, s, c, z, z, z, o], dim=-1).reshape(*angle.shape, 3, 3)
-
-
-def _axis_angle_to_matrix(aa: torch.Tensor) -> torch.Tensor:
-    """Rodrigues: ``(B, 3)`` axis-angle -> ``(B, 3, 3)``."""
-    theta = aa.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-    k = aa / theta
-    kx, ky, kz = k.unbind(-1)
-    zero = torch.zeros_like(kx)
-    K = torch.stack([zero, -kz, ky, kz, zero, -kx, -ky, kx, zero], dim=-1).reshape(*aa.shape[:-1], 3, 3)
-    th = theta[..., None]
-    eye = torch.eye(3, dtype=aa.dtype, device=aa.device).expand_as(K)
-    return eye + torch.sin(th) * K + (1 - torch.cos(th)) * (K @ K)
-
-
-def _matrix_to_axis_angle(R: torch.Tensor) -> torch.Tensor:
-    """``(B, 3, 3)`` rotation matrices -> ``(B, 3)`` axis-angle (robust near 0 and pi, via quaternions)."""
-    m = R
-    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
-    q = torch.stack([
-        1 + tr, 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
-        1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], 1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2],
-    ], dim=-1)
-    best = q.argmax(dim=-1)
-    # candidate quaternions (w, x, y, z), each from its largest component
-    w = torch.stack([1 + tr, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1)
-    x = torch.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
-                     m[..., 1, 0] + m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0]], -1)
-    y = torch.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] + m[..., 0, 1],
-                     1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], m[..., 2, 1] + m[..., 1, 2]], -1)
-    z = torch.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 2, 1] + m[..., 1, 2],
-                     1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1)
-    cand = torch.stack([w, x, y, z], dim=-2)  # (..., 4 candidates, 4)
-    quat = torch.gather(cand, -2, best[..., None, None].expand(*best.shape, 1, 4)).squeeze(-2)
-    quat = quat / quat.norm(dim=-1, keepdim=True)
-    quat = torch.where(quat[..., :1] < 0, -quat, quat)
-    vec = quat[..., 1:]
-    sin_half = vec.norm(dim=-1, keepdim=True)
-    angle = 2 * torch.atan2(sin_half, quat[..., :1])
-    return torch.where(sin_half > 1e-8, vec / sin_half.clamp_min(1e-12) * angle, 2 * vec)
-
-
 def rotate_grasp_z(batch: dict[str, torch.Tensor], angle: torch.Tensor, wrist_rest: torch.Tensor) -> dict[str, torch.Tensor]:
     """Rotate a batch of grasps about the object frame's +z axis by ``angle (B,)`` radians.
 
@@ -181,8 +136,8 @@ def rotate_grasp_z(batch: dict[str, torch.Tensor], angle: torch.Tensor, wrist_re
         if k in batch:
             out[k] = batch[k] @ Q.transpose(-1, -2)
     mano = batch["mano"].clone()
-    R = _axis_angle_to_matrix(mano[:, GLOBAL_ORIENT])
-    mano[:, GLOBAL_ORIENT] = _matrix_to_axis_angle(Q @ R)
+    R = axis_angle_to_matrix(mano[:, GLOBAL_ORIENT])
+    mano[:, GLOBAL_ORIENT] = matrix_to_axis_angle(Q @ R)
     j0 = wrist_rest.to(mano)
     mano[:, TRANSL] = ((j0 + mano[:, TRANSL])[:, None, :] @ Q.transpose(-1, -2))[:, 0] - j0
     out["mano"] = mano

@@ -12,9 +12,9 @@ sample format every later stage reads, :class:`~clickdiff_lite.data.dataset.Gras
 - ``contact_heatmap`` (S, N) = ``1 - clip(d / tau_heatmap, 0, 1)``, the contact map C the semantic module generates;
 - ``binary`` (S, N) = BM, 1 where ``d < tau_binary`` (the paper's ``1 - B``);
 - ``gaussian`` (S, N) = GM, BM smoothed over the point cloud: ``gm_i = sum_j K_ij b_j / sum_j K_ij`` with
-  ``K_ij = exp(-|p_i - p_j|^2 / (2 sigma^2))`` (:func:`~clickdiff_lite.contact.gaussian_map`; computed here as one
-  matrix product per object, because ``K`` depends on the object's points only and distances do not change
-  with the object pose);
+  ``K_ij = exp(-|p_i - p_j|^2 / (2 sigma^2))`` (:func:`~clickdiff_lite.contact.gaussian_map`, the same function
+  inference calls; one kernel per object on its template points, shared by all its grasps, because ``K`` depends
+  on the object's points only and distances do not change with the object pose);
 - ``scm`` (S, N, 5): SCM = FingertouchAnalysis(O, H) (Eq. 1) with ``HandModel.scm_labels`` (fingertip regions) and
   ``tau_scm`` = 5 mm, 1 = touched (:func:`~clickdiff_lite.contact.semantic_contact_map`).
 
@@ -52,7 +52,8 @@ from .dataset import GraspSamples
 log = logging.getLogger(__name__)
 
 #: Bump when the computed features change for the same inputs (invalidates every cache entry).
-FEATURES_VERSION = 1
+#: 2: GM from ``contact.gaussian_map`` (exact squared distances; changes GM by up to ~4e-6).
+FEATURES_VERSION = 2
 
 SOURCES = ("synthetic", "grab")
 SPLITS = ("train", "val", "test")
@@ -213,30 +214,6 @@ def grab_records(split: str, root=None) -> GraspRecords:
 
 
 # ------------------------------------------------------------------------------------------ computing
-def _kernel_rows(points: torch.Tensor, sigma: float, rows: int = 1024):
-    """Yield (slice, K block (r, N)) of the Gaussian kernel ``exp(-|p_i - p_j|^2 / (2 sigma^2))``.
-
-    The exponent is clamped at -40 (K < 5e-18, far below float32 resolution next to K_ii = 1): ``exp`` of very
-    negative numbers is several times slower on CPUs (subnormal results) and changes nothing here.
-    """
-    N = points.shape[0]
-    p = points - points.mean(0, keepdim=True)
-    for r0 in range(0, N, rows):
-        d2 = torch.cdist(p[r0:r0 + rows], p).square_()
-        yield slice(r0, r0 + rows), torch.exp((d2 / (-2.0 * sigma * sigma)).clamp_(min=-40.0))
-
-
-def gaussian_map_shared(points: torch.Tensor, binary: torch.Tensor, sigma: float) -> torch.Tensor:
-    """GM of many binary maps on one point cloud: ``points (N, 3)``, ``binary (S, N)`` -> ``(S, N)``.
-
-    Same formula as :func:`clickdiff_lite.contact.gaussian_map` (normalised kernel average), one kernel for all S.
-    """
-    out = torch.empty_like(binary)
-    for sl, K in _kernel_rows(points, sigma):
-        out[:, sl] = (binary @ K.T) / K.sum(1)[None]
-    return out
-
-
 def _pack_scm(scm: torch.Tensor) -> np.ndarray:
     """(S, N, 5) {0,1} -> (S, N) uint8 bit mask (bit f = finger f)."""
     w = torch.tensor([1 << f for f in range(N_FINGERS)], dtype=torch.int32)
@@ -260,7 +237,7 @@ def compute_features(records: GraspRecords, hand, config: FeatureConfig = Featur
     """
     from tqdm.auto import tqdm
 
-    from ..contact import contact_distance, semantic_contact_map
+    from ..contact import contact_distance, gaussian_map, semantic_contact_map
     from ..objects import check_object_size, sample_points
 
     S, N = len(records), config.n_points
@@ -299,7 +276,8 @@ def compute_features(records: GraspRecords, hand, config: FeatureConfig = Featur
                 bits[r] = _pack_scm(semantic_contact_map(pts, v, labels, tau=config.tau_scm))
                 binary_rows.append((d < config.tau_binary).float())
                 bar.update(len(r))
-            gm[rows] = gaussian_map_shared(P, torch.cat(binary_rows), config.sigma_gaussian).numpy()
+            # one kernel per object, on its template points, for all its grasps (GM ignores the object pose)
+            gm[rows] = gaussian_map(P[None], torch.cat(binary_rows), config.sigma_gaussian).numpy()
     bar.close()
     return {"objects": np.asarray(objects, dtype=str), "obj_index": index, "tpl_points": tpl_p,
             "tpl_normals": tpl_n, "obj_rotmat": R.numpy(), "obj_transl": t.numpy(), "mano": params.numpy(),

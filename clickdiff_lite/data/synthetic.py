@@ -1,4 +1,4 @@
-"""Synthetic grasps: batched optimisation of the 61 MANO parameters around an object (design.md section 5).
+"""Synthetic grasps: batched optimisation of the 61 MANO parameters around an object (our stand-in for the paper's training data, Sec. 5: GRAB / ARCTIC).
 
 The workbook's own training data. For each attempt the generator picks an **approach** (a surface point ``s``
 with outward normal ``n``, a roll about ``n``, a small tilt), a set of **touching fingers** ``F`` (2 to 5 of
@@ -70,6 +70,7 @@ import torch
 
 from ..constants import BETAS, FINGER_JOINTS, FINGERS, GLOBAL_ORIENT, HAND_POSE, N_FINGERS, N_MANO, TRANSL
 from ..errors import InputError
+from ..hand.rotations import matrix_to_axis_angle
 
 log = logging.getLogger(__name__)
 
@@ -342,18 +343,6 @@ def self_overlap(kit: _HandKit, joints: torch.Tensor) -> torch.Tensor:
 
 
 # ------------------------------------------------------------------------------------------------ helpers
-def _rodrigues(aa: torch.Tensor) -> torch.Tensor:
-    from .dataset import _axis_angle_to_matrix
-
-    return _axis_angle_to_matrix(aa)
-
-
-def _matrix_to_aa(R: torch.Tensor) -> torch.Tensor:
-    from .dataset import _matrix_to_axis_angle
-
-    return _matrix_to_axis_angle(R)
-
-
 def _unit(v: torch.Tensor) -> torch.Tensor:
     return v / v.norm(dim=-1, keepdim=True).clamp_min(1e-12)
 
@@ -493,7 +482,7 @@ def _initial_state(kit: _HandKit, pts: torch.Tensor, nrm: torch.Tensor, g: torch
     # grasp centre at s - n * depth: w = R (q - j0) + j0 + t
     want = s - n * depth
     t = want - ((centre - j0)[:, None, :] @ R.transpose(1, 2))[:, 0] - j0
-    params[:, GLOBAL_ORIENT] = _matrix_to_aa(R)
+    params[:, GLOBAL_ORIENT] = matrix_to_axis_angle(R)
     params[:, TRANSL] = t
     # back off along n until no vertex is deeper than 1 mm (vectorised over candidate offsets)
     with torch.no_grad():

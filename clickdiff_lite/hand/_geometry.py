@@ -34,6 +34,16 @@ def rest_skeleton() -> np.ndarray:
         return np.asarray(json.load(fh)["rest_positions_m"], dtype=np.float64)
 
 
+#: Finger cross-sections (m), thumb..pinky: (half-width, dorsal, palmar) at (base, joint 2, joint 3, distal pad).
+_PROFILE = (
+    ((0.0125, 0.0102, 0.0095, 0.009), (0.01, 0.008, 0.0068, 0.0058), (0.012, 0.009, 0.0075, 0.0068)),  # thumb
+    ((0.01, 0.0091, 0.0083, 0.008), (0.0085, 0.007, 0.0062, 0.0055), (0.011, 0.0082, 0.0074, 0.0072)),  # index
+    ((0.0102, 0.0093, 0.0084, 0.0081), (0.0087, 0.0071, 0.0063, 0.0056), (0.0112, 0.0084, 0.0075, 0.0073)),  # middle
+    ((0.0096, 0.0088, 0.008, 0.0077), (0.0083, 0.0068, 0.006, 0.0054), (0.0107, 0.008, 0.0072, 0.007)),  # ring
+    ((0.0087, 0.0079, 0.0073, 0.0071), (0.0077, 0.0063, 0.0056, 0.0051), (0.0098, 0.0074, 0.0067, 0.0065)),  # pinky
+)
+
+
 @dataclass(frozen=True)
 class Proportions:
     """Tunable shape of the stand-in (metres). Per-finger tuples are in FINGERS order (thumb..pinky).
@@ -42,27 +52,9 @@ class Proportions:
     the skin from the joint line toward the nail / the pad side at the same stations.
     """
 
-    half_width: tuple = (
-        (0.0125, 0.0102, 0.0095, 0.0090),
-        (0.0100, 0.0091, 0.0083, 0.0080),
-        (0.0102, 0.0093, 0.0084, 0.0081),
-        (0.0096, 0.0088, 0.0080, 0.0077),
-        (0.0087, 0.0079, 0.0073, 0.0071),
-    )
-    dorsal: tuple = (
-        (0.0100, 0.0080, 0.0068, 0.0058),
-        (0.0085, 0.0070, 0.0062, 0.0055),
-        (0.0087, 0.0071, 0.0063, 0.0056),
-        (0.0083, 0.0068, 0.0060, 0.0054),
-        (0.0077, 0.0063, 0.0056, 0.0051),
-    )
-    palmar: tuple = (
-        (0.0120, 0.0090, 0.0075, 0.0068),
-        (0.0110, 0.0082, 0.0074, 0.0072),
-        (0.0112, 0.0084, 0.0075, 0.0073),
-        (0.0107, 0.0080, 0.0072, 0.0070),
-        (0.0098, 0.0074, 0.0067, 0.0065),
-    )
+    half_width: tuple = tuple(row[0] for row in _PROFILE)
+    dorsal: tuple = tuple(row[1] for row in _PROFILE)
+    palmar: tuple = tuple(row[2] for row in _PROFILE)
     thumb_roll_deg: float = 90.0  # rotation of the thumb's nail direction from +y toward +z (GRAB-tuned)
     # (cap latitude, ring angle) in degrees of the thumb vertex placed on the reference thumb tip; None = the apex
     thumb_tip_on_pad: tuple = (40.0, 270.0)
@@ -203,6 +195,22 @@ class FingerFrame:
         self.bp = np.asarray(props.palmar[f])
         self.n = props.exponent
         self.cap_length = props.cap_length
+
+    def chain_coords(self, p, proximal: float = np.inf):
+        """Arc length ``s`` along the bone chain and distance ``d`` to it, ``(N,)`` each, for points ``p`` (N, 3):
+        the nearest of the three bone segments, the first one extended ``proximal`` metres past the base joint."""
+        best_d = best_s = None
+        for k in range(3):
+            lo = -proximal if k == 0 else 0.0
+            t = np.clip((p - self.P[k]) @ self.dirs[k], lo, self.L[k])
+            d = np.linalg.norm(p - self.P[k] - t[:, None] * self.dirs[k], axis=1)
+            s = self.knots[k] + t
+            if best_d is None:
+                best_d, best_s = d, s
+            else:
+                better = d < best_d
+                best_d, best_s = np.where(better, d, best_d), np.where(better, s, best_s)
+        return best_s, best_d
 
     def centre(self, s):
         s = np.asarray(s, dtype=np.float64)

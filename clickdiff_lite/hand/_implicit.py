@@ -27,17 +27,7 @@ def _snorm(x, y, a, b, n):
 
 def finger_field(fr, p):
     """Distance-like field of one finger tube (a ``_geometry.FingerFrame``) at points ``p`` (N, 3)."""
-    best_d, best_s = None, None
-    for k in range(3):
-        lo = -0.02 if k == 0 else 0.0
-        t = np.clip((p - fr.P[k]) @ fr.dirs[k], lo, fr.L[k])
-        d = np.linalg.norm(p - fr.P[k] - t[:, None] * fr.dirs[k], axis=1)
-        s = fr.knots[k] + t
-        if best_d is None:
-            best_d, best_s = d, s
-        else:
-            better = d < best_d
-            best_d, best_s = np.where(better, d, best_d), np.where(better, s, best_s)
+    best_s, _ = fr.chain_coords(p, proximal=0.02)
     s_c = fr.knots[3] - fr.cap_length
     s = np.minimum(best_s, s_c)
     c = fr.centre(s)

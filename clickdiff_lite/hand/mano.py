@@ -1,7 +1,7 @@
 """The hand layer: real MANO when the user has it, else the built-in stand-in, both through ``smplx.MANO``.
 
 ``load_hand(side, model_dir, device) -> HandModel``; ``HandModel(params (B, 61)) -> HandOutput(vertices (B, 778, 3),
-joints (B, 21, 3))``, metres. Parameter layout (design.md section 3): global_orient axis-angle (3) | hand_pose
+joints (B, 21, 3))``, metres. Parameter layout (the official ClickDiff layout, :mod:`clickdiff_lite.constants`): global_orient axis-angle (3) | hand_pose
 axis-angle (45, full, ``flat_hand_mean=True``: zero = flat hand) | transl (3) | betas (10). smplx rotates about the
 shaped wrist joint and adds ``transl`` afterwards. Joints: smplx's 16 followed by the tip vertices
 ``constants.TIP_VERTEX_IDS`` (thumb, index, middle, ring, pinky).

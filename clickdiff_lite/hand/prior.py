@@ -15,23 +15,23 @@ Fitted statistics (right hand, radians), committed as ``hand/assets/grasp_prior.
   each side, then extended to include 0 (the flat rest pose).
 
 The stand-in hand uses ``components``/``mean`` as its ``hands_components``/``hands_mean`` (mirrored for the left
-hand). Regenerate with ``python -m clickdiff_lite.hand.prior [GRAB_ROOT]``.
+hand). Regenerate with ``python -m clickdiff_lite.data.grasp_prior [GRAB_ROOT]`` (it reads GRAB, a layer above).
 """
 from __future__ import annotations
 
 import functools
-import io
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import DataError, InputError
-from .rotations import mirror_axis_angle, rotmat_to_axis_angle
+from .rotations import mirror_axis_angle
 
 PRIOR_PATH = Path(__file__).resolve().parent / "assets" / "grasp_prior.npz"
 FIT_SPLITS = ("train", "val")
-_LO_PCT, _HI_PCT, _WIDEN = 1.0, 99.0, 0.10
+#: Per-joint ranges of the prior: these percentiles of the fitted poses, widened by this share of their span.
+LO_PCT, HI_PCT, WIDEN = 1.0, 99.0, 0.10
 
 
 @dataclass(frozen=True)
@@ -86,47 +86,21 @@ def fit_grasp_prior(poses, source: str = "") -> GraspPrior:
     # a deterministic sign: the largest-magnitude entry of every component is positive
     signs = np.sign(vt[np.arange(45), np.abs(vt).argmax(1)])
     vt = vt * signs[:, None]
-    lo, hi = np.percentile(X, [_LO_PCT, _HI_PCT], axis=0)
+    lo, hi = np.percentile(X, [LO_PCT, HI_PCT], axis=0)
     span = hi - lo
-    lower = np.minimum(lo - _WIDEN * span, 0.0)
-    upper = np.maximum(hi + _WIDEN * span, 0.0)
+    lower = np.minimum(lo - WIDEN * span, 0.0)
+    upper = np.maximum(hi + WIDEN * span, 0.0)
     return GraspPrior(
         mean=mean, components=vt, stddev=sv / np.sqrt(len(X) - 1), lower=lower, upper=upper,
         n_frames=len(X), side="right", source=source,
     )
 
 
-def grab_finger_poses(root=None, splits=FIT_SPLITS) -> np.ndarray:
-    """Real right-hand finger poses ``(S, 45)`` (axis-angle) of the given GrabNet splits (never 'test')."""
-    if "test" in splits:
-        raise InputError("the grasp prior must not be fitted on the GRAB test split (unseen objects).")
-    from ..data.grab import load_grab_split
-
-    return np.concatenate([load_grab_split(root, s).params[:, 3:48] for s in splits]).astype(np.float64)
-
-
-def build_grasp_prior_asset(root=None, path=PRIOR_PATH) -> GraspPrior:
-    """Refit the prior on GRAB train + val and write it (atomically) to ``path``; returns it."""
-    from .._io import atomic_save_npz
-
-    poses = grab_finger_poses(root, FIT_SPLITS)
-    prior = fit_grasp_prior(
-        poses,
-        source=f"GRAB subset (GrabNet format, official ClickDiff release) splits {'+'.join(FIT_SPLITS)}, "
-        f"{len(poses)} frames, fpose_rhand_rotmat -> axis-angle; percentiles {_LO_PCT}/{_HI_PCT} widened {_WIDEN:.0%}",
-    )
-    atomic_save_npz(
-        path, compressed=False, mean=prior.mean, components=prior.components, stddev=prior.stddev,
-        lower=prior.lower, upper=prior.upper, n_frames=np.int64(prior.n_frames), source=np.str_(prior.source),
-    )
-    return prior
-
-
 @functools.lru_cache(maxsize=4)
 def _load(path: str) -> GraspPrior:
     p = Path(path)
     if not p.is_file():
-        raise DataError(f"grasp prior asset {p} is missing; regenerate it with `python -m clickdiff_lite.hand.prior`.")
+        raise DataError(f"grasp prior asset {p} is missing; regenerate it with `python -m clickdiff_lite.data.grasp_prior`.")
     with np.load(p) as d:
         return GraspPrior(
             mean=d["mean"], components=d["components"], stddev=d["stddev"], lower=d["lower"], upper=d["upper"],
@@ -145,20 +119,3 @@ def load_grasp_prior(side: str = "right", path=PRIOR_PATH) -> GraspPrior:
 def prior_asset_bytes(path=PRIOR_PATH) -> bytes:
     """The asset's bytes (hashed into the stand-in cache key)."""
     return Path(path).read_bytes()
-
-
-def _main(argv=None) -> int:
-    import sys
-
-    args = sys.argv[1:] if argv is None else argv
-    prior = build_grasp_prior_asset(args[0] if args else None)
-    buf = io.StringIO()
-    var = prior.stddev**2
-    print(f"wrote {PRIOR_PATH}: {prior.n_frames} frames; first 6 components explain "
-          f"{var[:6].sum() / var.sum():.1%} of the variance", file=buf)
-    print(buf.getvalue().strip())
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(_main())

@@ -1,12 +1,23 @@
-"""Rotation helpers shared by the hand model, the pose prior and the GRAB reader (numpy, float64).
+"""Rotations, once for the whole package: torch functions (differentiable, any batch shape, any dtype/device) and
+numpy wrappers (float64) for the readers that work in numpy.
 
 Convention: an axis-angle vector ``r`` (radians) is the rotation ``R = exp([r]_x)`` applied to column vectors
-(``R @ v``), the convention of MANO/smplx and of GrabNet's ``*_rhand_rotmat`` arrays.
+(``R @ v``), the convention of MANO/smplx (the 3 + 45 axis-angle entries of the 61 MANO parameters) and of
+GrabNet's ``*_rhand_rotmat`` arrays.
+
+```
+axis_angle_to_matrix(aa (..., 3)) -> (..., 3, 3)     torch, Rodrigues' formula
+matrix_to_axis_angle(R (..., 3, 3)) -> (..., 3)      torch, via the quaternion of the largest component (Markley),
+                                                      so it is robust near 0 and pi and tolerates float32 matrices
+rotation_z(angle (...,)) -> (..., 3, 3)              torch, about +z (the vertical axis of the object frame)
+axis_angle_to_rotmat / rotmat_to_axis_angle          the same two conversions on numpy arrays (float64)
+mirror_axis_angle(r (..., 3k))                       the left hand's pose from the right one's (x -> -x)
+```
 """
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+import torch
 
 from ..errors import InputError
 
@@ -14,29 +25,79 @@ from ..errors import InputError
 MIRROR = np.diag([-1.0, 1.0, 1.0])
 
 
-def rotmat_to_axis_angle(rotmat) -> np.ndarray:
+# -------------------------------------------------------------------------------------------------- torch
+def axis_angle_to_matrix(aa: torch.Tensor) -> torch.Tensor:
+    """Rodrigues' formula: axis-angle ``(..., 3)`` (radians) -> rotation matrices ``(..., 3, 3)``.
+
+    ``R = I + sin(t) K + (1 - cos(t)) K^2`` with ``t = |aa|`` and ``K`` the cross-product matrix of ``aa / t``
+    (``t`` clamped at 1e-12, so ``aa = 0`` gives the identity and stays differentiable elsewhere)."""
+    theta = aa.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    k = aa / theta
+    kx, ky, kz = k.unbind(-1)
+    zero = torch.zeros_like(kx)
+    K = torch.stack([zero, -kz, ky, kz, zero, -kx, -ky, kx, zero], dim=-1).reshape(*aa.shape[:-1], 3, 3)
+    th = theta[..., None]
+    eye = torch.eye(3, dtype=aa.dtype, device=aa.device).expand_as(K)
+    return eye + torch.sin(th) * K + (1 - torch.cos(th)) * (K @ K)
+
+
+def matrix_to_axis_angle(R: torch.Tensor) -> torch.Tensor:
     """Rotation matrices ``(..., 3, 3)`` -> axis-angle ``(..., 3)`` (radians, norm in [0, pi]).
 
-    Slightly non-orthonormal input (float32 data) is projected to the nearest rotation first.
-    """
+    Through the unit quaternion: of the four candidate quaternions each computed from one of its largest
+    components (Markley's method), the best-conditioned one is taken and normalised, so slightly non-orthonormal
+    input (float32 data) is mapped to a nearby rotation, and angles near 0 and pi are handled."""
+    m = R
+    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
+    q = torch.stack([
+        1 + tr, 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
+        1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], 1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2],
+    ], dim=-1)
+    best = q.argmax(dim=-1)
+    # candidate quaternions (w, x, y, z), each from its largest component
+    w = torch.stack([1 + tr, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1)
+    x = torch.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
+                     m[..., 1, 0] + m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0]], -1)
+    y = torch.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] + m[..., 0, 1],
+                     1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], m[..., 2, 1] + m[..., 1, 2]], -1)
+    z = torch.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 2, 1] + m[..., 1, 2],
+                     1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1)
+    cand = torch.stack([w, x, y, z], dim=-2)  # (..., 4 candidates, 4)
+    quat = torch.gather(cand, -2, best[..., None, None].expand(*best.shape, 1, 4)).squeeze(-2)
+    quat = quat / quat.norm(dim=-1, keepdim=True)
+    quat = torch.where(quat[..., :1] < 0, -quat, quat)
+    vec = quat[..., 1:]
+    sin_half = vec.norm(dim=-1, keepdim=True)
+    angle = 2 * torch.atan2(sin_half, quat[..., :1])
+    return torch.where(sin_half > 1e-8, vec / sin_half.clamp_min(1e-12) * angle, 2 * vec)
+
+
+def rotation_z(angle: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices about +z: ``(...,)`` radians -> ``(..., 3, 3)``."""
+    c, s = torch.cos(angle), torch.sin(angle)
+    z, o = torch.zeros_like(angle), torch.ones_like(angle)
+    return torch.stack([c, -s, z, s, c, z, z, z, o], dim=-1).reshape(*angle.shape, 3, 3)
+
+
+# -------------------------------------------------------------------------------------------------- numpy
+def rotmat_to_axis_angle(rotmat) -> np.ndarray:
+    """Rotation matrices ``(..., 3, 3)`` -> axis-angle ``(..., 3)`` float64 (:func:`matrix_to_axis_angle`)."""
     R = np.asarray(rotmat, dtype=np.float64)
     if R.ndim < 2 or R.shape[-2:] != (3, 3):
         raise InputError(f"rotmat must have shape (..., 3, 3), got {R.shape}.")
-    lead = R.shape[:-2]
     if R.size == 0:
-        return np.zeros(lead + (3,))
-    return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(lead + (3,))
+        return np.zeros(R.shape[:-2] + (3,))
+    return matrix_to_axis_angle(torch.from_numpy(np.ascontiguousarray(R))).numpy()
 
 
 def axis_angle_to_rotmat(axis_angle) -> np.ndarray:
-    """Axis-angle ``(..., 3)`` (radians) -> rotation matrices ``(..., 3, 3)``."""
+    """Axis-angle ``(..., 3)`` (radians) -> rotation matrices ``(..., 3, 3)`` float64 (:func:`axis_angle_to_matrix`)."""
     r = np.asarray(axis_angle, dtype=np.float64)
     if r.ndim < 1 or r.shape[-1] != 3:
         raise InputError(f"axis_angle must have shape (..., 3), got {r.shape}.")
-    lead = r.shape[:-1]
     if r.size == 0:
-        return np.zeros(lead + (3, 3))
-    return Rotation.from_rotvec(r.reshape(-1, 3)).as_matrix().reshape(lead + (3, 3))
+        return np.zeros(r.shape[:-1] + (3, 3))
+    return axis_angle_to_matrix(torch.from_numpy(np.ascontiguousarray(r))).numpy()
 
 
 def mirror_axis_angle(axis_angle) -> np.ndarray:

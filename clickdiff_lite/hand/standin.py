@@ -79,19 +79,8 @@ def _chain_weights(s, f: int, knots) -> np.ndarray:
 
 
 def _chain_coords(fr: "G.FingerFrame", p):
-    """Arc length along the finger chain (extended proximally) and distance to it, for points (N, 3)."""
-    best_d = best_s = None
-    for k in range(3):
-        lo = -np.inf if k == 0 else 0.0
-        t = np.clip((p - fr.P[k]) @ fr.dirs[k], lo, fr.L[k])
-        d = np.linalg.norm(p - fr.P[k] - t[:, None] * fr.dirs[k], axis=1)
-        s = fr.knots[k] + t
-        if best_d is None:
-            best_d, best_s = d, s
-        else:
-            better = d < best_d
-            best_d, best_s = np.where(better, d, best_d), np.where(better, s, best_s)
-    return best_s, best_d
+    """Arc length along the finger chain (extended proximally without limit) and distance to it, for points (N, 3)."""
+    return fr.chain_coords(p)
 
 
 def skinning_weights(V, finger, s, faces, frames, tube_fixed) -> np.ndarray:
@@ -294,7 +283,7 @@ def _cache_key() -> str:
     h = hashlib.sha256()
     h.update(str(GENERATOR_VERSION).encode())
     here = Path(__file__).resolve().parent
-    for name in ("standin.py", "_geometry.py", "meshtools.py"):
+    for name in ("standin.py", "_geometry.py", "meshtools.py", "rotations.py"):  # the code the files come from
         h.update((here / name).read_bytes())
     h.update(G.SKELETON_PATH.read_bytes())
     h.update(PRIOR_PATH.read_bytes())

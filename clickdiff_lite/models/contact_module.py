@@ -9,8 +9,9 @@ contact heatmap and the object points. Trained with (paper Eq. 12, :mod:`clickdi
 
 L_R on the standardised params; L_V and L_TGC on the hand that the differentiable hand layer
 (:func:`clickdiff_lite.hand.load_hand`) makes of the *denormalised* x0 estimate, so their gradients reach the
-network through the hand layer; L_TGC uses the sample's ground-truth SCM. ``use_contact=False`` is the single-stage
-unconditioned baseline (the same network fed zeros instead of the contact map).
+network through the hand layer; L_TGC (paper Eq. 5) uses the sample's ground-truth SCM. ``use_contact_map=False``
+is the single-stage unconditioned baseline (paper Sec. 5.3, "Impact of dual framework", strategy (4): the same
+network fed zeros instead of the contact map).
 
 The hand layer is not a submodule: its buffers stay out of this module's checkpoints, the EMA and DDP (it has no
 trainable parameters of ours). Fit the normaliser (:meth:`ContactModule.fit_normalizer`) before training, and
@@ -18,20 +19,21 @@ before the training loop creates its EMA copy.
 """
 from __future__ import annotations
 
-import dataclasses
 import logging
+import warnings
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any, ClassVar, Optional
 
 import torch
 from torch import Tensor, nn
 
 from ..constants import N_MANO
-from ..errors import CheckpointError, InputError
+from ..errors import InputError
 from ..losses import DEFAULT_UNIT, LossWeights, contact_loss
-from .denoisers import DictConfig, ContactDenoiser, ContactDenoiserConfig, ParamNormalizer
+from .checkpoint import checkpoint_extra, module_from_state
+from .config import DiffusionModuleConfig, resolve_config
+from .denoisers import ContactDenoiser, ContactDenoiserConfig, ParamNormalizer
 from .diffusion import NoiseSchedule, sample as diffusion_sample, x0_prediction_loss
-from .semantic_module import _weights, load_module_state
 
 log = logging.getLogger(__name__)
 
@@ -39,27 +41,24 @@ __all__ = ["ContactModuleConfig", "ContactModule"]
 
 
 @dataclass(frozen=True)
-class ContactModuleConfig(DictConfig):
+class ContactModuleConfig(DiffusionModuleConfig):
     """Everything that defines a Contact Conditional Module (stored in its checkpoints).
 
-    use_contact: condition on the contact map (False: unconditioned baseline). width: denoiser preset
+    use_contact_map: condition on the contact map (False: the unconditioned baseline; checkpoints written before
+    the rename store it as ``use_contact``, read through :attr:`RENAMED`). width: denoiser preset
     "quick" | "paper". n_points: the N it is trained at. timesteps / schedule: the diffusion (must match the
     semantic module's T for the dual loop). lambda_alpha / lambda_beta / lambda_theta: weights of L_R / L_V /
     L_TGC (paper 2, 0.5, 1; 0 switches a term off). unit: length unit of L_V and L_TGC in metres (0.01 = cm,
     see :mod:`clickdiff_lite.losses`). hand_side: "right" | "left". net: overrides of the denoiser config.
     """
 
-    use_contact: bool = True
-    width: str = "quick"
-    n_points: int = 512
-    timesteps: int = 1000
-    schedule: str = "cosine"
-    lambda_alpha: float = 2.0
-    lambda_beta: float = 0.5
+    use_contact_map: bool = True
     lambda_theta: float = 1.0
     unit: float = DEFAULT_UNIT
     hand_side: str = "right"
     net: dict[str, Any] = field(default_factory=dict)
+
+    RENAMED: ClassVar[dict[str, str]] = {"use_contact": "use_contact_map"}
 
     def __post_init__(self):
         LossWeights(self.lambda_alpha, self.lambda_beta, self.lambda_theta)
@@ -70,22 +69,19 @@ class ContactModuleConfig(DictConfig):
 class ContactModule(nn.Module):
     """The Contact Conditional Module: a diffusion over standardised MANO params conditioned on a contact map.
 
-    ``training_loss(batch, generator)`` (batch fields ``obj_points``, ``mano``, ``contact_heatmap``,
-    ``hand_vertices``, ``scm``); ``sample(obj_points, contact)`` -> MANO params (B, 61); ``model_fn(obj_points)``
+    ``training_loss(batch, generator)`` (the batch fields it reads: :attr:`batch_fields`);
+    ``sample(obj_points, contact)`` -> MANO params (B, 61); ``model_fn(obj_points)``
     -> the x0 predictor that :class:`~.dual.ClickDiff` interleaves with the semantic module; ``hand_output(params)``
     -> vertices and joints; ``checkpoint_extra()`` / ``from_checkpoint(path)``.
     """
 
     kind = "contact"
+    config_class = ContactModuleConfig
 
     def __init__(self, config: Optional[ContactModuleConfig] = None, *, hand=None, **overrides):
         super().__init__()
-        config = config or ContactModuleConfig()
-        if overrides:
-            config = dataclasses.replace(config, **overrides)
-        self.config = config
-        c = config
-        self.net_config = ContactDenoiserConfig.preset(c.width, use_contact=c.use_contact, **c.net)
+        self.config = c = resolve_config(ContactModuleConfig, config, overrides, "ContactModule")
+        self.net_config = ContactDenoiserConfig.preset(c.width, use_contact_map=c.use_contact_map, **c.net)
         self.net = ContactDenoiser(self.net_config)
         self.normalizer = ParamNormalizer(N_MANO)
         self.schedule = NoiseSchedule.make(c.schedule, c.timesteps)
@@ -97,38 +93,32 @@ class ContactModule(nn.Module):
     # ----------------------------------------------------------------------------------------- construction
     @classmethod
     def from_train_config(cls, cfg, hand=None) -> "ContactModule":
-        """Build from a :class:`clickdiff_lite.train.TrainConfig`: ``cfg.condition`` "none" gives the unconditioned
-        baseline (anything else, e.g. "map", conditions on the contact map); ``cfg.width``, ``cfg.n_points``,
-        ``cfg.timesteps``, ``cfg.schedule``, ``cfg.lambda_*``; ``cfg.extra["unit"]``, ``cfg.extra["net"]``."""
-        if cfg.condition not in ("map", "scm", "none"):
-            raise InputError(f"the contact module's condition is 'map' (the contact map) or 'none' (unconditioned "
-                             f"baseline), got {cfg.condition!r}.")
+        """Build from a :class:`clickdiff_lite.train.TrainConfig`: ``cfg.use_contact_map`` (False: the
+        unconditioned baseline), ``cfg.width``, ``cfg.n_points``, ``cfg.timesteps``, ``cfg.schedule``,
+        ``cfg.lambda_*``, ``cfg.unit``, ``cfg.net`` (the denoiser overrides)."""
         return cls(ContactModuleConfig(
-            use_contact=cfg.condition != "none", width=cfg.width, n_points=cfg.n_points, timesteps=cfg.timesteps,
-            schedule=cfg.schedule, lambda_alpha=cfg.lambda_alpha, lambda_beta=cfg.lambda_beta,
-            lambda_theta=cfg.lambda_theta, unit=float(cfg.extra.get("unit", DEFAULT_UNIT)),
-            net=dict(cfg.extra.get("net", {}))), hand=hand)
+            use_contact_map=bool(cfg.use_contact_map), width=cfg.width, n_points=cfg.n_points,
+            timesteps=cfg.timesteps, schedule=cfg.schedule, lambda_alpha=cfg.lambda_alpha,
+            lambda_beta=cfg.lambda_beta, lambda_theta=cfg.lambda_theta, unit=float(cfg.unit), net=dict(cfg.net)),
+            hand=hand)
 
     def checkpoint_extra(self) -> dict[str, Any]:
+        """What :func:`clickdiff_lite.train.save_checkpoint` stores beside the weights to rebuild this module
+        (:func:`~.checkpoint.checkpoint_extra`, plus the kind of hand it was trained with)."""
         hand = self.hand()
-        return {"kind": self.kind, "config": self.config.to_dict(), "net_config": self.net_config.to_dict(),
-                "hand": {"side": hand.side, "is_standin": bool(hand.is_standin), "model_path": str(hand.model_path)}}
+        return checkpoint_extra(self, hand={"side": hand.side, "is_standin": bool(hand.is_standin),
+                                            "model_path": str(hand.model_path)})
 
     @classmethod
     def from_checkpoint(cls, path_or_state, *, ema: bool = True, map_location="cpu", hand=None) -> "ContactModule":
         """Rebuild from a checkpoint (EMA weights when present and ``ema``); warns when the checkpoint was trained
         with another kind of hand (stand-in vs MANO) than the one loaded now."""
-        state, where = load_module_state(path_or_state, cls.kind, map_location)
-        try:
-            module = cls(ContactModuleConfig.from_dict(state["extra"]["config"]), hand=hand)
-            module.load_state_dict(_weights(state, ema))
-        except (KeyError, RuntimeError, InputError) as e:
-            raise CheckpointError(f"checkpoint {where} does not match a ContactModule ({type(e).__name__}: {e}).") from e
+        module, state, where = module_from_state(cls, path_or_state, ema=ema, map_location=map_location, hand=hand)
         trained = state["extra"].get("hand", {})
         if "is_standin" in trained and bool(trained["is_standin"]) != bool(module.hand().is_standin):
             log.warning("%s was trained with the %s hand but the %s hand is loaded now: grasps will be off", where,
                         "stand-in" if trained["is_standin"] else "MANO", "stand-in" if module.hand().is_standin else "MANO")
-        return module.to(map_location).eval()
+        return module
 
     # ------------------------------------------------------------------------------------------------- hand
     def hand(self, device=None):
@@ -165,8 +155,15 @@ class ContactModule(nn.Module):
         return self
 
     @property
+    def use_contact_map(self) -> bool:
+        """Whether the module is conditioned on the contact map (False: the unconditioned baseline)."""
+        return self.config.use_contact_map
+
+    @property
     def use_contact(self) -> bool:
-        return self.config.use_contact
+        """Deprecated name of :attr:`use_contact_map`."""
+        warnings.warn("ContactModule.use_contact is deprecated: use use_contact_map", DeprecationWarning, stacklevel=2)
+        return self.use_contact_map
 
     @property
     def n_points(self) -> int:
@@ -176,16 +173,34 @@ class ContactModule(nn.Module):
     def model_fn(self, obj_points: Tensor):
         """The x0 predictor ``fn(m_t (B, 61), t (B,), contact (B, N) | None) -> m0_hat (B, 61)`` (standardised)
         for fixed object points (B, N, 3)."""
-        return lambda m, t, contact=None: self.net(m, t, obj_points, contact if self.use_contact else None)
+        return lambda m, t, contact=None: self.net(m, t, obj_points, contact if self.use_contact_map else None)
+
+    #: Batch fields :meth:`training_loss` reads when a batch has them: none (all it reads is :attr:`batch_fields`).
+    optional_batch_fields: tuple[str, ...] = ()
+
+    @property
+    def batch_fields(self) -> tuple[str, ...]:
+        """The batch fields :meth:`training_loss` reads with this config: ``obj_points`` (B, N, 3), ``mano``
+        (B, 61), ``contact_heatmap`` (B, N; when ``use_contact_map``), ``hand_vertices`` (B, 778, 3; for L_V, when
+        lambda_beta > 0) and ``scm`` (B, N, 5; for L_TGC, when lambda_theta > 0).
+        :func:`clickdiff_lite.train.train` checks at set-up that its batch source provides them."""
+        fields = ["obj_points", "mano"]
+        if self.use_contact_map:
+            fields.append("contact_heatmap")
+        if self.weights.beta > 0:
+            fields.append("hand_vertices")
+        if self.weights.theta > 0:
+            fields.append("scm")
+        return tuple(fields)
 
     def training_loss(self, batch: dict[str, Tensor], generator: torch.Generator) -> tuple[Tensor, dict[str, Tensor]]:
-        """One x0-prediction step on the standardised params; L_V / L_TGC on ``hand(denormalise(x0_hat))``
-        (paper Eq. 12). Every parameter is used (DDP-safe)."""
+        """One x0-prediction step on the standardised params (paper Eq. 3; batch: :attr:`batch_fields`); L_V /
+        L_TGC on ``hand(denormalise(x0_hat))`` (paper Eq. 12). Every parameter is used (DDP-safe)."""
         if not bool(self.normalizer.fitted):
             raise InputError("the contact module's ParamNormalizer is not fitted: call module.fit_normalizer("
                              "train_samples.mano) before training (before train(), which copies it into the EMA).")
         pts = batch["obj_points"]
-        contact = batch["contact_heatmap"] if self.use_contact else None
+        contact = batch["contact_heatmap"] if self.use_contact_map else None
         fn = self.model_fn(pts)
         x0 = self.normalizer.normalize(batch["mano"])
         pred = x0_prediction_loss(self.schedule, lambda m, t: fn(m, t, contact), x0, generator=generator)
@@ -195,16 +210,17 @@ class ContactModule(nn.Module):
             params = self.normalizer.denormalize(pred.x0_hat).float()
             verts = self.hand_output(params).vertices
         pads = self.pads() if w.theta > 0 else None
-        return contact_loss(pred.x0_hat, x0, w, pred_vertices=verts, gt_vertices=batch.get("hand_vertices"),
-                            obj_points=pts, scm=batch.get("scm"), pads=pads, unit=self.config.unit)
+        return contact_loss(pred.x0_hat, x0, w, pred_vertices=verts,
+                            gt_vertices=batch["hand_vertices"] if w.beta > 0 else None, obj_points=pts,
+                            scm=batch["scm"] if w.theta > 0 else None, pads=pads, unit=self.config.unit)
 
     @torch.no_grad()
     def sample(self, obj_points: Tensor, contact: Optional[Tensor] = None, *, sampler: str = "ddim",
                steps: Optional[int] = None, eta: Optional[float] = None, generator: Optional[torch.Generator] = None,
                seed: Optional[int] = None, progress: bool = False) -> Tensor:
         """Sample MANO params (B, 61) (physical units) for object points (B, N, 3) and a fixed contact map (B, N)
-        (ignored when ``use_contact=False``), without the semantic module."""
-        if self.use_contact and contact is None:
+        (ignored when ``use_contact_map=False``), without the semantic module."""
+        if self.use_contact_map and contact is None:
             raise InputError("this contact module is conditioned on a contact map: pass contact (B, N) in [0, 1].")
         if generator is None:
             generator = torch.Generator().manual_seed(0 if seed is None else int(seed))

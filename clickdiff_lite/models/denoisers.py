@@ -9,7 +9,7 @@
                            through MLPs with a global object feature and the flattened condition; fixed N.
 :class:`ContactDenoiser`   Contact Conditional Module, ``M~0 = CGM(M~n | C~0, O)`` (Eq. 3): PointNet over
                            [xyz, contact] -> global feature, with the time embedding and the noisy params ->
-                           residual MLP -> 61 MANO params. ``use_contact=False``: the unconditioned baseline.
+                           residual MLP -> 61 MANO params. ``use_contact_map=False``: the unconditioned baseline.
 :class:`ParamNormalizer`   per-dimension mean / std of the 61 MANO params (axis-angles in rad, transl in m and
                            betas have different scales), so the diffusion runs on standardised params.
 =========================  =====================================================================================
@@ -21,7 +21,6 @@ laptop CPU in minutes, "paper" is the GPU size (the official PointNet's 1024-d g
 """
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar, Optional
 
@@ -30,6 +29,7 @@ from torch import Tensor, nn
 
 from ..constants import N_MANO
 from ..errors import InputError
+from .config import DictConfig, resolve_config
 from .pointnet import PointNetEncoder, TimestepEmbedding, PointLayer
 
 __all__ = [
@@ -41,23 +41,6 @@ _ACTIVATIONS = (None, "sigmoid", "tanh")
 
 
 # ----------------------------------------------------------------------------------------------------- configs
-class DictConfig:
-    """Mixin for config dataclasses: ``to_dict()`` / ``from_dict()`` (for checkpoints: tuples -> lists; unknown
-    fields are an error that lists the valid ones)."""
-
-    def to_dict(self) -> dict[str, Any]:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]):
-        fields = {f.name: f for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - set(fields))
-        if unknown:
-            raise InputError(f"unknown {cls.__name__} field(s) {unknown}; valid fields: {sorted(fields)}.")
-        values = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-        return cls(**values)
-
-
 class _PresetConfig(DictConfig):
     """Mixin: :class:`DictConfig` plus ``preset(name, **overrides)``."""
 
@@ -149,14 +132,14 @@ class FlatSemanticDenoiserConfig(_PresetConfig):
 class ContactDenoiserConfig(_PresetConfig):
     """Sizes of :class:`ContactDenoiser`.
 
-    contact_channels: per-point channels of the contact condition (1: the contact map). use_contact: False gives
-    the unconditioned baseline (same architecture, the contact channels are fed zeros). xyz_scale: as in
-    :class:`SemanticDenoiserConfig`.
+    contact_channels: per-point channels of the contact condition (1: the contact map). use_contact_map: False
+    gives the unconditioned baseline (same architecture, the contact channels are fed zeros; ``use_contact`` is its
+    old name). xyz_scale: as in :class:`SemanticDenoiserConfig`.
     """
 
     n_params: int = N_MANO
     contact_channels: int = 1
-    use_contact: bool = True
+    use_contact_map: bool = True
     use_normals: bool = False
     xyz_scale: float = 10.0
     point_widths: tuple[int, ...] = (32, 64)
@@ -170,6 +153,7 @@ class ContactDenoiserConfig(_PresetConfig):
         "quick": dict(point_widths=(32, 64), global_dim=128, time_dim=64, hidden=128, n_blocks=2),
         "paper": dict(point_widths=(64, 128, 256), global_dim=1024, time_dim=128, hidden=512, n_blocks=4),
     }
+    RENAMED: ClassVar[dict[str, str]] = {"use_contact": "use_contact_map"}
 
     def __post_init__(self):
         if self.n_params < 1 or self.contact_channels < 1:
@@ -206,7 +190,7 @@ def _per_point(name: str, x: Optional[Tensor], B: int, N: int, K: int, like: Ten
     """A per-point condition as (B, N, K) in like's dtype; (B, N) is accepted when K = 1."""
     if x is None:
         raise InputError(f"{name} is required: shape ({B}, {N}, {K})" + (f" or ({B}, {N})" if K == 1 else "") +
-                         ". For an unconditioned model build the config with cond_channels=0 / use_contact=False.")
+                         ". For an unconditioned model build the config with cond_channels=0 / use_contact_map=False.")
     if K == 1 and x.dim() == 2:
         x = x[..., None]
     if tuple(x.shape) != (B, N, K):
@@ -265,11 +249,7 @@ class SemanticDenoiser(nn.Module):
 
     def __init__(self, config: Optional[SemanticDenoiserConfig] = None, **overrides):
         super().__init__()
-        config = config or SemanticDenoiserConfig()
-        if overrides:
-            config = dataclasses.replace(config, **overrides)
-        self.config = config
-        c = config
+        self.config = c = resolve_config(SemanticDenoiserConfig, config, overrides, "SemanticDenoiser")
         in_ch = 3 + (3 if c.use_normals else 0) + c.cond_channels + 1
         self.time_embed = TimestepEmbedding(c.time_dim)
         self.encoder = PointNetEncoder(in_ch, c.point_widths, c.global_dim, context_dim=c.time_dim, norm=c.norm,
@@ -314,11 +294,7 @@ class FlatSemanticDenoiser(nn.Module):
 
     def __init__(self, config: Optional[FlatSemanticDenoiserConfig] = None, **overrides):
         super().__init__()
-        config = config or FlatSemanticDenoiserConfig()
-        if overrides:
-            config = dataclasses.replace(config, **overrides)
-        self.config = config
-        c = config
+        self.config = c = resolve_config(FlatSemanticDenoiserConfig, config, overrides, "FlatSemanticDenoiser")
         self.time_embed = TimestepEmbedding(c.time_dim)
         self.encoder = PointNetEncoder(3 + (3 if c.use_normals else 0), c.point_widths, c.global_dim)
         self.map_in = nn.Linear(c.n_points, c.map_dim)
@@ -360,7 +336,7 @@ class ContactDenoiser(nn.Module):
 
     PointNet over ``[xyz, normals?, contact (contact_channels)]`` -> global object/contact feature g;
     ``[m_t, g, t-embedding]`` -> Linear -> residual blocks (FiLM by ``[t-embedding, g]``) -> n_params values.
-    With ``use_contact=False`` (the unconditioned baseline) the contact channels are zeros and ``contact`` is
+    With ``use_contact_map=False`` (the unconditioned baseline) the contact channels are zeros and ``contact`` is
     ignored; the object geometry is still seen.
 
     forward(x_t (B, 61), t (B,) | int, obj_points (B, N, 3), contact (B, N) or (B, N, K) | None,
@@ -370,11 +346,7 @@ class ContactDenoiser(nn.Module):
 
     def __init__(self, config: Optional[ContactDenoiserConfig] = None, **overrides):
         super().__init__()
-        config = config or ContactDenoiserConfig()
-        if overrides:
-            config = dataclasses.replace(config, **overrides)
-        self.config = config
-        c = config
+        self.config = c = resolve_config(ContactDenoiserConfig, config, overrides, "ContactDenoiser")
         in_ch = 3 + (3 if c.use_normals else 0) + c.contact_channels
         self.time_embed = TimestepEmbedding(c.time_dim)
         self.encoder = PointNetEncoder(in_ch, c.point_widths, c.global_dim, norm=c.norm)
@@ -393,7 +365,7 @@ class ContactDenoiser(nn.Module):
         parts = [obj_points * c.xyz_scale]
         if c.use_normals:
             parts.append(normals.to(obj_points.dtype))
-        if c.use_contact:
+        if c.use_contact_map:
             parts.append(_per_point("contact", contact, B, N, c.contact_channels, obj_points))
         else:
             parts.append(obj_points.new_zeros(B, N, c.contact_channels))

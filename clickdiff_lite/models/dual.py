@@ -13,7 +13,11 @@ each (t, t_prev) of a DDPM (T steps) or DDIM (k steps) schedule::
     m_t = step(m_t, m0, t, t_prev)                       # M~n -> M~n-1
 
 Both modules share T (their schedules may differ in kind). ``mode="sequential"`` instead runs the semantic chain
-to the end first and conditions the whole contact chain on its final map (design.md's "in sequence" reading).
+to the end first and conditions the whole contact chain on its final map (a literal reading of Sec. 4.2's "we
+first ... infer the most probable contact maps based on SCM, then generate controllable grasps").
+
+Training each module, exporting and loading checkpoints, and the adapter to the click widget are in
+:mod:`clickdiff_lite.pipeline`; the checkpoint helpers the modules use in :mod:`.checkpoint`.
 
 Points. The modules are trained at ``n_points`` (the semantic denoiser's kNN reach is k points, so it must sample
 at its training density). :meth:`ClickDiff.generate` takes an object with any N: it draws a seeded random subset of
@@ -27,9 +31,9 @@ from __future__ import annotations
 import logging
 import os
 import time
-from dataclasses import dataclass, field
+import warnings
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 import torch
@@ -38,50 +42,21 @@ from torch import Tensor, nn
 from ..constants import MAX_SAMPLES as _MAX_SAMPLES
 from ..constants import N_FINGERS, N_MANO
 from ..errors import CheckpointError, InputError
-from .contact_module import ContactModule, ContactModuleConfig
+from ..grasps import Grasps  # noqa: F401 - re-exported: it lives in clickdiff_lite.grasps, below the models
+from .checkpoint import bundled_checkpoint_dir
+from .contact_module import ContactModule
 from .diffusion import randn
-from .semantic_module import CONDITIONS, SemanticModule, SemanticModuleConfig
+from .semantic_module import CONDITIONS, SemanticModule
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Grasps", "ClickDiff", "export_checkpoint", "bundled_checkpoint_dir", "subsample_indices",
-           "pool_to_subset", "interpolate_from_subset", "build_module", "train_module",
-           "load_training_samples", "KnnBatchSource", "DEFAULT_DDIM_STEPS"]
+__all__ = ["Grasps", "ClickDiff", "subsample_indices", "pool_to_subset", "interpolate_from_subset",
+           "DEFAULT_DDIM_STEPS", "GENERATE_CHUNK", "MAX_SAMPLES"]
 
 #: Default DDIM steps of :meth:`ClickDiff.generate`. benchmarks/bench_sampling.py compares it with DDPM-1000 in one
 #: run: 40 steps keep a margin over the 20x speed-up at any load (the ratio is ~1000/steps, per-step costs being
 #: equal), with a CDev within 10 % of DDPM-1000's on the bundled synthetic checkpoint.
 DEFAULT_DDIM_STEPS = 40
-
-
-def bundled_checkpoint_dir(name: str = "synthetic") -> Path:
-    """``data_samples/checkpoints/<name>`` (``paths.data_samples_dir()``)."""
-    from ..paths import data_samples_dir
-
-    return data_samples_dir() / "checkpoints" / name
-
-
-@dataclass
-class Grasps:
-    """What :meth:`ClickDiff.generate` returns for one object (S = n_samples), metres, object frame.
-
-    contact_maps (S, N) in [0, 1] on the given object points (None for the unconditioned baseline, which makes
-    none); mano (S, 61); vertices (S, 778, 3); joints (S, 21, 3);
-    obj_points (N, 3); scm (N, 5) or None; subset (n,) the indices of the points the modules ran on; info: sampler,
-    steps, seed, mode, seconds, hand kind.
-    """
-
-    contact_maps: Optional[Tensor]
-    mano: Tensor
-    vertices: Tensor
-    joints: Tensor
-    obj_points: Tensor
-    scm: Optional[Tensor]
-    subset: Tensor
-    info: dict = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return int(self.mano.shape[0])
 
 
 # ------------------------------------------------------------------------------------------- point subsets
@@ -179,8 +154,9 @@ class ClickDiff(nn.Module):
     modules. :meth:`generate` (object points + SCM) and :meth:`generate_from_clicks` (object + clicks) return
     :class:`Grasps`; :meth:`sample_batch` is the Eq. 4 loop on a batch of conditions at the modules' N.
 
-    The unconditioned single-stage baseline (paper Table 2, "without any conditions") is
-    ``ClickDiff(None, contact)`` with a contact module trained with ``use_contact=False``: no semantic module,
+    The unconditioned single-stage baseline (paper Sec. 5.3 "Impact of dual framework" and Table 4, strategy (4):
+    "a single-stage generation model without any conditions") is
+    ``ClickDiff(None, contact)`` with a contact module trained with ``use_contact_map=False``: no semantic module,
     no contact map, grasps from the object points alone, with the same sampling code.
     """
 
@@ -189,9 +165,9 @@ class ClickDiff(nn.Module):
         if not isinstance(contact, ContactModule) or not (semantic is None or isinstance(semantic, SemanticModule)):
             raise InputError("ClickDiff needs a SemanticModule (or None for the unconditioned baseline) and a "
                              f"ContactModule, got {type(semantic).__name__} and {type(contact).__name__}.")
-        if semantic is None and contact.use_contact:
+        if semantic is None and contact.use_contact_map:
             raise InputError("this contact module is conditioned on a contact map, so ClickDiff needs the semantic "
-                             "module that generates it; only a use_contact=False module runs without one.")
+                             "module that generates it; only a use_contact_map=False module runs without one.")
         if semantic is not None and semantic.schedule.T != contact.schedule.T:
             raise InputError(f"the two modules must share the number of diffusion steps T for the dual loop, got "
                              f"semantic T={semantic.schedule.T} and contact T={contact.schedule.T}.")
@@ -201,17 +177,25 @@ class ClickDiff(nn.Module):
 
     # ------------------------------------------------------------------------------------------ loading
     @classmethod
-    def from_pretrained(cls, path=None, *, condition: str = "scm", device="cpu", contact: Optional[str] = None,
-                        hand=None) -> "ClickDiff":
+    def from_pretrained(cls, path=None, *, condition: str = "scm", device="cpu", contact_file: Optional[str] = None,
+                        hand=None, **deprecated) -> "ClickDiff":
         """Load a ClickDiff from a folder of module checkpoints.
 
         path: None = the bundled checkpoint ``data_samples/checkpoints/synthetic``; a name such as "grab" =
-        ``data_samples/checkpoints/<name>``; or any folder. The folder holds ``semantic_<condition>.pt`` (condition
-        "scm" | "bm" | "gm" | "none") and ``contact.pt`` (or the file named by ``contact``).
-        ``contact="contact_none.pt"`` (a contact module trained without the contact map) loads the unconditioned
-        single-stage baseline, which needs no semantic module. Raises :class:`CheckpointError` naming the
-        missing path.
+        ``data_samples/checkpoints/<name>``; or any folder. The folder holds ``semantic_<condition>.pt`` (the
+        semantic module's condition, "scm" | "bm" | "gm" | "none") and ``contact.pt`` (or the file named by
+        ``contact_file``). ``contact_file="contact_none.pt"`` (a contact module trained without the contact map)
+        loads the unconditioned single-stage baseline, which needs no semantic module. Raises
+        :class:`CheckpointError` naming the missing path. (``contact=`` is the deprecated name of ``contact_file``.)
         """
+        if "contact" in deprecated:
+            if contact_file is not None:
+                raise InputError("give contact_file (the current name) or contact (its old name), not both.")
+            warnings.warn("ClickDiff.from_pretrained(contact=...) is deprecated: use contact_file=...",
+                          DeprecationWarning, stacklevel=2)
+            contact_file = deprecated.pop("contact")
+        if deprecated:
+            raise TypeError(f"ClickDiff.from_pretrained() got unexpected keyword argument(s) {sorted(deprecated)}")
         if condition not in CONDITIONS:
             raise InputError(f"condition must be one of {sorted(CONDITIONS)}, got {condition!r}.")
         if path is None:
@@ -223,11 +207,11 @@ class ClickDiff(nn.Module):
             raise CheckpointError(f"{folder} is a file; ClickDiff.from_pretrained expects a folder holding "
                                   f"semantic_{condition}.pt and contact.pt (load one module with "
                                   "SemanticModule.from_checkpoint / ContactModule.from_checkpoint).")
-        sem_path, con_path = folder / f"semantic_{condition}.pt", folder / (contact or "contact.pt")
+        sem_path, con_path = folder / f"semantic_{condition}.pt", folder / (contact_file or "contact.pt")
         con = None
         if con_path.is_file():
             con = ContactModule.from_checkpoint(con_path, map_location=device, hand=hand)
-            if not con.use_contact:  # the unconditioned baseline: no semantic module
+            if not con.use_contact_map:  # the unconditioned baseline: no semantic module
                 model = cls(None, con).to(device).eval()
                 model.sources = {"contact": str(con_path)}
                 return model
@@ -414,38 +398,21 @@ class ClickDiff(nn.Module):
                 "n_points_model": int(len(subset)), "condition": self.condition, "centre": centre.tolist(),
                 "hand": "stand-in (not MANO)" if hand.is_standin else "MANO", "seconds": time.perf_counter() - t0}
         return Grasps(contact_maps=maps, mano=params, vertices=vertices, joints=joints,
-                      obj_points=pts, scm=scm_t, subset=subset, info=info)
-
-    def widget_generate_fn(self, **kwargs):
-        """A ``generate_fn(obj_points (N, 3), scm (N, 5), n_samples, seed) -> dict`` for
-        :class:`clickdiff_lite.viz.widget.ClickWidget` (keys ``vertices`` (S, 778, 3), ``faces``, ``finger_labels``,
-        ``scm_labels``, ``label``, ``mano``, ``joints``, ``contact_maps``, ``seconds``); ``kwargs`` go to
-        :meth:`generate` (e.g. ``steps``)."""
-        hand = self.hand()
-        label = (f"ClickDiff ({self.condition}, {'stand-in hand, not MANO' if hand.is_standin else 'MANO'})")
-
-        def generate(obj_points, scm, n_samples: int = 4, seed: int = 0) -> dict:
-            g = self.generate(torch.as_tensor(np.asarray(obj_points), dtype=torch.float32),
-                              None if scm is None else torch.as_tensor(np.asarray(scm), dtype=torch.float32),
-                              int(n_samples), seed=int(seed), **kwargs)
-            return {"vertices": g.vertices.numpy(), "faces": np.asarray(hand.faces),
-                    "finger_labels": np.asarray(hand.finger_labels), "scm_labels": np.asarray(hand.scm_labels),
-                    "label": label, "mano": g.mano.numpy(), "joints": g.joints.numpy(),
-                    "contact_maps": None if g.contact_maps is None else g.contact_maps.numpy(),
-                    "seconds": g.info["seconds"]}
-
-        generate.label = label
-        return generate
+                      obj_points=pts, scm=scm_t, subset=subset, info=info, faces=hand.faces,
+                      finger_labels=hand.finger_labels, scm_labels=hand.scm_labels)
 
     def generate_from_clicks(self, mesh_or_points, clicks: Sequence, n_samples: int = 8, *, n_points: int = 2048,
                              normals=None, sample_seed: int = 0, **kwargs) -> Grasps:
-        """Generate grasps from clicks: ``clicks = [(point_or_index, finger[, radius]), ...]`` (point = 3 floats in
-        metres on the surface, or an object point index; finger 0..4 or a name; radius in metres, default 1 cm),
-        turned into an SCM by :class:`clickdiff_lite.contact.ClickSCM`.
+        """Generate grasps from clicks: each a :class:`clickdiff_lite.contact.Click` (e.g. ``widget.clicks``; its
+        dict form ``Click.to_dict()``) or a tuple ``(point_or_index, finger[, radius])`` (point = 3 floats in metres
+        on the surface, or an object point index; finger 0..4 or a name; radius in metres, default 1 cm), read by
+        ``Click.coerce`` and turned into an SCM by :class:`clickdiff_lite.contact.ClickSCM` (``ClickSCM.add``: a Click
+        made on these points by its index, any other by its location).
 
         mesh_or_points: a ``trimesh.Trimesh`` (``n_points`` surface points are sampled with normals, seeded by
         ``sample_seed``) or object points (N, 3) (with optional ``normals``), metres. Other keyword arguments go to
-        :meth:`generate`. The returned ``info`` holds the clicks and their weights.
+        :meth:`generate`. The returned ``info`` holds the clicks as applied (``info["clicks"]``, each
+        ``Click.to_dict()``: read back with ``Click.from_dict``) and their weights (``info["click_weights"]``).
         """
         from ..contact import ClickSCM
 
@@ -462,13 +429,9 @@ class ClickDiff(nn.Module):
             raise InputError("clicks is empty: give at least one (point_or_index, finger[, radius]) click.")
         cs = ClickSCM(pts, nrm)
         for k, c in enumerate(clicks):
-            if not isinstance(c, (tuple, list)) or len(c) not in (2, 3):
-                raise InputError(f"click {k} must be (point_or_index, finger) or (point_or_index, finger, radius), "
-                                 f"got {c!r}.")
-            cs.click(*c)
+            cs.add(c, k=k)
         grasps = self.generate(torch.as_tensor(np.asarray(pts), dtype=torch.float32), cs.scm, n_samples, **kwargs)
-        grasps.info["clicks"] = [dict(index=c.index, finger=c.finger_name, radius=c.radius, point=c.point)
-                                 for c in cs.clicks]
+        grasps.info["clicks"] = [c.to_dict() for c in cs.clicks]
         grasps.info["click_weights"] = cs.weights
         return grasps
 
@@ -487,122 +450,3 @@ def _load_mesh_arg(path, check_size: bool = True):
         "clickdiff_lite.objects.list_objects()) or load_object('path/to/mesh.ply'), then "
         "generate_from_clicks(mesh, clicks).")
 
-
-# -------------------------------------------------------------------------------------------------- training glue
-def build_module(cfg, samples=None, hand=None) -> nn.Module:
-    """The module a :class:`clickdiff_lite.train.TrainConfig` describes (``cfg.module`` "semantic" | "contact"),
-    its initial weights drawn from ``cfg.seed`` (torch's global RNG is left as it was), so a training run is a
-    function of its config; a contact module's normaliser is fitted on ``samples.mano`` (the training split)."""
-    if cfg.module not in ("semantic", "contact"):
-        raise InputError(f"module must be 'semantic' or 'contact', got {cfg.module!r}.")
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(int(cfg.seed))
-        if cfg.module == "semantic":
-            return SemanticModule.from_train_config(cfg)
-        module = ContactModule.from_train_config(cfg, hand=hand)
-    if samples is not None:
-        module.fit_normalizer(samples.mano)
-    return module
-
-
-#: Batch fields each module reads (the batch source sends only these, plus ``mano`` for the augmentation).
-MODULE_FIELDS = {
-    "semantic": ["obj_points", "contact_heatmap", "binary"],
-    "contact": ["obj_points", "mano", "contact_heatmap", "hand_vertices", "scm"],
-}
-
-
-def load_training_samples(data: str, split: str, n_points: int, root=None):
-    """``clickdiff_lite.data.load_samples(data, split, n_points, root)`` with a clear error when it is missing."""
-    try:
-        from ..data import load_samples
-    except ImportError as e:
-        from ..errors import DataError
-
-        raise DataError(f"clickdiff_lite.data.load_samples is not available in this checkout ({e}); it reads the "
-                        "bundled synthetic data (data_samples/) and the GRAB subset.") from e
-    return load_samples(data, split=split, n_points=n_points, root=root)
-
-
-def train_module(cfg, samples=None, *, hand=None, progress: bool = True, resume: bool = True, stop_after=None,
-                 on_log=None, resume_anyway: bool = False):
-    """Train the module ``cfg`` describes with :func:`clickdiff_lite.train.train` and return its ``TrainResult``
-    (``resume`` / ``resume_anyway``: see there: a resume with a config that breaks exactness is an error unless
-    ``resume_anyway``).
-
-    samples: the training :class:`~clickdiff_lite.data.dataset.GraspSamples` (default: ``load_samples(cfg.data,
-    "train", cfg.n_points)``). The batch source applies the z-rotation augmentation when ``cfg.augment``.
-    """
-    from ..data.dataset import GraspBatchSource
-    from ..train import train
-
-    if samples is None:
-        samples = load_training_samples(cfg.data, "train", cfg.n_points)
-    if samples.n_points != cfg.n_points:
-        raise InputError(f"the samples have N={samples.n_points} points but the config says n_points={cfg.n_points}; "
-                         "load the samples with the config's n_points.")
-    if hand is None and (cfg.augment or cfg.module == "contact"):
-        from ..hand import load_hand
-
-        hand = load_hand()
-    module = build_module(cfg, samples, hand=hand)
-    fields = list(MODULE_FIELDS[cfg.module])
-    if cfg.module == "semantic":
-        cond_field = CONDITIONS[module.condition][0]
-        if cond_field is not None:
-            fields.append(cond_field)
-    source = GraspBatchSource(samples, augment=cfg.augment, hand=hand, fields=fields)
-    if isinstance(module, SemanticModule) and getattr(module.net_config, "local_k", 0) > 0:
-        source = KnnBatchSource(source, samples.obj_points, module.net_config.local_k)
-    return train(cfg, module, source, resume=resume, progress=progress, stop_after=stop_after, on_log=on_log,
-                 resume_anyway=resume_anyway)
-
-
-class KnnBatchSource:
-    """A batch source that adds ``knn`` (B, N, k) int64, each sample's k-nearest-neighbour indices computed once
-    for all samples (rotation augmentation keeps them), to the batches of ``source``. It saves the semantic
-    denoiser's per-step kNN search (about a quarter of a CPU training step at N = 512)."""
-
-    def __init__(self, source, obj_points: Tensor, k: int, chunk: int = 64):
-        from .pointnet import knn_indices
-
-        self.source = source
-        self.knn = torch.cat([knn_indices(obj_points[i:i + chunk], k).to(torch.int32)
-                              for i in range(0, obj_points.shape[0], chunk)])
-
-    def __len__(self) -> int:
-        return len(self.source)
-
-    def batch(self, indices: Tensor, generator: torch.Generator, device) -> dict[str, Tensor]:
-        out = self.source.batch(indices, generator, device)
-        out["knn"] = self.knn[indices].to(device=device, dtype=torch.long)
-        return out
-
-
-def export_checkpoint(src, dst, *, extra_meta: Optional[dict[str, Any]] = None) -> Path:
-    """Write a small inference checkpoint from a training checkpoint: the EMA weights as ``model``, no optimiser or
-    EMA copy, the loss history and config kept (loadable by ``*.from_checkpoint``). ``extra_meta`` is stored
-    under ``extra["meta"]`` (e.g. the command that trained it), converted to plain JSON values so the file loads
-    with ``weights_only=True``. The SHA-256 and size of ``dst`` are then recorded in ``MANIFEST.json`` of its
-    folder (:func:`clickdiff_lite.manifest.update_manifest`, atomic), which :func:`~clickdiff_lite.train.load_checkpoint`
-    checks."""
-    import json
-
-    from .._io import atomic_torch_save
-    from ..manifest import update_manifest
-    from ..train import load_checkpoint
-
-    state = load_checkpoint(src)
-    if not (state.get("extra") or {}).get("kind"):
-        raise CheckpointError(f"{src} is not a SemanticModule / ContactModule checkpoint (no extra['kind']).")
-    out = dict(state)
-    out["model"] = state["ema"] if state.get("ema") is not None else state["model"]
-    out["ema"] = None
-    out["optimizer"] = None
-    out["extra"] = dict(state["extra"])
-    if extra_meta:
-        out["extra"]["meta"] = json.loads(json.dumps(dict(extra_meta), default=lambda o: o.item() if hasattr(o, "item")
-                                                     else str(o)))
-    path = atomic_torch_save(out, dst)
-    update_manifest(path.parent, [path])
-    return path

@@ -18,8 +18,6 @@ condition channels).
 """
 from __future__ import annotations
 
-import dataclasses
-import os
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -27,13 +25,15 @@ import torch
 from torch import Tensor, nn
 
 from ..constants import N_FINGERS
-from ..errors import CheckpointError, InputError
+from ..errors import InputError
 from ..losses import LossWeights, semantic_loss
-from .denoisers import DictConfig, FlatSemanticDenoiser, FlatSemanticDenoiserConfig, SemanticDenoiser, SemanticDenoiserConfig
+from .checkpoint import checkpoint_extra, module_from_state
+from .config import DiffusionModuleConfig, resolve_config
+from .denoisers import FlatSemanticDenoiser, FlatSemanticDenoiserConfig, SemanticDenoiser, SemanticDenoiserConfig
 from .diffusion import NoiseSchedule, sample as diffusion_sample, x0_prediction_loss
 from .pointnet import knn_indices
 
-__all__ = ["SemanticModuleConfig", "SemanticModule", "CONDITIONS", "condition_channels", "load_module_state"]
+__all__ = ["SemanticModuleConfig", "SemanticModule", "CONDITIONS", "condition_channels"]
 
 #: Condition kinds of the Semantic Conditional Module -> (batch field, channels).
 CONDITIONS: dict[str, tuple[Optional[str], int]] = {
@@ -52,7 +52,7 @@ def condition_channels(kind: str) -> int:
 
 
 @dataclass(frozen=True)
-class SemanticModuleConfig(DictConfig):
+class SemanticModuleConfig(DiffusionModuleConfig):
     """Everything that defines a Semantic Conditional Module (stored in its checkpoints).
 
     condition: "scm" | "bm" | "gm" | "none". denoiser: "point" (:class:`SemanticDenoiser`) | "flat"
@@ -65,12 +65,6 @@ class SemanticModuleConfig(DictConfig):
 
     condition: str = "scm"
     denoiser: str = "point"
-    width: str = "quick"
-    n_points: int = 512
-    timesteps: int = 1000
-    schedule: str = "cosine"
-    lambda_alpha: float = 2.0
-    lambda_beta: float = 0.5
     net: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self):
@@ -83,21 +77,18 @@ class SemanticModuleConfig(DictConfig):
 class SemanticModule(nn.Module):
     """The Semantic Conditional Module: a diffusion over the contact map conditioned on SCM / BM / GM / nothing.
 
-    ``training_loss(batch, generator)`` for :func:`clickdiff_lite.train.train` (batch fields ``obj_points``,
-    ``contact_heatmap``, ``binary`` and the condition's field); ``sample(obj_points, cond, ...)`` -> heatmaps;
+    ``training_loss(batch, generator)`` for :func:`clickdiff_lite.train.train` (the batch fields it reads:
+    :attr:`batch_fields`); ``sample(obj_points, cond, ...)`` -> heatmaps;
     ``model_fn(obj_points, cond)`` -> the x0 predictor that :class:`~.dual.ClickDiff` interleaves with the contact
     module; ``checkpoint_extra()`` / ``from_checkpoint(path)``.
     """
 
     kind = "semantic"
+    config_class = SemanticModuleConfig
 
     def __init__(self, config: Optional[SemanticModuleConfig] = None, **overrides):
         super().__init__()
-        config = config or SemanticModuleConfig()
-        if overrides:
-            config = dataclasses.replace(config, **overrides)
-        self.config = config
-        c = config
+        self.config = c = resolve_config(SemanticModuleConfig, config, overrides, "SemanticModule")
         k = condition_channels(c.condition)
         if c.denoiser == "point":
             self.net_config = SemanticDenoiserConfig.preset(c.width, cond_channels=k, **c.net)
@@ -111,29 +102,24 @@ class SemanticModule(nn.Module):
     # ----------------------------------------------------------------------------------------- construction
     @classmethod
     def from_train_config(cls, cfg) -> "SemanticModule":
-        """Build from a :class:`clickdiff_lite.train.TrainConfig` (``cfg.condition``, ``cfg.width``,
-        ``cfg.n_points``, ``cfg.timesteps``, ``cfg.schedule``, ``cfg.lambda_alpha``, ``cfg.lambda_beta``;
-        ``cfg.extra["denoiser"]`` = "point" | "flat", ``cfg.extra["net"]`` = denoiser overrides)."""
+        """Build from a :class:`clickdiff_lite.train.TrainConfig` (``cfg.condition``, ``cfg.denoiser``, ``cfg.width``,
+        ``cfg.n_points``, ``cfg.timesteps``, ``cfg.schedule``, ``cfg.lambda_alpha``, ``cfg.lambda_beta``,
+        ``cfg.net``: the denoiser overrides)."""
         return cls(SemanticModuleConfig(
-            condition=cfg.condition, denoiser=cfg.extra.get("denoiser", "point"), width=cfg.width,
-            n_points=cfg.n_points, timesteps=cfg.timesteps, schedule=cfg.schedule, lambda_alpha=cfg.lambda_alpha,
-            lambda_beta=cfg.lambda_beta, net=dict(cfg.extra.get("net", {}))))
+            condition=cfg.condition, denoiser=cfg.denoiser, width=cfg.width, n_points=cfg.n_points,
+            timesteps=cfg.timesteps, schedule=cfg.schedule, lambda_alpha=cfg.lambda_alpha,
+            lambda_beta=cfg.lambda_beta, net=dict(cfg.net)))
 
     def checkpoint_extra(self) -> dict[str, Any]:
-        """What :func:`clickdiff_lite.train.save_checkpoint` stores beside the weights to rebuild this module."""
-        return {"kind": self.kind, "config": self.config.to_dict(), "net_config": self.net_config.to_dict()}
+        """What :func:`clickdiff_lite.train.save_checkpoint` stores beside the weights to rebuild this module
+        (:func:`~.checkpoint.checkpoint_extra`)."""
+        return checkpoint_extra(self)
 
     @classmethod
     def from_checkpoint(cls, path_or_state, *, ema: bool = True, map_location="cpu") -> "SemanticModule":
-        """Rebuild from a checkpoint written by the training loop or :func:`~.dual.export_checkpoint`
+        """Rebuild from a checkpoint written by the training loop or :func:`clickdiff_lite.pipeline.export_checkpoint`
         (the EMA weights when present and ``ema``). Raises :class:`CheckpointError` naming the path."""
-        state, where = load_module_state(path_or_state, cls.kind, map_location)
-        try:
-            module = cls(SemanticModuleConfig.from_dict(state["extra"]["config"]))
-            module.load_state_dict(_weights(state, ema))
-        except (KeyError, RuntimeError, InputError) as e:
-            raise CheckpointError(f"checkpoint {where} does not match a SemanticModule ({type(e).__name__}: {e}).") from e
-        return module.to(map_location).eval()
+        return module_from_state(cls, path_or_state, ema=ema, map_location=map_location)[0]
 
     # -------------------------------------------------------------------------------------- diffusion space
     @staticmethod
@@ -185,7 +171,8 @@ class SemanticModule(nn.Module):
     def model_fn(self, obj_points: Tensor, cond: Optional[Tensor] = None, knn: Optional[Tensor] = None):
         """The x0 predictor ``fn(y_t (B, N), t (B,)) -> y0_hat (B, N)`` for fixed object points (B, N, 3) and
         condition; the kNN graph (B, N, local_k) of the per-point denoiser is computed once here unless given
-        (it is invariant to rigid motion, so :func:`~.dual.train_module` computes it once per training sample)."""
+        (it is invariant to rigid motion, so :func:`clickdiff_lite.pipeline.train_module` computes it once per
+        training sample)."""
         if isinstance(self.net, SemanticDenoiser) and self.net_config.local_k > 0:
             if knn is None or knn.shape[-1] != self.net_config.local_k:
                 knn = knn_indices(obj_points, self.net_config.local_k)
@@ -193,17 +180,35 @@ class SemanticModule(nn.Module):
             return lambda y, t: self.net(y, t, obj_points, cond, knn=knn)
         return lambda y, t: self.net(y, t, obj_points, cond)
 
+    #: Batch fields :meth:`training_loss` reads when a batch has them (not required): ``knn`` (B, N, local_k), the
+    #: precomputed neighbour indices (:class:`clickdiff_lite.pipeline.KnnBatchSource`).
+    optional_batch_fields: tuple[str, ...] = ("knn",)
+
+    @property
+    def batch_fields(self) -> tuple[str, ...]:
+        """The batch fields :meth:`training_loss` reads with this config: ``obj_points`` (B, N, 3),
+        ``contact_heatmap`` (B, N), ``binary`` (B, N; for L_C, when lambda_beta > 0) and the condition's field
+        (:data:`CONDITIONS`: ``scm`` (B, N, 5), ``binary`` or ``gaussian`` (B, N); none for "none").
+        :func:`clickdiff_lite.train.train` checks at set-up that its batch source provides them."""
+        fields = ["obj_points", "contact_heatmap"]
+        if self.weights.beta > 0:
+            fields.append("binary")
+        cond = CONDITIONS[self.condition][0]
+        if cond is not None and cond not in fields:
+            fields.append(cond)
+        return tuple(fields)
+
     def training_loss(self, batch: dict[str, Tensor], generator: torch.Generator) -> tuple[Tensor, dict[str, Tensor]]:
-        """One x0-prediction step: ``t ~ U{0..T-1}``, ``y_t = q_sample(2 C - 1, t, eps)``, ``C~ = (net(y_t) + 1)/2``,
-        (batch: ``obj_points`` (B, N, 3), ``contact_heatmap`` and ``binary`` (B, N), the condition's field, and
-        optionally ``knn`` (B, N, local_k), the precomputed neighbour indices),
+        """One x0-prediction step: ``t ~ U{0..T-1}``, ``y_t = q_sample(2 C - 1, t, eps)``, ``C~ = (net(y_t) + 1)/2``
+        (paper Eq. 2; batch: :attr:`batch_fields`, and ``knn`` when present),
         loss = lambda_alpha L_R(C~, C) + lambda_beta L_C(C~, BM) (paper Eq. 11). Every parameter is used (DDP-safe).
         """
         pts = batch["obj_points"]
         heat = batch["contact_heatmap"]
         fn = self.model_fn(pts, self.condition_from_batch(batch), batch.get("knn"))
         pred = x0_prediction_loss(self.schedule, fn, self.to_diffusion(heat), generator=generator)
-        loss, logs = semantic_loss(self.to_heatmap(pred.x0_hat), heat, batch["binary"], self.weights)
+        binary = batch["binary"] if self.weights.beta > 0 else None  # L_C only
+        loss, logs = semantic_loss(self.to_heatmap(pred.x0_hat), heat, binary, self.weights)
         return loss, logs
 
     @torch.no_grad()
@@ -219,25 +224,3 @@ class SemanticModule(nn.Module):
                              device=obj_points.device, progress=progress)
         return self.to_heatmap(y).clamp(0.0, 1.0)
 
-
-# ------------------------------------------------------------------------------------------ checkpoint helpers
-def load_module_state(path_or_state, kind: str, map_location="cpu") -> tuple[dict, str]:
-    """A checkpoint dict (from a path or already loaded) whose ``extra["kind"]`` is ``kind``, and a name for errors."""
-    from ..train import load_checkpoint
-
-    if isinstance(path_or_state, (str, os.PathLike)):
-        where = str(path_or_state)
-        state = load_checkpoint(path_or_state, map_location=map_location)
-    elif isinstance(path_or_state, dict):
-        where, state = "<state dict>", path_or_state
-    else:
-        raise InputError(f"expected a checkpoint path or a loaded checkpoint dict, got {type(path_or_state).__name__}.")
-    got = (state.get("extra") or {}).get("kind")
-    if got != kind:
-        raise CheckpointError(f"checkpoint {where} holds a {got or 'non-module'!r} checkpoint, not a {kind!r} module: "
-                              f"pass the {kind} module's .pt file (e.g. data_samples/checkpoints/synthetic/).")
-    return state, where
-
-
-def _weights(state: dict, ema: bool) -> dict:
-    return state["ema"] if ema and state.get("ema") is not None else state["model"]

@@ -34,7 +34,7 @@ def render_gallery(names=None, path="object_gallery.png", columns: int = 6, elev
     """
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from ..viz.figures import Figure
+    from .._figure import Figure
 
     names = list(names) if names is not None else list_objects("train") + list_objects("test")
     if not names:

@@ -4,7 +4,8 @@
 * :mod:`.figures` -- :class:`Figure` (a matplotlib figure that shows itself in Jupyter), :func:`plot_grasp`,
   :func:`grasp_figure`, :func:`heat_colorbar`, :func:`save_png` (matplotlib, no browser needed).
 * :mod:`.widget` -- :class:`ClickWidget` (click-to-SCM in a notebook; imported lazily: needs anywidget),
-  :func:`clickdiff_generate_fn` (a trained ClickDiff behind its Generate button).
+  :func:`placeholder_generate_fn` (labelled placeholder hands). A trained ClickDiff goes behind its Generate button
+  through :func:`clickdiff_lite.pipeline.widget_generate_fn` (this package imports nothing from ``models``).
 
 Convention everywhere: object-frame metres drawn as they are, +Z up; views are (elevation, azimuth) degrees.
 """
@@ -16,7 +17,7 @@ from .scene import DEFAULT_VIEW, Scene, show_grasp  # noqa: F401
 
 
 def __getattr__(name):  # the widget pulls in anywidget/ipywidgets: load it only when asked for
-    if name in ("ClickWidget", "MeshcatView", "placeholder_generate_fn", "clickdiff_generate_fn"):
+    if name in ("ClickWidget", "MeshcatView", "placeholder_generate_fn"):
         from . import widget
 
         return getattr(widget, name)

@@ -16,13 +16,11 @@ until pyplot's inline backend has been loaded).
 """
 from __future__ import annotations
 
-import io
 import math
 
 import numpy as np
-from matplotlib.figure import Figure as _MplFigure
 
-from .._io import atomic_write_bytes
+from .._figure import NOTEBOOK_DPI, Figure, png_bytes, save_png  # noqa: F401 - re-exported
 from ..constants import FINGERS
 from ..errors import InputError
 from . import colors as C
@@ -36,28 +34,6 @@ VIEWS = {
     "top": (89.0, -90.0),
     "bottom": (-89.0, -90.0),
 }
-
-
-#: Resolution of a figure shown in a notebook (dots per inch).
-NOTEBOOK_DPI = 100
-
-
-def png_bytes(fig, dpi: int = NOTEBOOK_DPI, tight: bool = True) -> bytes:
-    """``fig`` rendered as PNG bytes on a white background (``tight``: cropped to what is drawn)."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, facecolor="white", bbox_inches="tight" if tight else None)
-    return buf.getvalue()
-
-
-class Figure(_MplFigure):
-    """A ``matplotlib.figure.Figure`` that shows itself in Jupyter under any backend (``_repr_png_``).
-
-    Use it like matplotlib's: ``fig = Figure(figsize=(6, 3)); ax = fig.subplots(); ...; fig``. Where the inline
-    backend is active IPython's own figure formatter takes precedence, so a figure is never shown twice.
-    """
-
-    def _repr_png_(self) -> bytes:
-        return png_bytes(self)
 
 
 def view_towards(p) -> tuple[float, float]:
@@ -313,8 +289,3 @@ def grasp_figure(obj=None, hand_vertices=None, hand_faces=None, views=("front", 
         cax = fig.add_axes((1 - 0.8 * bar, 0.2, 0.12 * bar, 0.6))
         heat_colorbar(fig, cax=cax, **({"label": colorbar} if isinstance(colorbar, str) else {}))
     return fig
-
-
-def save_png(fig, path, dpi: int = 120):
-    """Write ``fig`` as PNG to ``path`` atomically; returns the path."""
-    return atomic_write_bytes(path, png_bytes(fig, dpi=dpi, tight=False))

@@ -14,10 +14,13 @@ Everything a click does goes through :meth:`ClickWidget.click`, so notebooks, te
 JavaScript front end get the same behaviour. Mistakes (a click off the object, a click before an object is
 shown, Generate with no clicks, a failing generator) put a message in the status line and raise nothing.
 
-``generate_fn(obj_points (N,3), scm (N,5), n_samples, seed) -> dict(vertices=(S,778,3), ...)`` is pluggable;
-optional keys: ``faces`` (1538,3), ``finger_labels`` (778,), ``label`` (str shown in the status line).
-:func:`clickdiff_generate_fn` runs a trained ClickDiff; without a checkpoint, :func:`placeholder_generate_fn`
-gives clearly labelled placeholder hands (not a model output).
+``generate_fn`` is pluggable: a :class:`~clickdiff_lite.grasps.GenerateFn`, ``(obj_points (N,3), scm (N,5),
+n_samples, seed) -> Grasps`` (:class:`~clickdiff_lite.grasps.Grasps`: ``vertices`` (S,778,3), the hand's ``faces`` /
+``finger_labels`` / ``scm_labels``, a ``label`` shown in the status line). :func:`clickdiff_lite.pipeline.
+widget_generate_fn` runs a trained ClickDiff; without a checkpoint, :func:`placeholder_generate_fn` gives clearly
+labelled placeholder hands (not a model output). The clicks are :class:`clickdiff_lite.contact.Click` objects
+(``widget.clicks``), the grasps one :class:`Grasps` (``widget.grasps``). This module imports nothing from
+:mod:`clickdiff_lite.models` (tests/test_layers.py).
 """
 from __future__ import annotations
 
@@ -30,8 +33,10 @@ from typing import Callable
 
 import numpy as np
 
-from ..constants import FINGER_HEX, FINGERS, N_FINGERS
+from ..constants import FINGER_HEX, FINGERS, N_FINGERS, finger_index
+from ..contact.clicks import Click
 from ..errors import ClickDiffError, InputError
+from ..grasps import GenerateFn, Grasps
 from . import colors as C
 from .scene import Scene, display_mesh
 
@@ -119,19 +124,24 @@ class MeshcatView(anywidget.AnyWidget):
 
 
 # ---------------------------------------------------------------------------------------------- placeholder
-def placeholder_generate_fn(hand=None, n_rotations: int = 512) -> Callable:
+def placeholder_generate_fn(hand=None, n_rotations: int = 512) -> GenerateFn:
     """A stand-in for ClickDiff.generate until a trained model is wired: **not a model output**.
 
-    Each sample is the hand at rest pose, rigidly rotated (the best of ``n_rotations`` seeded random rotations)
+    Each grasp is the hand at rest pose, rigidly rotated (the best of ``n_rotations`` seeded random rotations)
     and translated so that the fingertips of the clicked fingers lie, in least squares, on the SCM's
-    per-finger centroids. Returns a ``generate_fn(obj_points, scm, n_samples, seed)`` whose result has
-    ``label = PLACEHOLDER_LABEL``. ``hand`` defaults to ``clickdiff_lite.hand.load_hand()``.
+    per-finger centroids. Returns a :class:`~clickdiff_lite.grasps.GenerateFn` ``(obj_points, scm, n_samples, seed)
+    -> Grasps`` whose result has ``label = PLACEHOLDER_LABEL``, the hand's ``faces`` / ``finger_labels`` /
+    ``scm_labels``, no ``mano`` / ``joints`` / ``contact_maps``, and ``info["tip_residual_m"]`` (S,) the mean
+    fingertip-to-centroid distance. ``hand`` defaults to ``clickdiff_lite.hand.load_hand()``.
     """
     state = {"hand": hand}
 
-    def generate(obj_points, scm, n_samples: int = 4, seed: int = 0) -> dict:
+    def generate(obj_points, scm, n_samples: int = 4, seed: int = 0) -> Grasps:
+        import time
+
         from scipy.spatial.transform import Rotation
 
+        t0 = time.perf_counter()
         if state["hand"] is None:
             from ..hand import load_hand
 
@@ -152,44 +162,12 @@ def placeholder_generate_fn(hand=None, n_rotations: int = 512) -> Callable:
         res = np.linalg.norm(rt + t[:, None] - target[None], axis=-1).mean(1)
         best = np.argsort(res)[:n_samples]
         verts = np.einsum("mij,vj->mvi", R[best], rest) + t[best][:, None]
-        return {"vertices": verts.astype(np.float32), "faces": np.asarray(h.faces),
-                "finger_labels": np.asarray(h.finger_labels), "label": PLACEHOLDER_LABEL,
-                "scm_labels": np.asarray(getattr(h, "scm_labels", h.finger_labels)),
-                "tip_residual_m": res[best]}
+        return Grasps(vertices=verts.astype(np.float32), obj_points=pts.astype(np.float32),
+                      scm=s.astype(np.float32), faces=h.faces, finger_labels=h.finger_labels,
+                      scm_labels=getattr(h, "scm_labels", h.finger_labels), label=PLACEHOLDER_LABEL,
+                      info={"seed": int(seed), "tip_residual_m": res[best], "seconds": time.perf_counter() - t0})
 
     generate.label = PLACEHOLDER_LABEL
-    return generate
-
-
-# ---------------------------------------------------------------------------------------------- ClickDiff
-def clickdiff_generate_fn(model=None, *, checkpoint=None, steps: int | None = None, sampler: str = "ddim") -> Callable:
-    """A ``generate_fn`` for :class:`ClickWidget` that runs a trained ClickDiff (the Dual Generation Framework).
-
-    ``model``: a :class:`clickdiff_lite.models.dual.ClickDiff`; default ``ClickDiff.from_pretrained(checkpoint)``
-    (the bundled checkpoint; raises :class:`~clickdiff_lite.errors.CheckpointError` naming the missing file when
-    there is none, so callers can fall back to :func:`placeholder_generate_fn` *visibly*). The result holds
-    ``vertices`` (S, 778, 3), ``mano`` (S, 61), ``contact_maps`` (S, N), the hand's ``faces`` / ``finger_labels`` /
-    ``scm_labels`` and a ``label`` naming the checkpoint.
-    """
-    if model is None:
-        from ..models.dual import ClickDiff
-
-        model = ClickDiff.from_pretrained(checkpoint)
-    sources = getattr(model, "sources", {}) or {}
-    folder = Path(sources["semantic"]).parent.name if sources.get("semantic") else "in-memory"
-    label = f"ClickDiff ({folder} checkpoint)"
-    hand = model.hand()
-
-    def generate(obj_points, scm, n_samples: int = 4, seed: int = 0) -> dict:
-        g = model.generate(np.asarray(obj_points, dtype=np.float32), np.asarray(scm), int(n_samples), seed=int(seed),
-                           steps=steps, sampler=sampler)
-        return {"vertices": _np(g.vertices), "joints": _np(g.joints), "mano": _np(g.mano),
-                "contact_maps": _np(g.contact_maps), "faces": np.asarray(hand.faces),
-                "finger_labels": np.asarray(hand.finger_labels), "scm_labels": np.asarray(hand.scm_labels),
-                "label": label, "info": dict(g.info)}
-
-    generate.label = label
-    generate.model = model
     return generate
 
 
@@ -201,15 +179,16 @@ class ClickWidget(W.VBox):
         obj: the object, a trimesh mesh (metres, object frame: centroid at the origin), or None to set later.
         obj_points: (N, 3) object points the SCM is defined on; default ``objects.sample_points(obj, n_points, seed)``.
         normals: (N, 3) normals of ``obj_points`` (given to ClickSCM; sampled with the default points).
-        generate_fn: ``(obj_points (N,3), scm (N,5), n_samples, seed) -> dict(vertices (S,778,3), ...)``;
-            None: Generate says that no model is loaded.
-        hand_faces, finger_labels: for drawing generated hands, when the result has no ``faces``/``finger_labels``
+        generate_fn: a :class:`~clickdiff_lite.grasps.GenerateFn`, ``(obj_points (N,3), scm (N,5), n_samples, seed)
+            -> Grasps`` (e.g. ``clickdiff_lite.pipeline.widget_generate_fn()``); None: Generate says that no model
+            is loaded.
+        hand_faces, finger_labels: for drawing generated hands, when the Grasps have no ``faces``/``finger_labels``
             (default: from ``clickdiff_lite.hand.load_hand()``).
         scm_factory: ``(obj_points, normals) -> ClickSCM``-like object (default ``contact.ClickSCM``).
         radius: default contact radius (m); n_samples: default number of grasps; height: viewer height (px).
     """
 
-    def __init__(self, obj=None, obj_points=None, normals=None, *, generate_fn: Callable | None = None,
+    def __init__(self, obj=None, obj_points=None, normals=None, *, generate_fn: GenerateFn | None = None,
                  hand_faces=None, finger_labels=None, scm_factory: Callable | None = None, n_points: int = 2048,
                  seed: int = 0, radius: float = 0.01, n_samples: int = 4, height: int = 480):
         self.generate_fn = generate_fn
@@ -221,7 +200,8 @@ class ClickWidget(W.VBox):
         self.obj = None
         self.obj_points = None
         self.clicker = None
-        self.samples: dict | None = None
+        #: the grasps shown (the generator's finite ones), None before Generate or after a change of the clicks
+        self.grasps: Grasps | None = None
         self.current = 0
         self.messages: list[tuple[str, str]] = []
         self._finger = 0
@@ -264,8 +244,8 @@ class ClickWidget(W.VBox):
         self._gen.on_click(lambda _b: self.generate())
         self._prev = W.Button(description="", icon="chevron-left", tooltip="previous grasp", layout=W.Layout(width="40px"))
         self._next = W.Button(description="", icon="chevron-right", tooltip="next grasp", layout=W.Layout(width="40px"))
-        self._prev.on_click(lambda _b: self.prev_sample())
-        self._next.on_click(lambda _b: self.next_sample())
+        self._prev.on_click(lambda _b: self.prev_grasp())
+        self._next.on_click(lambda _b: self.next_grasp())
         self._which = W.HTML(value="", layout=W.Layout(width="230px"))
         self._all = W.Checkbox(value=False, description="show all", indent=False, layout=W.Layout(width="90px"))
         self._all.observe(lambda _c: self._show_current(), names="value")
@@ -288,7 +268,7 @@ class ClickWidget(W.VBox):
 
     @finger.setter
     def finger(self, value) -> None:
-        self._set_finger(self._finger_id(value))
+        self._set_finger(finger_index(value))
 
     @property
     def radius(self) -> float:
@@ -306,14 +286,6 @@ class ClickWidget(W.VBox):
     @n_samples.setter
     def n_samples(self, value: int) -> None:
         self._n.value = int(value)
-
-    @staticmethod
-    def _finger_id(finger) -> int:
-        if isinstance(finger, str) and finger in FINGERS:
-            return FINGERS.index(finger)
-        if isinstance(finger, (int, np.integer)) and not isinstance(finger, bool) and 0 <= int(finger) < N_FINGERS:
-            return int(finger)
-        raise InputError(f"finger must be 0..4 or one of {FINGERS}, got {finger!r}.")
 
     # ------------------------------------------------------------------ status line
     def _say(self, text: str, level: str = "info") -> None:
@@ -379,7 +351,7 @@ class ClickWidget(W.VBox):
         self.obj, self.obj_points, self.clicker = obj, pts, clicker
         self._display_v, self._display_f, self._transfer = display_v, display_f, transfer
         self._reset_click_cache()
-        self.samples = None
+        self.grasps = None
         self.current = 0
         self.scene = Scene(radius=1.3 * radius)
         self._paint()
@@ -400,8 +372,8 @@ class ClickWidget(W.VBox):
             for k in range(len(self._markers) - 1, keep - 1, -1):
                 self.scene.delete(f"clicks/{k}")
         for k in range(keep, len(raw)):
-            c = _click_dict(raw[k])
-            self.scene.add_marker(f"clicks/{k}", c["point"], 0.0025, color=C.marker_rgb(c["finger"]))
+            c = Click.coerce(raw[k], k=k)
+            self.scene.add_marker(f"clicks/{k}", c.point, 0.0025, color=C.marker_rgb(c.finger))
         self._markers = list(raw)
 
     # ------------------------------------------------------------------ SCM state
@@ -451,16 +423,19 @@ class ClickWidget(W.VBox):
                 np.maximum(w[:, f], wc, out=w[:, f])
             self._wmax = w
         for c in raw[keep:]:
-            f = int(c["finger"] if isinstance(c, dict) else c.finger)
+            f = Click.coerce(c).finger
             wc = np.asarray(per_click(c), dtype=np.float64).astype(np.float32).reshape(-1)
             self._wcache.append((c, f, wc))
             np.maximum(self._wmax[:, f], wc, out=self._wmax[:, f])
         return self._wmax
 
     @property
-    def clicks(self) -> list[dict]:
-        """The clicks so far: dicts with ``point`` (3,) m, ``finger`` (0..4), ``radius`` m, ``index``."""
-        return [_click_dict(c) for c in self._raw_clicks()]
+    def clicks(self) -> list[Click]:
+        """The clicks so far, oldest first: :class:`clickdiff_lite.contact.Click` objects (``point`` (x, y, z) m,
+        ``finger`` 0..4, ``radius`` m, ``index`` into ``obj_points``); a custom ``scm_factory``'s clicks are read
+        with ``Click.coerce``. ``ClickDiff.generate_from_clicks`` takes them as they are; ``Click.to_dict()`` is
+        their JSON form."""
+        return [Click.coerce(c, k=k) for k, c in enumerate(self._raw_clicks())]
 
     def vertex_colors(self) -> np.ndarray:
         """(V, 3) colours currently painted on the displayed object mesh."""
@@ -475,18 +450,18 @@ class ClickWidget(W.VBox):
             self._say("No object is shown yet: call widget.set_object(mesh) before clicking.", "warn")
             return False
         try:
-            f = self._finger if finger is None else self._finger_id(finger)
+            f = self._finger if finger is None else finger_index(finger)
             r = self.radius if radius is None else float(radius)
             self.clicker.click(point if np.ndim(point) == 0 else np.asarray(point, dtype=np.float64), f, radius=r)
         except (ClickDiffError, ValueError, TypeError) as e:  # bad point / finger / radius: say so, never raise
             self._say(f"Click ignored: {e}", "warn")
             return False
         self._scm_changed()
-        c = _click_dict(self._raw_clicks()[-1])
-        n = int(self.scm[:, c["finger"]].sum())
-        p = np.asarray(c["point"]) * 1000
-        self._say(f"{FINGERS[c['finger']]} click at ({p[0]:.0f}, {p[1]:.0f}, {p[2]:.0f}) mm, radius "
-                  f"{c['radius'] * 1000:.0f} mm: {n} points touched by the {FINGERS[c['finger']]}. "
+        c = Click.coerce(self._raw_clicks()[-1])
+        n = int(self.scm[:, c.finger].sum())
+        p = np.asarray(c.point) * 1000
+        self._say(f"{c.finger_name} click at ({p[0]:.0f}, {p[1]:.0f}, {p[2]:.0f}) mm, radius "
+                  f"{c.radius * 1000:.0f} mm: {n} points touched by the {c.finger_name}. "
                   f"{self._scm_summary()}", "ok")
         return True
 
@@ -515,7 +490,7 @@ class ClickWidget(W.VBox):
         return f"SCM: {len(self._raw_clicks())} clicks, points per finger: " + (", ".join(parts) if parts else "none") + "."
 
     def _scm_changed(self) -> None:
-        self._drop_samples()
+        self._drop_grasps()
         self._paint()
         self.view.refresh()
 
@@ -532,34 +507,34 @@ class ClickWidget(W.VBox):
         self.click(msg.get("point"))
 
     # ------------------------------------------------------------------ generation and browsing
-    def generate(self, n_samples: int | None = None, seed: int | None = None) -> dict | None:
-        """Run ``generate_fn`` on the current SCM and draw the grasps. Returns the result dict, or None with a
-        status message (no object, no clicks, no model, or the generator failed)."""
+    def generate(self, n_samples: int | None = None, seed: int | None = None) -> Grasps | None:
+        """Run ``generate_fn`` on the current SCM and draw the grasps. Returns the :class:`Grasps` drawn (also
+        ``widget.grasps``: the generator's finite grasps, ``info["seed"]`` the seed used, ``info["n_nonfinite"]``
+        how many were dropped), or None with a status message (no object, no clicks, no model, or the generator
+        failed: raised, returned something other than Grasps, or only non-finite vertices)."""
         if self.clicker is None:
             self._say("No object is shown yet: call widget.set_object(mesh), click on it, then Generate.", "warn")
             return None
-        if not self.clicks:
+        if not self._raw_clicks():
             self._say("No clicks yet: click on the object (one or more fingers) before Generate.", "warn")
             return None
         if self.generate_fn is None:
-            self._say("No model loaded: pass generate_fn=... (a trained ClickDiff's generate, or "
-                      "placeholder_generate_fn() for an untrained placeholder).", "warn")
+            self._say("No model loaded: pass generate_fn=... (clickdiff_lite.pipeline.widget_generate_fn() for a "
+                      "trained ClickDiff, or placeholder_generate_fn() for an untrained placeholder).", "warn")
             return None
         n = self.n_samples if n_samples is None else int(n_samples)
         s = self.seed + self._n_generated if seed is None else int(seed)
         try:
             out = self.generate_fn(self.obj_points, self.scm, n, s)
-            verts = _np(out["vertices"]).astype(np.float32)
-            if verts.ndim == 2:
-                verts = verts[None]
-            if verts.ndim != 3 or verts.shape[-1] != 3 or len(verts) == 0:
-                raise InputError(f"generate_fn returned vertices of shape {verts.shape}, expected (S, 778, 3).")
-            finite = np.isfinite(verts).all(axis=(1, 2))
+            if not isinstance(out, Grasps):
+                raise InputError(f"generate_fn returned {type(out).__name__}, not clickdiff_lite.grasps.Grasps: "
+                                 "return Grasps(vertices=(S, 778, 3), faces=..., finger_labels=..., label=...).")
+            finite = out.finite()
             if not finite.any():
-                raise InputError(f"generate_fn returned non-finite vertices (NaN or inf) for all {len(verts)} grasps; "
+                raise InputError(f"generate_fn returned non-finite vertices (NaN or inf) for all {len(out)} grasps; "
                                  "nothing is drawn. Check the model (a checkpoint with NaN weights?) and its inputs.")
-            faces = out.get("faces", self.hand_faces)
-            labels = out.get("finger_labels", self.finger_labels)
+            faces = out.faces if out.faces is not None else self.hand_faces
+            labels = out.finger_labels if out.finger_labels is not None else self.finger_labels
             if faces is None or labels is None:
                 from ..hand import load_hand
 
@@ -571,17 +546,17 @@ class ClickWidget(W.VBox):
             self._say(f"Generate failed: {type(e).__name__}: {e}", "error")
             return None
         self._n_generated += 1
-        self._drop_samples()
-        bad = np.flatnonzero(~finite)
-        if len(bad):  # drop the broken grasps (and their rows of the per-grasp outputs): never drawn, never browsed
-            keep = np.flatnonzero(finite)
-            out = {k: (_np(v)[keep] if k not in _PER_HAND and _is_per_grasp(v, len(verts)) else v)
-                   for k, v in out.items()}
-            verts = verts[keep]
-        self.samples = dict(out, vertices=verts, faces=np.asarray(faces), finger_labels=np.asarray(labels), seed=s,
-                            n_nonfinite=int(len(bad)))
+        self._drop_grasps()
+        n_bad = int((~finite).sum())
+        # the broken grasps (and their rows of every per-grasp field) are dropped: never drawn, never browsed
+        grasps = out.select(np.flatnonzero(finite))
+        grasps.faces, grasps.finger_labels = np.asarray(faces), np.asarray(labels)
+        grasps.label = grasps.label or str(getattr(self.generate_fn, "label", "") or "")
+        grasps.info.update(seed=s, n_nonfinite=n_bad)
+        self.grasps = grasps
+        verts = grasps.vertices.detach().cpu().numpy().astype(np.float32)
         for i, v in enumerate(verts):
-            self.scene.add_hand(f"hands/{i}", v, self.samples["faces"], finger_labels=self.samples["finger_labels"])
+            self.scene.add_hand(f"hands/{i}", v, grasps.faces, finger_labels=grasps.finger_labels)
         self.current = 0
         self._show_current(refresh=False)
         # zoom out enough to see most of the hands; the object (the camera's target) stays the focus
@@ -590,39 +565,35 @@ class ClickWidget(W.VBox):
             self.scene.set_camera(radius=0.8 * hand_r)
         self.view.refresh()
         self._update_browser()
-        label = out.get("label") or getattr(self.generate_fn, "label", "")
+        label = grasps.label
         dist = self.click_distances(0)
-        failed = (f" {len(bad)} of {len(bad) + len(verts)} grasps FAILED (non-finite vertices, not drawn)."
-                  if len(bad) else "")
+        failed = (f" {n_bad} of {n_bad + len(verts)} grasps FAILED (non-finite vertices, not drawn)." if n_bad else "")
         self._say(f"{len(verts)} grasps generated (seed {s})" + (f" [{label}]" if label else "")
                   + f".{failed} Grasp 1: clicked fingers are {np.mean(dist) * 1000:.1f} mm from their clicks on "
-                  "average.", "error" if len(bad) else ("warn" if label == PLACEHOLDER_LABEL else "ok"))
-        return self.samples
+                  "average.", "error" if n_bad else ("warn" if label == PLACEHOLDER_LABEL else "ok"))
+        return self.grasps
 
-    def click_distances(self, sample: int | None = None) -> np.ndarray:
-        """(K,) metres: for each click, the distance from the clicked point to the nearest vertex of the
-        clicked finger's fingertip region (``scm_labels == finger`` when the generator's result has
-        ``scm_labels``, else ``finger_labels == finger``) of grasp ``sample`` (default: the one shown)."""
-        if self.samples is None:
+    def click_distances(self, grasp: int | None = None) -> np.ndarray:
+        """(K,) metres: for each click, the distance from the clicked point to the nearest vertex of the clicked
+        finger's fingertip region (the Grasps' ``scm_labels == finger`` when it has them, else ``finger_labels ==
+        finger``) of grasp ``grasp`` (default: the one shown); :func:`clickdiff_lite.metrics.click_deviation` / 1000."""
+        from ..metrics import click_deviation
+
+        if self.grasps is None:
             raise InputError("no grasps yet: call generate() first.")
-        i = self.current if sample is None else int(sample)
-        v = self.samples["vertices"][i]
-        lab = self.samples.get("scm_labels")
-        lab = np.asarray(self.samples["finger_labels"] if lab is None else lab)
-        out = []
-        for c in self.clicks:
-            fv = v[lab == c["finger"]] if (lab == c["finger"]).any() else v
-            out.append(float(np.linalg.norm(fv - np.asarray(c["point"])[None], axis=1).min()))
-        return np.asarray(out)
+        i = self.current if grasp is None else int(grasp)
+        g = self.grasps
+        lab = g.scm_labels if g.scm_labels is not None else g.finger_labels
+        return click_deviation(g.vertices[i:i + 1], self.clicks, lab)[0] / 1000.0
 
     @property
     def n_grasps(self) -> int:
-        return 0 if self.samples is None else len(self.samples["vertices"])
+        return 0 if self.grasps is None else len(self.grasps)
 
-    def show_sample(self, i: int) -> None:
+    def show_grasp(self, i: int) -> None:
         """Show grasp ``i`` (an int; wraps around). A non-integer ``i`` is an InputError naming it."""
         if isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)):
-            msg = f"show_sample(i): i must be an integer grasp index (0 = the first grasp), got {i!r}."
+            msg = f"show_grasp(i): i must be an integer grasp index (0 = the first grasp), got {i!r}."
             self._say(msg, "warn")
             raise InputError(msg)
         if self.n_grasps == 0:
@@ -635,11 +606,11 @@ class ClickWidget(W.VBox):
                   + f": clicked fingers are {np.mean(self.click_distances()) * 1000:.1f} mm from their clicks "
                   "on average.", "info")
 
-    def next_sample(self) -> None:
-        self.show_sample(self.current + 1)
+    def next_grasp(self) -> None:
+        self.show_grasp(self.current + 1)
 
-    def prev_sample(self) -> None:
-        self.show_sample(self.current - 1)
+    def prev_grasp(self) -> None:
+        self.show_grasp(self.current - 1)
 
     def _show_current(self, refresh: bool = True) -> None:
         for i in range(self.n_grasps):
@@ -649,15 +620,15 @@ class ClickWidget(W.VBox):
             self.view.refresh()
 
     def _label(self) -> str:
-        if self.samples is None:
+        if self.grasps is None:
             return ""
-        label = self.samples.get("label") or getattr(self.generate_fn, "label", "") or ""
+        label = self.grasps.label or getattr(self.generate_fn, "label", "") or ""
         return "placeholder" if label == PLACEHOLDER_LABEL else str(label)
 
-    def _drop_samples(self) -> None:
-        if self.samples is not None:
+    def _drop_grasps(self) -> None:
+        if self.grasps is not None:
             self.scene.delete("hands")
-        self.samples = None
+        self.grasps = None
         self.current = 0
         self._update_browser()
 
@@ -678,23 +649,6 @@ def _np(x) -> np.ndarray:
     if hasattr(x, "detach"):
         x = x.detach().cpu().numpy()
     return np.asarray(x)
-
-
-_PER_HAND = {"faces", "finger_labels", "scm_labels"}  # generate_fn outputs shared by every grasp
-
-
-def _is_per_grasp(v, n: int) -> bool:
-    """Whether a generate_fn output value has one row per grasp (an array or tensor with first dimension n)."""
-    return (hasattr(v, "shape") and hasattr(v, "__getitem__") and len(getattr(v, "shape", ())) > 0
-            and v.shape[0] == n)
-
-
-def _click_dict(c) -> dict:
-    """A click of the SCM builder (a ``contact.Click`` or a dict) as a dict: point, finger, radius, index."""
-    if isinstance(c, dict):
-        return c
-    return {"point": np.asarray(c.point, float), "finger": int(c.finger), "radius": float(c.radius),
-            "index": int(c.index)}
 
 
 def _common_prefix(a: list, b: list) -> int:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .meshtools import SurfaceDistance
+from ..hand.meshtools import SurfaceDistance
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,7 @@ def grab_contact_check(hand, root=None, split: str = "train", frames=None, margi
         margin: hand vertices farther than this from the object's bounding box are skipped (metres).
         vertex_offsets: optional (778, 3) displacement added to the posed vertices (for tuning experiments).
     """
-    from ..data.grab import load_grab_split, load_object_mesh
+    from .grab import load_grab_split, load_object_mesh
 
     g = load_grab_split(root, split)
     idx = np.arange(len(g)) if frames is None else np.asarray(frames)
