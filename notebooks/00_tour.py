@@ -206,7 +206,7 @@ display(scene)  # Scene._repr_html_: the viewer in an iframe
 
 # %% [markdown]
 # ## 6 · Nail side and pad side
-# Contact maps and the TGC loss (paper Eq. 4) use the **pads** (the palmar side of the fingertips), so the hand must
+# Contact maps and the TGC loss (paper Eq. 5) use the **pads** (the palmar side of the fingertips), so the hand must
 # have a recognisable inner and outer side, and the TGC pad vertices (`clickdiff_lite.tgc`, computed from the hand
 # model itself) must be on the inner one. Below, the rest hand from the back (nail side, camera at +y) and from the
 # palm (pad side, camera at -y), with the pad vertices as dots in full finger colour on the paler fingers: they show

@@ -686,15 +686,8 @@ def _shape_text(shape: tuple) -> str:
 
 
 def _sample(mesh, n: int, seed: int):
-    """Object points and normals: ``objects.sample_points`` when available, else trimesh's area sampling."""
-    try:
-        from ..objects import sample_points
-    except ImportError:
-        sample_points = None
-    if sample_points is not None:
-        p, nrm = sample_points(mesh, n, seed=seed)
-        return _np(p).astype(np.float32), _np(nrm).astype(np.float32)
-    import trimesh
+    """Object points and normals (N, 3) float32 of ``mesh``: ``objects.sample_points`` (area-weighted, seeded)."""
+    from ..objects import sample_points
 
-    p, fi = trimesh.sample.sample_surface(mesh, n, seed=seed)
-    return np.asarray(p, np.float32), np.asarray(mesh.face_normals[fi], np.float32)
+    p, nrm = sample_points(mesh, n, seed=seed)
+    return _np(p).astype(np.float32), _np(nrm).astype(np.float32)
