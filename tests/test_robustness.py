@@ -840,16 +840,19 @@ def test_row8_1000_clicks_under_10_s_and_flat(_wc_mug):
     w = ClickWidget(mesh, obj_points=pts, normals=nrm,
                     scm_factory=lambda p, n: box.setdefault("c", _WcCounting(ClickSCM(p, normals=n))))
     idx = np.random.default_rng(0).integers(0, len(pts), 1000)
-    times = []
+    times, added = [], []
     for k in range(1000):
+        before = len(w.scene)
         t = time.perf_counter()
         assert w.click(pts[idx[k]], int(k % 5), radius=0.01), w.status
         times.append(time.perf_counter() - t)
+        added.append(len(w.scene) - before)
     times = np.asarray(times)
     print(f"1000 clicks: {times.sum():.2f} s; click 1 {times[0] * 1e3:.1f} ms, click 999 {times[998] * 1e3:.1f} ms; "
-          f"first 100 {times[:100].sum():.2f} s, last 100 {times[-100:].sum():.2f} s")
-    assert times.sum() < 10.0
-    assert times[-100:].sum() < 3 * times[:100].sum()  # click k costs the same at any k
+          f"first 100 {times[:100].sum():.2f} s, last 100 {times[-100:].sum():.2f} s "
+          "(timing ratios: benchmarks/bench_widget_clicks.py)")
+    assert times.sum() < 10.0  # the bar, with room for a loaded machine
+    assert set(added) == {1}  # click k adds one command (its marker) at any k: no redraw of earlier clicks
     assert box["c"].calls == 1000  # each click's weights computed once, never recomputed
     assert np.array_equal(w.weights, box["c"].inner.weights.numpy())
     assert len([p for p in w.scene.paths("set_object") if "/clicks/" in p]) == 1000  # one marker per click
