@@ -13,7 +13,7 @@ import re
 from pathlib import Path
 from typing import Callable
 
-from .constants import FINGERS, MAX_SAMPLES, finger_index
+from .constants import FINGERS, MAX_SAMPLES, MESH_SUFFIXES, finger_index
 from .errors import InputError
 
 #: Largest learning rate the CLI accepts (Adam diverges far below it; the paper's is 1e-5, the quick preset's 1e-3).
@@ -21,7 +21,6 @@ MAX_LR = 1.0
 #: Object points: at least what ClickDiff.generate needs, at most what fits a CPU run.
 MIN_POINTS, MAX_POINTS = 8, 100_000
 #: Mesh file suffixes ``--object`` takes as a path (anything else is a library name, checked when loaded).
-MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off", ".glb", ".gltf")
 
 _Error = argparse.ArgumentTypeError
 

@@ -75,3 +75,6 @@ TAU_BINARY = 0.005
 #: Hard cap of grasps per ``ClickDiff.generate`` call (and of ``--n`` / ``--samples`` on the command line); above
 #: ``models.dual.GENERATE_CHUNK`` they are generated in chunks with a progress bar.
 MAX_SAMPLES = 1024
+
+#: Mesh file types the workbook reads (what trimesh loads as triangle meshes): objects.load_object, --object.
+MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off", ".glb", ".gltf")

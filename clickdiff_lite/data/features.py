@@ -237,7 +237,7 @@ def compute_features(records: GraspRecords, hand, config: FeatureConfig = Featur
     """
     from tqdm.auto import tqdm
 
-    from ..contact import contact_distance, gaussian_map, semantic_contact_map
+    from ..contact import binary_map, contact_distance, gaussian_map, semantic_contact_map
     from ..objects import check_object_size, sample_points
 
     S, N = len(records), config.n_points
@@ -274,7 +274,7 @@ def compute_features(records: GraspRecords, hand, config: FeatureConfig = Featur
                 d = contact_distance(pts, v)
                 verts[r], joints[r], dist[r] = v.numpy(), j.numpy(), d.numpy()
                 bits[r] = _pack_scm(semantic_contact_map(pts, v, labels, tau=config.tau_scm))
-                binary_rows.append((d < config.tau_binary).float())
+                binary_rows.append(binary_map(d, config.tau_binary))
                 bar.update(len(r))
             # one kernel per object, on its template points, for all its grasps (GM ignores the object pose)
             gm[rows] = gaussian_map(P[None], torch.cat(binary_rows), config.sigma_gaussian).numpy()

@@ -8,13 +8,11 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from ..constants import MESH_SUFFIXES  # noqa: F401 - the file types load_object accepts (re-exported here)
 from ..errors import DataError, InputError
 from .library import _unknown, build_object, is_library_name
 
 log = logging.getLogger(__name__)
-
-#: File types accepted by :func:`load_object` (what trimesh reads as triangle meshes).
-MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off", ".glb", ".gltf")
 
 #: Plausible size of a hand-held object, metres: the diagonal of its bounding box (a 1 cm bead .. a 1.5 m pole).
 SIZE_RANGE = (0.01, 1.5)
