@@ -12,6 +12,8 @@ CDev (mm)              g's hand vertices within 3 mm of the object, paired with 
 Success Rate (%)       ``|A ∩ B| / |A|`` (mode "precision", our reading of paper Sec. 5.1, :func:`clickdiff_lite.metrics.success_rate`): A = generated-hand vertices inside the
                        object or within 3 mm (object SDF), B = the same for g; the IoU mode is reported too
 Penetration (mm)       deepest generated-hand vertex inside the object (SDF)
+Inside (%)             share of the generated hand's vertices inside the object (depth under-reports on thin
+                       walls such as a mug's: a hand through a 3 mm wall is at most 1.5 mm deep)
 Contact ratio (%)      grasps with a vertex inside or within 5 mm of the object
 Diversity (mm)         mean pairwise joint distance among the grasps generated for one condition
 =====================  ====================================================================================
@@ -51,6 +53,7 @@ METRIC_KEYS = {
     "sr_precision_pct": "Success Rate, |A∩B|/|A| (%)",
     "sr_iou_pct": "Success Rate, IoU (%)",
     "penetration_mm": "Penetration depth (mm)",
+    "inside_pct": "Hand vertices inside the object (%)",
     "contact_ratio_pct": "Contact ratio (%)",
     "diversity_mm": "Diversity (mm)",
 }
@@ -61,7 +64,12 @@ class EvalConfig:
     """n_per_condition: grasps generated per ground-truth grasp (>= 2 for diversity). max_per_object: at most this
     many ground-truth grasps per object (evenly spaced; None = all). sampler / steps: "ddim" (default steps of
     :data:`~clickdiff_lite.models.dual.DEFAULT_DDIM_STEPS`) or "ddpm". batch: rows per sampling call.
-    metric_points: object points of the metrics. seed: the generation seed (chunk k uses seed + k)."""
+    metric_points: object points of the metrics. seed: the generation seed (chunk k uses seed + k).
+    refine: also score each ClickDiff refined (:mod:`clickdiff_lite.refine`, beyond the paper) beside its raw
+    samples. diagnostics: the rows that say where the error comes from (the contact module given the
+    ground-truth map; given the SCM-derived map) and the contact-map table (the semantic module's map vs the
+    SCM-derived one, against the ground truth). calibration: what a number means (the ground truth moved 2 / 5 /
+    10 mm in a random direction; another real grasp of the same object)."""
 
     n_per_condition: int = 4
     max_per_object: Optional[int] = 30
@@ -70,6 +78,9 @@ class EvalConfig:
     batch: int = 64
     metric_points: int = 2048
     seed: int = 0
+    refine: bool = True
+    diagnostics: bool = True
+    calibration: bool = True
 
     def __post_init__(self):
         if self.n_per_condition < 1 or self.batch < 1:
@@ -81,7 +92,8 @@ class EvalConfig:
 @dataclass
 class EvalReport:
     """What :func:`evaluate` returns: ``methods`` name -> metrics dict (the keys of :data:`METRIC_KEYS`, plus
-    ``seconds``, ``n_conditions``, ``n_grasps``, ``per_object``), and how it was measured."""
+    ``seconds``, ``n_conditions``, ``n_grasps``, ``per_object``), and how it was measured; ``maps``: the
+    contact-map table (:func:`map_quality` of the semantic module's maps and of the SCM-derived map)."""
 
     data: str
     split: str
@@ -89,6 +101,7 @@ class EvalReport:
     config: dict[str, Any]
     notes: list[str] = field(default_factory=list)
     reference: dict[str, float] = field(default_factory=dict)
+    maps: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def to_json(self) -> str:
         return json.dumps(_jsonable(asdict(self)), indent=2)
@@ -198,31 +211,67 @@ def select_conditions(object_names: list[str], max_per_object: Optional[int]) ->
 
 # ------------------------------------------------------------------------------------------ one method
 @torch.no_grad()
-def generate_for_conditions(model, cond_samples, rows: torch.Tensor, cfg: EvalConfig, progress: bool = False):
+def generate_for_conditions(model, cond_samples, rows: torch.Tensor, cfg: EvalConfig, progress: bool = False,
+                            contact_maps: Optional[torch.Tensor] = None, return_maps: bool = False):
     """Generate ``cfg.n_per_condition`` grasps for each sample in ``rows`` of ``cond_samples`` (at the model's N):
-    returns (mano (R, K, 61), vertices (R, K, 778, 3), joints (R, K, 21, 3), seconds)."""
+    returns (mano (R, K, 61), vertices (R, K, 778, 3), joints (R, K, 21, 3), seconds), plus the sampled contact
+    maps (R, K, n) (None for the unconditioned baseline) with ``return_maps``. ``contact_maps`` (S, n): condition
+    the contact module on these maps of the samples instead of the semantic module's (``sample_batch``'s
+    ``contact_map``)."""
     from tqdm.auto import tqdm
 
     K = cfg.n_per_condition
     per_call = max(1, cfg.batch // K)
-    manos = []
+    manos, heats = [], []
     t0 = time.perf_counter()
     chunks = [rows[i:i + per_call] for i in range(0, len(rows), per_call)]
     for k, r in enumerate(tqdm(chunks, desc="generating", disable=not progress, leave=False)):
         rep = r.repeat_interleave(K)
         pts = cond_samples.obj_points[rep]
         cond = None
-        if model.semantic is not None:
+        if model.semantic is not None and contact_maps is None:
             cond = model.semantic.condition_from_batch({f: getattr(cond_samples, f)[rep]
                                                         for f in ("scm", "binary", "gaussian")})
         g = torch.Generator().manual_seed(cfg.seed + k)
-        _, params = model.sample_batch(pts, cond, sampler=cfg.sampler, steps=cfg.steps, generator=g)
+        heat, params = model.sample_batch(pts, cond, sampler=cfg.sampler, steps=cfg.steps, generator=g,
+                                          contact_map=None if contact_maps is None else contact_maps[rep])
         manos.append(params.cpu().reshape(len(r), K, -1))
+        heats.append(None if heat is None else heat.cpu().reshape(len(r), K, -1))
     seconds = time.perf_counter() - t0
     mano = torch.cat(manos)
     out = model.hand()(mano.reshape(-1, mano.shape[-1]).to(model.device))
     R = len(rows)
-    return (mano, out.vertices.cpu().reshape(R, K, -1, 3), out.joints.cpu().reshape(R, K, -1, 3), seconds)
+    res = (mano, out.vertices.cpu().reshape(R, K, -1, 3), out.joints.cpu().reshape(R, K, -1, 3), seconds)
+    if return_maps:
+        return (*res, None if heats[0] is None else torch.cat(heats))
+    return res
+
+
+def refine_for_conditions(model, mano: torch.Tensor, metric_samples, rows: torch.Tensor, config=None,
+                          progress: bool = False):
+    """Refine generated grasps (R, K, 61) (:func:`clickdiff_lite.refine.refine_grasps`, beyond the paper) on each
+    condition's object: the ground truth's SCM and the object points with their normals at the metrics' N
+    (:class:`~clickdiff_lite.refine.PointPlaneSDF`: what :meth:`ClickDiff.generate` uses given points and normals).
+    Returns (mano, vertices (R, K, 778, 3), joints (R, K, 21, 3), seconds)."""
+    from tqdm.auto import tqdm
+
+    from .refine import GraspEnergy, PointPlaneSDF, RefineConfig, refine_grasps
+
+    cfg = config if config is not None else RefineConfig()
+    hand = model.hand()
+    t0 = time.perf_counter()
+    out = []
+    for j, r in enumerate(tqdm(rows.tolist(), desc="refining", disable=not progress, leave=False)):
+        pts, nrm = metric_samples.obj_points[r], metric_samples.obj_normals[r]
+        energy = GraspEnergy(hand, pts, metric_samples.scm[r], sdf=PointPlaneSDF(pts, nrm), config=cfg)
+        with torch.enable_grad():
+            out.append(refine_grasps(mano[j].to(model.device), energy).params.cpu())
+    seconds = time.perf_counter() - t0
+    refined = torch.stack(out)
+    with torch.no_grad():
+        h = hand(refined.reshape(-1, refined.shape[-1]).to(model.device))
+    R, K = refined.shape[:2]
+    return refined, h.vertices.cpu().reshape(R, K, -1, 3), h.joints.cpu().reshape(R, K, -1, 3), seconds
 
 
 def score(vertices: torch.Tensor, joints: torch.Tensor, metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs
@@ -233,7 +282,7 @@ def score(vertices: torch.Tensor, joints: torch.Tensor, metric_samples, rows: to
 
     R, K = vertices.shape[:2]
     per: dict[str, list] = {k: [] for k in ("mpjpe_mm", "cdev_mm", "sr_precision_pct", "sr_iou_pct",
-                                            "penetration_mm", "contact")}
+                                            "penetration_mm", "inside_pct", "contact")}
     names = [metric_samples.object_names[int(i)] for i in rows]
     by_obj: dict[str, list[int]] = {}
     for j, n in enumerate(names):
@@ -252,6 +301,7 @@ def score(vertices: torch.Tensor, joints: torch.Tensor, metric_samples, rows: to
             "sr_precision_pct": success_rate(pv, gv, obj, mode="precision", reduction="none"),
             "sr_iou_pct": success_rate(pv, gv, obj, mode="iou", reduction="none"),
             "penetration_mm": penetration_depth(pv, obj, reduction="none"),
+            "inside_pct": (obj.query(pv) < 0).double().mean(1) * 100.0,
         }
         # contact ratio (metrics.contact_ratio) kept per grasp, for the per-object means
         m["contact"] = contact_vertices(pv, obj, CONTACT_RATIO_TOL).any(1).double() * 100.0
@@ -288,7 +338,58 @@ def ground_truth_row(metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs) -> di
     v = metric_samples.hand_vertices[rows][:, None]
     j = metric_samples.hand_joints[rows][:, None]
     out = score(v, j, metric_samples, rows, sdfs)
-    return {k: out[k] for k in ("penetration_mm", "contact_ratio_pct", "n_conditions")}
+    return {k: out[k] for k in ("penetration_mm", "inside_pct", "contact_ratio_pct", "n_conditions")}
+
+
+#: The ground-truth displacements of the calibration rows (m).
+CALIBRATION_SHIFTS = (0.002, 0.005, 0.010)
+
+
+def calibration_rows(metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs, seed: int = 0) -> dict[str, dict]:
+    """What the numbers mean: the ground-truth grasps moved by 2 / 5 / 10 mm in a random direction (one direction
+    per grasp, seeded), and another real grasp of the same object (the next test grasp of that object, cyclic,
+    moved into this grasp's object frame), each scored like a generated grasp."""
+    g = torch.Generator().manual_seed(int(seed))
+    v = metric_samples.hand_vertices[rows]
+    j = metric_samples.hand_joints[rows]
+    out = {}
+    d = torch.randn(len(rows), 1, 3, generator=g)
+    d = d / d.norm(dim=-1, keepdim=True)
+    for shift in CALIBRATION_SHIFTS:
+        r = score((v + shift * d)[:, None], (j + shift * d)[:, None], metric_samples, rows, sdfs)
+        out[f"Ground truth moved {shift * 1000:.0f} mm (calibration)"] = r
+    names = [metric_samples.object_names[int(i)] for i in rows]
+    other = torch.empty(len(rows), dtype=torch.long)
+    for name in set(names):
+        js = [k for k, n in enumerate(names) if n == name]
+        for a, b in zip(js, js[1:] + js[:1]):
+            other[a] = rows[b]
+    R, t = sdfs.rotmat, sdfs.transl
+
+    def to_this(x, src, dst):  # posed = local @ R + t: from src's object frame into dst's
+        local = (x - t[src][:, None]) @ R[src].transpose(1, 2)
+        return local @ R[dst] + t[dst][:, None]
+
+    ov = to_this(metric_samples.hand_vertices[other], other, rows)
+    oj = to_this(metric_samples.hand_joints[other], other, rows)
+    out["Another real grasp of the same object (calibration)"] = score(ov[:, None], oj[:, None], metric_samples,
+                                                                       rows, sdfs)
+    return out
+
+
+def map_quality(pred: torch.Tensor, gt: torch.Tensor, threshold: float = 0.75) -> dict[str, float]:
+    """A contact map against the ground truth: IoU of the points above ``threshold`` (heat 0.75 = within 5 mm of
+    the hand), Pearson correlation, and the share of points above the threshold (mean over maps).
+    pred (..., n), gt (n, ...) broadcastable (e.g. pred (R, K, n) and gt (R, 1, n))."""
+    p, q = pred > threshold, gt > threshold
+    inter = (p & q).sum(-1).double()
+    union = (p | q).sum(-1).double()
+    iou = torch.where(union > 0, inter / union.clamp_min(1), torch.ones_like(inter))
+    a = pred.double() - pred.double().mean(-1, keepdim=True)
+    b = gt.double() - gt.double().mean(-1, keepdim=True)
+    corr = (a * b).sum(-1) / (a.norm(dim=-1) * b.norm(dim=-1)).clamp_min(1e-12)
+    return {"iou": float(iou.mean()), "correlation": float(corr.mean()), "contact_share_pct":
+            float(p.double().mean() * 100.0)}
 
 
 # ------------------------------------------------------------------------------------------ methods
@@ -323,6 +424,8 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
     by_n: dict[int, Any] = {}
     results: dict[str, dict] = {}
     hand_kind = "stand-in" if bool(metric.meta.get("hand_is_standin", True)) else "MANO"
+    maps: dict[str, dict[str, float]] = {}
+    diagnosed = False
     for name, model in methods.items():
         n = model.n_points
         if n not in by_n:
@@ -330,10 +433,31 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
             if by_n[n].object_names != metric.object_names or not torch.equal(by_n[n].mano, metric.mano):
                 raise DataError(f"the {data} {split} samples at N={n} and N={cfg.metric_points} are not the same "
                                 "grasps in the same order; clear the features cache (cache_dir()/features).")
-        results[name] = evaluate_model(model, by_n[n], metric, sdfs, cfg, rows=rows, progress=progress)
-        results[name]["condition"] = model.condition
-    if reference:
-        results["Ground-truth grasps (reference)"] = ground_truth_row(metric, rows, sdfs)
+        cond = by_n[n]
+        mano, v, j, seconds, heats = generate_for_conditions(model, cond, rows, cfg, progress, return_maps=True)
+        results[name] = {**score(v, j, metric, rows, sdfs), "seconds": seconds, "condition": model.condition}
+        if cfg.refine:
+            _, rv, rj, rs = refine_for_conditions(model, mano, metric, rows, progress=progress)
+            results[f"{name} + refinement (beyond the paper)"] = {**score(rv, rj, metric, rows, sdfs),
+                                                                   "seconds": seconds + rs,
+                                                                   "condition": model.condition}
+        if cfg.diagnostics and model.semantic is not None and not diagnosed:
+            diagnosed = True
+            from .contact import scm_heatmap
+
+            gt_maps = cond.contact_heatmap
+            scm_maps = scm_heatmap(cond.obj_points, cond.scm)
+            for label, given in (("Contact module given the GT map (diagnostic)", gt_maps),
+                                 ("Contact module given the SCM-derived map (diagnostic)", scm_maps)):
+                _, dv, dj, ds = generate_for_conditions(model, cond, rows, cfg, progress, contact_maps=given)
+                results[label] = {**score(dv, dj, metric, rows, sdfs), "seconds": ds, "condition": "given map"}
+            gt_rows = gt_maps[rows][:, None]
+            maps[f"{name}: semantic module's map"] = map_quality(heats, gt_rows)
+            maps["SCM-derived map (distance to the touched points, 5 mm)"] = map_quality(scm_maps[rows][:, None],
+                                                                                       gt_rows)
+            maps["Ground-truth map"] = map_quality(gt_rows, gt_rows)
+    if cfg.calibration:
+        results.update(calibration_rows(metric, rows, sdfs, cfg.seed))
     from .models.dual import DEFAULT_DDIM_STEPS
 
     steps = cfg.steps or (DEFAULT_DDIM_STEPS if cfg.sampler == "ddim" else "T")
@@ -345,7 +469,14 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
     if data == "grab":
         ref = dict(PAPER_GRAB)
         notes.append(f"Paper (GRAB, Table 1): MPJPE 40.57 mm, CDev 52.05 mm, SR 72.85 % - {PAPER_NOTE}.")
-    return EvalReport(data=data, split=split, methods=results, config=asdict(cfg), notes=notes, reference=ref)
+    if cfg.refine:
+        notes.append("'+ refinement' rows: the same samples refined (clickdiff_lite.refine, beyond the paper: TGC + "
+                     "touch + penetration + pose prior, Adam); the rows without it are the paper's raw samples.")
+    if maps:
+        notes.append("Contact maps: IoU of the points with heat > 0.75 (within 5 mm of the hand) and correlation "
+                     "with the ground-truth map, at the modules' N.")
+    return EvalReport(data=data, split=split, methods=results, config=asdict(cfg), notes=notes, reference=ref,
+                      maps=maps)
 
 
 def format_table(report: EvalReport) -> str:
@@ -367,6 +498,13 @@ def format_table(report: EvalReport) -> str:
         lines.append(label.ljust(label_w) + "  " + "  ".join(cell(v, w) for v, w in zip(vals, col_w)))
     secs = [report.methods[c].get("seconds") for c in cols] + ([None] if report.reference else [])
     lines.append("Generation time (s)".ljust(label_w) + "  " + "  ".join(cell(v, w) for v, w in zip(secs, col_w)))
+    if report.maps:
+        w = max(len(k) for k in report.maps)
+        lines += ["", "Contact maps vs the ground truth".ljust(w) + "  " + "  ".join(
+            h.rjust(12) for h in ("IoU", "correlation", "contact (%)"))]
+        for k, m in report.maps.items():
+            lines.append(k.ljust(w) + "  " + "  ".join(cell(m[x], 12) for x in ("iou", "correlation",
+                                                                               "contact_share_pct")))
     return "\n".join(lines + [""] + [f"* {n}" for n in report.notes])
 
 

@@ -23,7 +23,8 @@ from .errors import InputError
 
 __all__ = ["Grasps", "GenerateFn"]
 
-_PER_GRASP = ("contact_maps", "mano", "vertices", "joints")  # fields with one row per grasp
+#: fields with one row per grasp
+_PER_GRASP = ("contact_maps", "mano", "vertices", "joints", "raw_mano", "raw_vertices", "raw_joints", "energy")
 _TENSORS = (*_PER_GRASP, "obj_points", "scm", "subset")
 _TOPOLOGY = ("faces", "finger_labels", "scm_labels")  # the hand mesh shared by every grasp (numpy, as the hand has it)
 
@@ -49,6 +50,11 @@ class Grasps:
     (F, 3) the hand's triangles, ``finger_labels`` (V,) 0..4 per vertex, ``scm_labels`` (V,) the fingertip regions
     (0..4, -1 elsewhere; what :func:`clickdiff_lite.metrics.click_deviation` measures against).
 
+    Refined grasps (``ClickDiff.generate(refine=...)``, :mod:`clickdiff_lite.refine`) keep the diffusion samples they
+    started from: ``raw_mano`` (S, 61), ``raw_vertices`` (S, V, 3), ``raw_joints`` (S, 21, 3) (None when not
+    refined); :meth:`unrefined` returns them as a Grasps. ``energy`` (S,): the refinement energy of each grasp (the
+    best-of-K ranking key), None when not computed.
+
     ``label``: who made the grasps (e.g. "ClickDiff (synthetic checkpoint)" or the placeholder's label);
     ``info``: how (ClickDiff: sampler, steps, seed, mode, seconds, hand kind; ``generate_from_clicks`` adds
     ``clicks``, each a :meth:`Click.to_dict() <clickdiff_lite.contact.Click.to_dict>`, and ``click_weights``).
@@ -66,6 +72,10 @@ class Grasps:
     finger_labels: Optional[np.ndarray] = None
     scm_labels: Optional[np.ndarray] = None
     label: str = ""
+    raw_mano: Optional[Tensor] = None
+    raw_vertices: Optional[Tensor] = None
+    raw_joints: Optional[Tensor] = None
+    energy: Optional[Tensor] = None
 
     def __post_init__(self):
         for name in _TENSORS:
@@ -81,7 +91,7 @@ class Grasps:
         if self.vertices.dim() != 3 or self.vertices.shape[-1] != 3:
             raise InputError(f"Grasps.vertices must have shape (S, V, 3), got {tuple(self.vertices.shape)}.")
         S = self.vertices.shape[0]
-        for name in ("contact_maps", "mano", "joints"):
+        for name in ("contact_maps", "mano", "joints", "raw_mano", "raw_vertices", "raw_joints", "energy"):
             v = getattr(self, name)
             if v is not None and (v.dim() == 0 or v.shape[0] != S):
                 raise InputError(f"Grasps.{name} must have one row per grasp ({S}), got shape {tuple(v.shape)}.")
@@ -103,6 +113,20 @@ class Grasps:
             idx = torch.nonzero(idx).reshape(-1)
         rows = {k: (None if getattr(self, k) is None else getattr(self, k)[idx.long()]) for k in _PER_GRASP}
         return replace(self, **rows, info=dict(self.info))
+
+    @property
+    def refined(self) -> bool:
+        """True when these grasps were refined (they keep the raw samples: :meth:`unrefined`)."""
+        return self.raw_vertices is not None
+
+    def unrefined(self) -> "Grasps":
+        """The diffusion samples these grasps were refined from (the paper's output), same object and contact
+        maps; ``self`` when they were not refined."""
+        if not self.refined:
+            return self
+        info = {**self.info, "refined": False}
+        return replace(self, mano=self.raw_mano, vertices=self.raw_vertices, joints=self.raw_joints, raw_mano=None,
+                       raw_vertices=None, raw_joints=None, energy=None, info=info)
 
     def finite(self) -> np.ndarray:
         """(S,) bool: grasps whose vertices are all finite (no NaN or inf)."""

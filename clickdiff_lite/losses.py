@@ -23,9 +23,18 @@ predicted *distance* toward 0 there. Our contact map is the heatmap ``C = 1 - cl
     L_C = sum_o b_o |d~_o| = TAU_HEATMAP * sum_o b_o |1 - C~_o|
 
 We drop the constant ``TAU_HEATMAP`` (it only rescales lambda_beta) and normalise by the number of contact points:
-``L_C = sum_o b_o |1 - C~_o| / sum_o b_o``. Like the paper's term it is not zero at the ground truth (a contact
-point 3 mm from the hand has C = 0.85) and it is zero when the predicted map is 1 on every contact point; it never
-sees a non-contact point.
+``L_C = sum_o b_o |1 - C~_o| / sum_o b_o`` (``target="one"``). Like the paper's term it is not zero at the ground
+truth (a contact point 3 mm from the hand has C = 0.85) and it is zero when the predicted map is 1 on every contact
+point; it never sees a non-contact point.
+
+That literal reading biases the map upward: it pulls every contact point to C = 1 (up to 0.25 above the ground
+truth, TAU_BINARY / TAU_HEATMAP) with a constant L1 force, the smooth network carries the pull to the points next
+to them, and in the sampler the bias compounds over the steps (each x0 estimate a little too high, the next noisy
+map a little higher). Trained so on the GRAB subset, the module marked 13-17 % of the points as contact (heat >
+0.75) where the ground truth has 4 %, and more DDIM steps made it worse (issue 12). The default
+(``target="gt"``) keeps the paper's focus on the contact pairs and removes the bias: ``L_C = sum_o b_o |C~_o -
+C_o| / sum_o b_o``, an L1 reconstruction on the contact points only (zero at the ground truth). The literal form
+stays available (``SemanticModuleConfig.lc_target = "one"``; the checkpoints trained before were trained with it).
 
 Length unit (L_V, L_TGC). Hand vertices are in metres, so ``||V~ - V||^2`` would be ~1e-4 next to an L_R of order 1
 on standardised MANO params and the paper's weights would switch it off in effect. Both geometric terms are
@@ -44,8 +53,12 @@ from .errors import InputError, check_shape
 
 __all__ = [
     "LossWeights", "reconstruction_loss", "contact_map_loss", "vertex_loss", "tgc_term", "semantic_loss",
-    "contact_loss", "DEFAULT_UNIT",
+    "contact_loss", "DEFAULT_UNIT", "LC_TARGETS",
 ]
+
+#: L_C's form: "union" |C~ - C| on the ground-truth or predicted contact points (default) | "gt" the same on the
+#: ground-truth contact points only | "one" |1 - C~| on the ground-truth contact points (the literal reading).
+LC_TARGETS = ("union", "gt", "one")
 
 #: Length unit of L_V and L_TGC in metres (centimetres).
 DEFAULT_UNIT = 0.01
@@ -87,18 +100,32 @@ def reconstruction_loss(pred: Tensor, target: Tensor, *, reduction: str = "mean"
     return _batch_mean(per, reduction)
 
 
-def contact_map_loss(pred_heatmap: Tensor, binary: Tensor, *, reduction: str = "mean") -> Tensor:
-    """L_C (paper Eqs. 8-9) in the heatmap convention: ``sum_o b_o |1 - C~_o| / sum_o b_o`` per sample.
+def contact_map_loss(pred_heatmap: Tensor, binary: Tensor, target: Optional[Tensor] = None, *,
+                     reduction: str = "mean", union: bool = False) -> Tensor:
+    """L_C (paper Eqs. 8-9) in the heatmap convention, per sample: ``sum_o b_o |C_o - C~_o| / sum_o b_o`` with the
+    ground-truth heatmap ``target`` (our unbiased default), or ``sum_o b_o |1 - C~_o| / sum_o b_o`` when ``target``
+    is None (the literal reading: every contact point pulled to 1; module docstring).
 
     pred_heatmap (B, N): the predicted contact heatmap C~ (1 = contact); binary (B, N) in {0, 1}: the ground-truth
-    binary map, 1 = contact (``contact.binary_map(d, TAU_BINARY)``, the paper's ``1 - B``). Only contact points
-    contribute; a sample without contact points contributes 0 (with a zero gradient). See the module docstring for
-    the conversion from the paper's distance-like C. Returns a scalar, or (B,) with ``reduction="none"``.
+    binary map, 1 = contact (``contact.binary_map(d, TAU_BINARY)``, the paper's ``1 - B``); target (B, N) | None:
+    the ground-truth heatmap C. Only contact points contribute; a sample without contact points contributes 0
+    (with a zero gradient). ``union`` (needs ``target``): the points that are contact in the ground truth *or* in
+    the prediction (``C~ > 1 - TAU_BINARY / TAU_HEATMAP``, the binary map's threshold on the heatmap) contribute,
+    so a false contact is penalised as much as a missed one. Returns a scalar, or (B,) with ``reduction="none"``.
     """
     check_shape("pred_heatmap", pred_heatmap, (None, None), "Pass the (B, N) predicted contact map.")
     check_shape("binary", binary, tuple(pred_heatmap.shape), "The binary map has the contact map's (B, N) shape.")
+    if target is not None:
+        check_shape("target", target, tuple(pred_heatmap.shape), "The target heatmap has the (B, N) shape.")
+    goal = 1.0 if target is None else target.to(pred_heatmap.dtype)
     b = binary.to(pred_heatmap.dtype)
-    total = (b * (1.0 - pred_heatmap).abs()).sum(1)
+    if union:
+        if target is None:
+            raise InputError("contact_map_loss(union=True) needs the ground-truth heatmap target.")
+        from .constants import TAU_BINARY, TAU_HEATMAP
+
+        b = torch.maximum(b, (pred_heatmap.detach() > 1.0 - TAU_BINARY / TAU_HEATMAP).to(b.dtype))
+    total = (b * (goal - pred_heatmap).abs()).sum(1)
     count = b.sum(1)
     per = torch.where(count > 0, total / count.clamp_min(1.0), total * 0.0)
     return _batch_mean(per, reduction)
@@ -149,16 +176,23 @@ def _weighted_sum(like: Tensor, terms) -> tuple[Tensor, dict[str, Tensor]]:
 
 
 def semantic_loss(pred_heatmap: Tensor, gt_heatmap: Tensor, binary: Tensor,
-                  weights: LossWeights = LossWeights()) -> tuple[Tensor, dict[str, Tensor]]:
+                  weights: LossWeights = LossWeights(), *, lc_target: str = "union") -> tuple[Tensor, dict[str, Tensor]]:
     """L_semantic = lambda_alpha L_R + lambda_beta L_C (paper Eq. 11).
 
-    pred_heatmap, gt_heatmap, binary (B, N). Returns (loss, logs) with logs ``L_R``, ``L_C`` (detached) for the
-    terms that are on.
+    pred_heatmap, gt_heatmap, binary (B, N). lc_target: "union" (default: L_C is the L1 error on the points that
+    are contact in the ground truth or in the prediction) | "gt" (on the ground-truth contact points) | "one"
+    (pulls those to 1, the literal reading); :func:`contact_map_loss`. Returns (loss, logs) with
+    logs ``L_R``, ``L_C`` (detached) for the terms that are on.
     """
     check_shape("pred_heatmap", pred_heatmap, (None, None))
+    if lc_target not in LC_TARGETS:
+        raise InputError(f"lc_target must be one of {LC_TARGETS} ('gt': unbiased, 'one': the literal L_C), got "
+                         f"{lc_target!r}.")
+    target = None if lc_target == "one" else gt_heatmap
+    union = lc_target == "union"
     return _weighted_sum(pred_heatmap, [
-        ("L_R", weights.alpha, lambda: reconstruction_loss(pred_heatmap, gt_heatmap)),   # Eq. 6
-        ("L_C", weights.beta, lambda: contact_map_loss(pred_heatmap, binary)),          # Eq. 9
+        ("L_R", weights.alpha, lambda: reconstruction_loss(pred_heatmap, gt_heatmap)),                # Eq. 6
+        ("L_C", weights.beta, lambda: contact_map_loss(pred_heatmap, binary, target, union=union)),  # Eq. 9
     ])
 
 

@@ -41,6 +41,9 @@ def configure_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--condition", default="scm", choices=["scm", "bm", "gm", "none"],
                    help="semantic: scm | bm | gm | none; contact: scm (conditioned on the contact map, the dual "
                         "model's) | none (the unconditioned single-stage baseline)")
+    p.add_argument("--cond-features", default=None, choices=["raw", "proximity"],
+                   help="semantic: what the network reads of the condition: raw (the paper) or proximity (default: "
+                        "plus each finger's proximity field, clickdiff_lite.contact.proximity_field)")
     p.add_argument("--out", default=None, type=T.out_dir,
                    help="run folder for last.pt / config.json (default runs/<data>_<module>_<condition>)")
     p.add_argument("--export", default=None, type=T.out_file, help="also write the EMA-only inference checkpoint here (.pt)")
@@ -72,7 +75,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     _threads(args.threads)
     over = {k: v for k, v in dict(steps=args.steps, batch_size=args.batch_size, n_points=args.n_points, lr=args.lr,
                                   warmup_steps=args.warmup_steps, ema_decay=args.ema_decay, seed=args.seed,
-                                  device=args.device, precision=args.precision, width=args.width).items()
+                                  device=args.device, precision=args.precision, width=args.width,
+                                  cond_features=args.cond_features).items()
             if v is not None}
     cond = args.condition
     if args.module == "contact":
@@ -242,6 +246,12 @@ def configure_eval(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch", type=T.n_samples, default=d.batch, help="rows per sampling call")
     p.add_argument("--seed", type=T.seed, default=d.seed)
     p.add_argument("--threads", type=T.threads, default=None)
+    p.add_argument("--no-refine", action="store_true",
+                   help="leave out the refined rows (beyond the paper); the raw samples are always scored")
+    p.add_argument("--no-diagnostics", action="store_true",
+                   help="leave out the contact module on the GT / SCM-derived map and the contact-map table")
+    p.add_argument("--no-calibration", action="store_true",
+                   help="leave out the calibration rows (GT moved 2 / 5 / 10 mm; another real grasp)")
 
 
 def _check_output_file(path: str, option: str) -> Path:
@@ -276,7 +286,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     _threads(args.threads)
     cfg = EvalConfig(n_per_condition=args.n_per_condition, max_per_object=args.max_per_object or None,
-                     sampler=args.sampler, steps=args.steps, batch=args.batch, seed=args.seed)
+                     sampler=args.sampler, steps=args.steps, batch=args.batch, seed=args.seed,
+                     refine=not args.no_refine, diagnostics=not args.no_diagnostics,
+                     calibration=not args.no_calibration)
     if args.json:
         _check_output_file(args.json, "--json")
     report = evaluate(args.data, args.split, folder=args.checkpoint, cfg=cfg, root=args.root)

@@ -166,7 +166,9 @@ def widget_generate_fn(model_or_checkpoint=None, *, steps: Optional[int] = None,
     The result is :meth:`ClickDiff.generate`'s :class:`~clickdiff_lite.grasps.Grasps` (``vertices`` (S, 778, 3),
     ``joints``, ``mano`` (S, 61), ``contact_maps`` (S, N) or None for the unconditioned baseline, the hand's
     ``faces`` / ``finger_labels`` / ``scm_labels``, ``info``, ``seconds``) with ``label`` "ClickDiff (<folder>
-    checkpoint)" ("in-memory" for a model not loaded from a folder). The function carries ``label`` and ``model``.
+    checkpoint)" ("in-memory" for a model not loaded from a folder). The function carries ``label`` and ``model``,
+    and takes an optional ``normals`` (N, 3) keyword (``accepts_normals``: the widget passes its points' normals, so
+    the refinement, on by default, has its penetration term).
     """
     model = model_or_checkpoint if isinstance(model_or_checkpoint, ClickDiff) else \
         ClickDiff.from_pretrained(model_or_checkpoint)
@@ -174,13 +176,17 @@ def widget_generate_fn(model_or_checkpoint=None, *, steps: Optional[int] = None,
     source = sources.get("semantic") or sources.get("contact")
     label = f"ClickDiff ({Path(source).parent.name if source else 'in-memory'} checkpoint)"
 
-    def generate(obj_points, scm, n_samples: int = 4, seed: int = 0) -> Grasps:
+    def generate(obj_points, scm, n_samples: int = 4, seed: int = 0, normals=None) -> Grasps:
+        kw = dict(generate_kwargs)
+        if normals is not None and "sdf" not in kw:
+            kw.setdefault("normals", np.asarray(normals, dtype=np.float32))
         g = model.generate(np.asarray(obj_points, dtype=np.float32), None if scm is None else np.asarray(scm),
-                           int(n_samples), seed=int(seed), steps=steps, sampler=sampler, **generate_kwargs)
+                           int(n_samples), seed=int(seed), steps=steps, sampler=sampler, **kw)
         g.label = label
         return g
 
     generate.label = label
+    generate.accepts_normals = True  # the widget passes the points' normals (the refinement's penetration term)
     generate.model = model
     return generate
 

@@ -100,6 +100,8 @@ class TrainConfig:
     use_contact_map: bool = True        # contact: condition on the contact map (False: the unconditioned baseline)
     unit: float = DEFAULT_UNIT          # contact: length unit of L_V and L_TGC in metres (0.01 = cm)
     net: dict[str, Any] = field(default_factory=dict)  # overrides of the denoiser's config fields
+    cond_features: str = "proximity"    # semantic: "raw" (the paper) | "proximity" (+ the SCM's proximity field)
+    lc_target: str = "gt"               # semantic: L_C pulls contact points to "gt" (unbiased) | "one" (literal)
 
     PRESETS = {
         "quick": dict(n_points=512, batch_size=64, steps=3000, lr=1e-3, width="quick", ckpt_every=500),
@@ -192,7 +194,8 @@ def upgrade_config_dict(d: dict[str, Any]) -> dict[str, Any]:
     """A saved TrainConfig dict in today's layout: the old ``extra`` dict's ``denoiser`` / ``net`` / ``unit``
     (:data:`LEGACY_EXTRA_KEYS`) become the fields of those names (other ``extra`` keys, read by nothing, are
     dropped with a warning), and a contact module's old ``condition`` ("map" | "scm" | "none") becomes
-    ``use_contact_map`` (True | True | False) with ``condition`` back at its default "scm"."""
+    ``use_contact_map`` (True | True | False) with ``condition`` back at its default "scm"; a semantic config
+    without ``cond_features`` / ``lc_target`` was trained on the raw condition ("raw") with the literal L_C ("one")."""
     out = dict(d)
     extra = out.pop("extra", None) or {}
     for k in LEGACY_EXTRA_KEYS:
@@ -201,6 +204,10 @@ def upgrade_config_dict(d: dict[str, Any]) -> dict[str, Any]:
     ignored = sorted(set(extra) - set(LEGACY_EXTRA_KEYS))
     if ignored:
         log.warning("ignoring the old TrainConfig.extra key(s) %s (no field reads them)", ignored)
+    if out.get("module") == "semantic" and "cond_features" not in out:
+        out["cond_features"] = "raw"  # saved before the field existed: trained on the raw condition
+    if out.get("module") == "semantic" and "lc_target" not in out:
+        out["lc_target"] = "one"  # ... and with the literal L_C
     if out.get("module") == "contact" and "use_contact_map" not in out and out.get("condition") in ("map", "scm",
                                                                                                     "none"):
         out["use_contact_map"], out["condition"] = out["condition"] != "none", "scm"

@@ -189,3 +189,20 @@ def test_finger_distance_pruned_gradcheck():
 
     assert torch.isfinite(contact.finger_distance(obj, hand, labels, cutoff=0.02)).sum() > 20
     assert torch.autograd.gradcheck(finite, (x, y))
+
+
+def test_proximity_field_and_the_scm_heatmap():
+    from clickdiff_lite.contact import proximity_field, scm_heatmap
+
+    p = torch.tensor([[0.0, 0, 0], [0.01, 0, 0], [0.02, 0, 0], [0.05, 0, 0]])
+    m = torch.tensor([[1.0, 0], [0, 0], [0, 0], [0, 0]])
+    f = proximity_field(p, m, scale=0.03)
+    assert torch.allclose(f[:, 0], torch.tensor([1.0, 2 / 3, 1 / 3, 0.0]), atol=1e-6)
+    assert torch.equal(f[:, 1], torch.zeros(4))  # a finger with no touched point: 0 everywhere
+    batched = proximity_field(p[None].repeat(2, 1, 1), m[None].repeat(2, 1, 1), scale=0.03)
+    assert torch.allclose(batched[1], f)
+    scm = torch.zeros(4, 5)
+    scm[3, 2] = 1.0
+    assert torch.allclose(scm_heatmap(p, scm), torch.tensor([0.0, 0.0, 0.0, 1.0]))  # 5 mm reach
+    with pytest.raises(InputError):
+        proximity_field(p, m[:3])

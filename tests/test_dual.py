@@ -48,10 +48,15 @@ def test_generate_shapes_seeds_and_hand_consistency(model, samples, hand):
 def test_outputs_follow_the_given_frame(model, samples):
     pts, scm = samples.obj_points[0], samples.scm[0]
     shift = torch.tensor([0.3, -0.2, 0.1])
-    a = model.generate(pts, scm, n_samples=2, steps=4, seed=0)
-    b = model.generate(pts + shift, scm, n_samples=2, steps=4, seed=0)
+    a = model.generate(pts, scm, n_samples=2, steps=4, seed=0, refine=False)
+    b = model.generate(pts + shift, scm, n_samples=2, steps=4, seed=0, refine=False)
     assert torch.allclose(b.vertices, a.vertices + shift, atol=1e-5)
     assert torch.allclose(b.contact_maps, a.contact_maps, atol=1e-5)
+    # refined (the default): the optimisation runs in the centred frame; float rounding of the shift (1e-8 m) is
+    # all that differs, which 80 Adam steps leave well under a millimetre
+    ra = model.generate(pts, scm, n_samples=2, steps=4, seed=0)
+    rb = model.generate(pts + shift, scm, n_samples=2, steps=4, seed=0)
+    assert float((rb.vertices - (ra.vertices + shift)).norm(dim=-1).max()) < 5e-4
 
 
 def test_interleaved_loop_feeds_each_steps_contact_estimate(model, samples):

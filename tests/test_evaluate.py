@@ -122,3 +122,51 @@ def test_training_curve_and_summary(tmp_path, samples, hand):
     assert png.stat().st_size > 1000
     text = checkpoint_summary(tmp_path / "ck")
     assert "semantic_scm.pt" in text and "`x`" in text
+
+
+def test_calibration_rows_order_the_shifts(samples, sdfs):
+    from clickdiff_lite.evaluate import calibration_rows
+
+    rows = torch.arange(len(samples))
+    cal = calibration_rows(samples, rows, sdfs, seed=0)
+    shifts = [cal[f"Ground truth moved {d} mm (calibration)"] for d in (2, 5, 10)]
+    cdev = [c["cdev_mm"] for c in shifts]
+    assert cdev[0] < cdev[1] < cdev[2] and 1.0 < cdev[0] < 5.0 and cdev[2] > 7.0  # a rigid shift of d mm
+    assert shifts[0]["sr_iou_pct"] > shifts[2]["sr_iou_pct"]
+    assert all(c["mpjpe_mm"] == pytest.approx(0.0, abs=1e-3) for c in shifts)  # root-relative MPJPE ignores it
+    assert "Another real grasp of the same object (calibration)" in cal
+
+
+def test_map_quality_scores_the_truth_perfectly():
+    from clickdiff_lite.evaluate import map_quality
+
+    gt = torch.zeros(3, 100)
+    gt[:, :10] = 1.0
+    gt[:, 10:20] = 0.5
+    q = map_quality(gt[:, None], gt[:, None])
+    assert q["iou"] == pytest.approx(1.0) and q["correlation"] == pytest.approx(1.0)
+    assert q["contact_share_pct"] == pytest.approx(10.0)
+    shifted = torch.roll(gt, 5, dims=1)
+    assert map_quality(shifted[:, None], gt[:, None])["iou"] == pytest.approx(5 / 15)
+
+
+def test_contact_module_on_a_given_map_and_the_refined_rows(samples, sdfs, hand):
+    from clickdiff_lite.evaluate import generate_for_conditions, refine_for_conditions
+    from clickdiff_lite.refine import RefineConfig
+
+    torch.manual_seed(0)
+    sem = SemanticModule(n_points=N, timesteps=20).eval()
+    con = ContactModule(n_points=N, timesteps=20, hand=hand).fit_normalizer(samples.mano).eval()
+    model = ClickDiff(sem, con)
+    cfg = EvalConfig(n_per_condition=2, steps=3, batch=4)
+    rows = torch.arange(len(samples))
+    mano, v, j, _, heats = generate_for_conditions(model, samples, rows, cfg, return_maps=True)
+    assert heats.shape == (4, 2, N) and mano.shape == (4, 2, 61)
+    _, v2, _, _, given = generate_for_conditions(model, samples, rows, cfg, contact_maps=samples.contact_heatmap,
+                                                 return_maps=True)
+    assert torch.allclose(given[:, 0], samples.contact_heatmap)  # the contact module saw the given maps
+    assert not torch.allclose(v2, v)
+    rm, rv, rj, secs = refine_for_conditions(model, mano, samples, rows, RefineConfig(steps=4))
+    assert rv.shape == v.shape and secs > 0 and not torch.allclose(rv, v)
+    before, after = score(v, j, samples, rows, sdfs), score(rv, rj, samples, rows, sdfs)
+    assert np.isfinite(after["inside_pct"]) and 0.0 <= before["inside_pct"] <= 100.0

@@ -113,3 +113,23 @@ def test_contact_loss_terms_weights_and_gradient_through_the_hand(hand, pads):
         contact_loss(pred_params, gt_params, LossWeights(theta=0.0))
     with pytest.raises(InputError, match="L_TGC"):
         contact_loss(pred_params, gt_params, LossWeights(beta=0.0), pred_vertices=verts)
+
+
+def test_contact_map_loss_forms():
+    """L_C (Eq. 9): the literal reading pulls contact points to 1; "gt" is zero at the ground truth; "union" also
+    penalises a false contact (issue 12: the contact-only forms biased the semantic module upward)."""
+    from clickdiff_lite.losses import contact_map_loss, semantic_loss
+
+    gt = torch.tensor([[0.9, 0.8, 0.2, 0.0]])
+    b = torch.tensor([[1.0, 1.0, 0.0, 0.0]])
+    assert float(contact_map_loss(gt, b)) == pytest.approx((0.1 + 0.2) / 2)          # literal: |1 - C~|
+    assert float(contact_map_loss(gt, b, gt)) == pytest.approx(0.0)                   # gt: zero at the truth
+    false_contact = torch.tensor([[0.9, 0.8, 0.9, 0.0]])                            # point 2 predicted as contact
+    assert float(contact_map_loss(false_contact, b, gt)) == pytest.approx(0.0)        # "gt" never sees it
+    assert float(contact_map_loss(false_contact, b, gt, union=True)) == pytest.approx(0.7 / 3)
+    with pytest.raises(InputError, match="target"):
+        contact_map_loss(gt, b, union=True)
+    with pytest.raises(InputError, match="lc_target"):
+        semantic_loss(gt, gt, b, lc_target="both")
+    _, logs = semantic_loss(false_contact, gt, b, lc_target="union")
+    assert float(logs["L_C"]) == pytest.approx(0.7 / 3)

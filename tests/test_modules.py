@@ -170,3 +170,28 @@ def test_module_configs_round_trip():
         SemanticModuleConfig.from_dict({"conditon": "scm"})
     flat = SemanticModule(s)
     assert flat.model_fn(torch.zeros(1, 64, 3), torch.zeros(1, 64, 1))(torch.zeros(1, 64), torch.tensor([3])).shape == (1, 64)
+
+
+def test_semantic_condition_features_and_old_configs(toy):
+    """cond_features="proximity" (default) feeds the SCM plus its proximity field (2K channels); a config stored
+    before the option loads as "raw" with the literal L_C, the way it was trained (issue 12)."""
+    from clickdiff_lite.contact import proximity_field
+    from clickdiff_lite.train import TrainConfig, upgrade_config_dict
+
+    s = toy(2, 64, 0)
+    new = SemanticModule(n_points=64, timesteps=10)
+    assert new.config.cond_features == "proximity" and new.net_config.cond_channels == 10
+    feats = new.condition_features(s.obj_points, s.scm)
+    assert feats.shape == (2, 64, 10) and torch.equal(feats[..., :5], s.scm)
+    assert torch.allclose(feats[..., 5:], proximity_field(s.obj_points, s.scm))
+    old = SemanticModuleConfig.from_dict({k: v for k, v in new.config.to_dict().items()
+                                          if k not in ("cond_features", "lc_target")})
+    assert old.cond_features == "raw" and old.lc_target == "one"
+    raw = SemanticModule(old)
+    assert raw.net_config.cond_channels == 5 and raw.condition_features(s.obj_points, s.scm) is s.scm
+    assert SemanticModule(n_points=64, timesteps=10, condition="gm").net_config.cond_channels == 1  # smooth already
+    d = upgrade_config_dict({"module": "semantic", "condition": "scm"})
+    assert d["cond_features"] == "raw" and d["lc_target"] == "one"
+    assert TrainConfig.preset("quick", module="semantic").cond_features == "proximity"
+    with pytest.raises(InputError, match="cond_features"):
+        SemanticModule(n_points=64, cond_features="dist")

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import torch
 import pytest
 import trimesh
 import umsgpack
@@ -360,9 +361,18 @@ def test_widget_generate_fn_runs_the_model_behind_generate():
     assert out is not None and w.status_level == "ok" and "ClickDiff (in-memory checkpoint)" in w.status
     assert out.vertices.shape == (2, 778, 3) and out.mano.shape == (2, 61)
     assert out.contact_maps.shape == (2, 256) and out.info["steps"] == 2
-    ref = model.generate(w.obj_points, w.scm, 2, seed=3, steps=2)  # exactly the model's output
+    # exactly the model's output, refined (the default) with the widget's normals (the penetration term)
+    ref = model.generate(w.obj_points, w.scm, 2, seed=3, steps=2, normals=w.obj_normals)
     assert np.allclose(out.vertices, ref.vertices.numpy(), atol=1e-6)
     assert "hands/0" in " ".join(w.scene.paths("set_object"))
+    # the "raw sample" box shows the diffusion samples the refinement started from, and back
+    assert out.refined and w.shown_grasps is out
+    refined_dist = w.click_distances(0)
+    w._raw.value = True
+    assert torch.equal(w.shown_grasps.vertices, out.raw_vertices) and "raw diffusion samples" in w.status
+    assert not np.allclose(w.click_distances(0), refined_dist)
+    w._raw.value = False
+    assert np.allclose(w.click_distances(0), refined_dist)
 
 
 def test_widget_generate_fn_without_checkpoint_names_the_file(tmp_path, monkeypatch):

@@ -25,8 +25,8 @@ from .clicks import (CLICK_RADIUS, Click, ClickSCM, click_radius_from_area, clic
                      per_finger_iou)
 from .distance import (CLUSTER_SIZE, contact_distance, contact_distance_naive, finger_distance,
                        finger_distance_naive)
-from .maps import (binary_map, contact_heatmap, gaussian_map, scm_from_official, scm_to_official,
-                   semantic_contact_map, semantic_contact_map_naive)
+from .maps import (PROXIMITY_SCALE, binary_map, contact_heatmap, gaussian_map, proximity_field, scm_from_official, scm_heatmap,
+                   scm_to_official, semantic_contact_map, semantic_contact_map_naive)
 
 __all__ = [
     "contact_distance",
@@ -36,6 +36,9 @@ __all__ = [
     "contact_heatmap",
     "binary_map",
     "gaussian_map",
+    "proximity_field",
+    "scm_heatmap",
+    "PROXIMITY_SCALE",
     "semantic_contact_map",
     "semantic_contact_map_naive",
     "scm_from_official",

@@ -6,6 +6,8 @@
 ``gaussian_map``                                    GM, BM smoothed with a Gaussian kernel over the point cloud
 ``semantic_contact_map`` (``_naive``: reference)    SCM = FingertouchAnalysis(O, H), (B, N, 5) in {0, 1}, 1 = touched
 ``scm_from_official`` / ``scm_to_official``         convert to / from the official release (0 = touched)
+``proximity_field``                                 per channel, how near each point is to the marked points
+``scm_heatmap``                                     a contact map from the SCM alone (the trivial baseline map)
 ==================================================  ================================================================
 
 SCM convention: ``scm[b, i, f] = 1`` when object point ``i`` lies within ``tau`` (default ``TAU_SCM`` = 5 mm) of a
@@ -25,7 +27,11 @@ from ._inputs import DEFAULT_CHUNK_ELEMENTS, as_points, chunk, labels_tensor, pa
 from .distance import finger_distance_naive, near_pairs
 
 __all__ = ["contact_heatmap", "binary_map", "gaussian_map", "semantic_contact_map", "semantic_contact_map_naive",
-           "scm_from_official", "scm_to_official"]
+           "scm_from_official", "scm_to_official", "proximity_field", "PROXIMITY_SCALE",
+           "scm_heatmap"]
+
+#: Distance in metres at which :func:`proximity_field` reaches 0 (3 cm: past the 2 cm heatmap ramp of a contact).
+PROXIMITY_SCALE = 0.03
 
 
 def contact_heatmap(dist, tau: float = TAU_HEATMAP) -> torch.Tensor:
@@ -166,3 +172,52 @@ def scm_from_official(scm_official) -> torch.Tensor:
 def scm_to_official(scm) -> torch.Tensor:
     """Convert our SCM (1 = touched) to the official release's encoding (0 = touched). Inverse of the above."""
     return scm_from_official(scm)
+
+
+def proximity_field(points, marks, scale: float = PROXIMITY_SCALE, *,
+                    chunk_elements: int = DEFAULT_CHUNK_ELEMENTS) -> torch.Tensor:
+    """How near each object point is to the marked points of each channel: ``1 - clip(d_ik / scale, 0, 1)``.
+
+    points (B, N, 3) or (N, 3) metres; marks (B, N, K) or (N, K), a point is marked in channel k when
+    ``marks[..., k] > 0.5`` (an SCM: touched by finger k; a binary map with K = 1). ``d_ik`` is the Euclidean
+    distance from point i to the nearest marked point of channel k (0 on a marked point, so the field is 1 there);
+    a channel with no marked point is 0 everywhere. Returns (B, N, K) (or (N, K)) float in [0, 1].
+
+    It is the SCM re-encoded as a smooth field, a pure function of the SCM and the points: what the "map derived
+    from the SCM alone" of the evaluation is made of, and the extra condition channels of the Semantic Conditional
+    Module (``SemanticModuleConfig.cond_features = "proximity"``), whose few-neighbour PointNet cannot measure a
+    distance to a clicked patch more than one kNN hop away on its own.
+    """
+    pts = torch.as_tensor(points)
+    m = torch.as_tensor(marks)
+    single = pts.dim() == 2
+    if single:
+        pts, m = pts[None], m[None]
+    check_shape("points", pts, (None, None, 3), "Pass object points (B, N, 3) in metres.")
+    check_shape("marks", m, (pts.shape[0], pts.shape[1], None), "Pass the marks (B, N, K) on the same points.")
+    if not scale > 0:
+        raise InputError(f"scale must be a positive distance in metres, got {scale}.")
+    pts = pts.float()
+    B, N, K = m.shape
+    out = pts.new_zeros(B, N, K)
+    marked = m > 0.5
+    step = chunk(B, N * N, chunk_elements)
+    for b0 in range(0, B, step):
+        sl = slice(b0, b0 + step)
+        d = torch.cdist(pts[sl], pts[sl])  # (b, N, N)
+        for k in range(K):
+            dk = torch.where(marked[sl, None, :, k], d, d.new_full((), float("inf"))).amin(-1)  # (b, N)
+            out[sl, :, k] = 1.0 - (dk / scale).clamp(0.0, 1.0)  # inf -> 0
+    return out[0] if single else out
+
+
+def scm_heatmap(points, scm, tau: float = TAU_SCM) -> torch.Tensor:
+    """A contact map computed from the SCM alone: ``1 - clip(d / tau, 0, 1)`` with d the distance from each point to
+    the nearest point any finger touches (``scm > 0.5``); default ``tau = TAU_SCM`` (5 mm, the SCM's own scale).
+
+    points (B, N, 3) or (N, 3) metres; scm (B, N, 5) or (N, 5) -> (B, N) or (N,) in [0, 1]. The yardstick a Semantic
+    Conditional Module has to beat: it knows where the fingertips touch and nothing about the rest of the hand
+    (on the GRAB subset's test grasps its IoU with the ground-truth map at heat > 0.75 is about 0.72; issue 12).
+    """
+    s = torch.as_tensor(scm)
+    return proximity_field(points, s.amax(-1, keepdim=True), scale=tau)[..., 0]

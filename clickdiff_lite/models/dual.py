@@ -28,6 +28,7 @@ distance weights of the 3 nearest subset points).
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import time
@@ -116,6 +117,43 @@ def _check_n_samples(n_samples) -> int:
         raise InputError(f"n_samples={n} is above the cap of {MAX_SAMPLES} grasps per call (MAX_SAMPLES): call "
                          f"generate several times with different seeds (e.g. seed=0, 1, ...) and concatenate.")
     return n
+
+
+def _check_best_of(best_of, n_samples: int) -> int:
+    """``best_of`` as an int K >= 1 with ``n_samples * K <= MAX_SAMPLES``, else an InputError."""
+    if isinstance(best_of, (bool, np.bool_)) or not isinstance(best_of, (int, np.integer)) or best_of < 1:
+        raise InputError(f"best_of must be an int >= 1 (candidates drawn per requested grasp), got {best_of!r}.")
+    if n_samples * int(best_of) > MAX_SAMPLES:
+        raise InputError(f"n_samples * best_of = {n_samples} * {best_of} is above the cap of {MAX_SAMPLES} "
+                         f"candidates per call: lower best_of or n_samples.")
+    return int(best_of)
+
+
+def _shift(params: Tensor, by: Tensor) -> Tensor:
+    """MANO params (S, 61) with ``by`` (3,) added to the translation (every vertex and joint moves by it)."""
+    out = params.clone()
+    out[:, 48:51] += by.to(out.dtype)
+    return out
+
+
+def _surface_sdf(pts: Tensor, normals, sdf, centre: Tensor):
+    """The refinement's object SDF in the frame centred on ``centre`` (``pts`` are already centred): ``sdf`` as
+    given (an SDFGrid or a callable, in the frame of the caller's points, queried at ``x + centre``), else the
+    point-plane SDF of the points and their ``normals``, else None (no penetration term)."""
+    if sdf is not None:
+        if not callable(sdf):
+            raise InputError(f"sdf must be an SDFGrid or a callable (..., 3) -> (...) signed distance in metres, "
+                             f"got {type(sdf).__name__}.")
+        return lambda x: sdf(x + centre.to(x.dtype))
+    if normals is None:
+        return None
+    from ..refine import PointPlaneSDF
+
+    n = normals.detach().float().cpu() if isinstance(normals, Tensor) else torch.as_tensor(np.asarray(normals)).float()
+    if tuple(n.shape) != tuple(pts.shape):
+        raise InputError(f"normals must have the points' shape {tuple(pts.shape)} (one outward normal per point), "
+                         f"got {tuple(n.shape)}.")
+    return PointPlaneSDF(pts, n)
 
 
 def _points_tensor(name: str, x) -> Tensor:
@@ -254,7 +292,8 @@ class ClickDiff(nn.Module):
     def sample_batch(self, obj_points: Tensor, cond: Optional[Tensor] = None, *, sampler: str = "ddim",
                      steps: Optional[int] = None, eta: Optional[float] = None, spacing: str = "trailing",
                      generator: Optional[torch.Generator] = None, mode: str = "interleaved",
-                     progress: bool = False, trace: Optional[list] = None) -> tuple[Optional[Tensor], Tensor]:
+                     progress: bool = False, trace: Optional[list] = None,
+                     contact_map: Optional[Tensor] = None) -> tuple[Optional[Tensor], Tensor]:
         """The dual loop (paper Eq. 4) on a batch: obj_points (B, n, 3) at the modules' N, cond (B, n, K) of the
         semantic module's kind (None for "none") -> (heatmaps (B, n) in [0, 1], MANO params (B, 61)).
         The unconditioned baseline (no semantic module) runs the contact chain alone and returns heatmaps None.
@@ -262,7 +301,9 @@ class ClickDiff(nn.Module):
         sampler "ddpm": all T steps, eta = 1 (paper); "ddim": ``steps`` (default :data:`DEFAULT_DDIM_STEPS`)
         steps, eta = 0. All noise (the two initial draws, then per step the semantic and the contact step noise)
         comes from ``generator`` in that order. ``trace``: a list that receives ``(module, t, tensor)`` records in
-        call order (for tests).
+        call order (for tests). ``contact_map`` (B, n) in [0, 1]: condition the contact chain on this map
+        instead of the semantic module's (the semantic chain is not run; e.g. the ground-truth map, to measure
+        the contact module alone); it is returned as the heatmaps.
         """
         if sampler not in ("ddpm", "ddim"):
             raise InputError(f"sampler must be 'ddpm' (T steps) or 'ddim' (k steps), got {sampler!r}.")
@@ -307,6 +348,11 @@ class ClickDiff(nn.Module):
             for t, tp in it:
                 m = con_step(m, t, tp, None)
             return None, con.normalizer.denormalize(m)
+        if contact_map is not None:                                   # the contact module on a given map
+            fixed = sem.to_diffusion(contact_map.to(dev).float().clamp(0.0, 1.0))
+            for t, tp in it:
+                m = con_step(m, t, tp, fixed)
+            return contact_map.to(dev).float(), con.normalizer.denormalize(m)
         if mode == "interleaved":
             for t, tp in it:
                 c, c0 = sem_step(c, t, tp)
@@ -323,7 +369,8 @@ class ClickDiff(nn.Module):
     @torch.no_grad()
     def generate(self, obj_points, scm=None, n_samples: int = 8, *, sampler: str = "ddim",
                  steps: Optional[int] = None, seed: int = 0, eta: Optional[float] = None, mode: str = "interleaved",
-                 progress: Optional[bool] = None, check_size: bool = True) -> Grasps:
+                 progress: Optional[bool] = None, check_size: bool = True, refine=True, best_of: int = 1,
+                 normals=None, sdf=None, diverse_mm: float = 10.0, rank: str = "raw") -> Grasps:
         """Generate ``n_samples`` grasps of one object for one SCM.
 
         ``n_samples``: 1 .. :data:`MAX_SAMPLES` (1024; an int, not a bool). Above :data:`GENERATE_CHUNK` (64) the
@@ -338,11 +385,34 @@ class ClickDiff(nn.Module):
         paper's). ``seed`` fixes the point subset and all noise. ``check_size``: refuse points whose size is
         implausible in metres (:func:`clickdiff_lite.objects.check_object_size`; e.g. millimetres). Returns
         :class:`Grasps` with the contact maps on all N given points.
+
+        Beyond the paper (:mod:`clickdiff_lite.refine`):
+
+        - ``refine``: True (default) refines every sample with :class:`~clickdiff_lite.refine.RefineConfig`'s
+          defaults (a RefineConfig or a dict of its fields for others); False gives the paper's pure diffusion
+          output. Refined grasps keep the samples they came from (``Grasps.unrefined()``).
+        - The penetration term needs the object's surface: ``sdf`` (an :class:`~clickdiff_lite.objects.SDFGrid`
+          or any callable ``(..., 3) -> (...)`` signed distance in metres, in the frame of ``obj_points``) or
+          ``normals`` (N, 3), outward, of the points (:class:`~clickdiff_lite.refine.PointPlaneSDF`). Without
+          either the term is off (``info["refine_note"]`` says so).
+        - ``best_of`` K >= 1: draw K candidates per requested grasp (``n_samples * K`` in all, at most
+          MAX_SAMPLES), refine them (when ``refine``) and keep the ``n_samples`` of lowest energy whose joints differ
+          by at least ``diverse_mm`` (mean joint distance) from those kept before (:func:`~clickdiff_lite.refine.
+          select_best_of`). ``rank="raw"`` (default) ranks the raw samples by their energy and refines only the
+          kept ones (K samples cost K sampling runs and one refinement); ``rank="refined"`` refines all K
+          candidates first and ranks them after (better, K times the refinement). ``info`` has the mean energy of
+          all candidates and of the kept ones.
         """
         from ..objects import check_object_size
+        from ..refine import RefineConfig
 
         t0 = time.perf_counter()
         n_samples = _check_n_samples(n_samples)
+        rcfg = RefineConfig.coerce(refine)
+        K = _check_best_of(best_of, n_samples)
+        if rank not in ("raw", "refined"):
+            raise InputError(f"rank must be 'raw' (rank the samples, refine the kept) or 'refined' (refine all, "
+                             f"then rank), got {rank!r}.")
         pts = _points_tensor("obj_points", obj_points)
         check_object_size(pts.numpy(), "obj_points", check=check_size)
         N = pts.shape[0]
@@ -359,19 +429,29 @@ class ClickDiff(nn.Module):
         elif self.condition != "none":
             raise InputError(f"this ClickDiff is conditioned on {self.condition!r}: pass scm (N, 5), e.g. ClickSCM.scm.")
         centre = pts.mean(0)
+        surface_sdf = _surface_sdf(pts - centre, normals, sdf, centre)  # the refinement runs in the centred frame
         subset = subsample_indices(N, self.n_points, seed)
         sub_pts = pts[subset] - centre
         sub_scm = pool_to_subset(scm_t, pts, subset) if (scm_t is not None and len(subset) < N) else scm_t
         cond = (self.semantic.condition_from_scm(sub_scm[None] if sub_scm is not None else None, sub_pts[None])
                 if self.semantic is not None else None)
         g = torch.Generator().manual_seed(int(seed))
-        sizes = [min(GENERATE_CHUNK, n_samples - i) for i in range(0, n_samples, GENERATE_CHUNK)]
+        total = n_samples * K
+        sizes = [min(GENERATE_CHUNK, total - i) for i in range(0, total, GENERATE_CHUNK)]
         bar = None
         if len(sizes) > 1 and progress is not False:  # chunked: a bar over the grasps (progress=False: none)
             from tqdm.auto import tqdm
 
-            bar = tqdm(total=n_samples, desc=f"ClickDiff generate ({len(sizes)} chunks of <= {GENERATE_CHUNK})",
+            bar = tqdm(total=total, desc=f"ClickDiff generate ({len(sizes)} chunks of <= {GENERATE_CHUNK})",
                        unit="grasp", leave=False)
+        hand = self.hand()
+        energy_fn = None
+        if rcfg is not None or K > 1:
+            from ..refine import GraspEnergy
+
+            energy_fn = GraspEnergy(hand, (pts - centre).to(self.device), (scm_t if scm_t is not None else
+                                    torch.zeros(N, N_FINGERS)).to(self.device),
+                                    sdf=surface_sdf, config=rcfg or RefineConfig())
         parts = []
         try:
             for S in sizes:  # one generator throughout: chunk after chunk
@@ -381,25 +461,79 @@ class ClickDiff(nn.Module):
                                                  generator=g, mode=mode, progress=bool(progress))
                 params = params.cpu()
                 params[:, 48:51] += centre  # MANO's transl moves every vertex and joint alike
-                out = self.hand()(params.to(self.device))
-                maps = interpolate_from_subset(heat.cpu(), pts, subset) if heat is not None else None
-                parts.append((maps, params, out.vertices.cpu(), out.joints.cpu()))
-                del batch_pts, batch_cond, heat, out
+                raw = self.hand()(params.to(self.device))
+                parts.append({"maps": interpolate_from_subset(heat.cpu(), pts, subset) if heat is not None else None,
+                              "mano": params, "vertices": raw.vertices.cpu(), "joints": raw.joints.cpu()})
+                del batch_pts, batch_cond, heat, raw
                 if bar is not None:
                     bar.update(S)
         finally:
             if bar is not None:
                 bar.close()
-        maps = None if parts[0][0] is None else torch.cat([q[0] for q in parts])
-        params, vertices, joints = (torch.cat([q[k] for q in parts]) for k in (1, 2, 3))
-        hand = self.hand()
+        raw = {k: (None if parts[0][k] is None else torch.cat([q[k] for q in parts])) for k in parts[0]}
         info = {"sampler": sampler, "steps": steps if steps is not None else
                 (DEFAULT_DDIM_STEPS if sampler == "ddim" else self.T), "seed": seed, "mode": mode,
                 "n_points_model": int(len(subset)), "condition": self.condition, "centre": centre.tolist(),
-                "hand": "stand-in (not MANO)" if hand.is_standin else "MANO", "seconds": time.perf_counter() - t0}
-        return Grasps(contact_maps=maps, mano=params, vertices=vertices, joints=joints,
-                      obj_points=pts, scm=scm_t, subset=subset, info=info, faces=hand.faces,
-                      finger_labels=hand.finger_labels, scm_labels=hand.scm_labels)
+                "hand": "stand-in (not MANO)" if hand.is_standin else "MANO", "refined": rcfg is not None,
+                "refine": None if rcfg is None else dataclasses.asdict(rcfg), "best_of": K, "rank": rank}
+        if energy_fn is not None and energy_fn.sdf is None:
+            info["refine_note"] = ("no object surface given (normals= or sdf=): the penetration term of the "
+                                   "refinement is off")
+        keep = torch.arange(total)
+        if K > 1 and (rank == "raw" or rcfg is None):  # rank the raw samples, refine only the kept ones
+            from ..refine import select_best_of
+
+            e_raw = torch.cat([energy_fn.total(_shift(raw["mano"][i:i + GENERATE_CHUNK], -centre).to(self.device)).cpu()
+                               for i in range(0, total, GENERATE_CHUNK)])
+            keep = select_best_of(e_raw, raw["joints"], n_samples, diverse_mm / 1000.0)
+            info["energy_candidates_mean"] = float(e_raw.mean())
+        raw = {k: (None if v is None else v[keep]) for k, v in raw.items()}
+        out, energy = {k: raw[k] for k in ("mano", "vertices", "joints")}, None
+        if rcfg is not None:
+            done = [self._refine_part(raw["mano"][i:i + GENERATE_CHUNK], energy_fn, rcfg, centre)
+                    for i in range(0, len(keep), GENERATE_CHUNK)]
+            out = {k: torch.cat([d[k] for d in done]) for k in ("mano", "vertices", "joints")}
+            energy = torch.cat([d["energy"] for d in done])
+            info["energy_before_mean"] = float(torch.cat([d["energy_before"] for d in done]).mean())
+            out.update(raw_mano=raw["mano"], raw_vertices=raw["vertices"], raw_joints=raw["joints"])
+        elif energy_fn is not None:
+            energy = energy_fn.total(_shift(raw["mano"], -centre).to(self.device)).cpu()
+        maps = raw["maps"]
+        if len(keep) > n_samples:  # best-of-K on the refined grasps
+            from ..refine import select_best_of
+
+            info["energy_candidates_mean"] = float(energy.mean())
+            best = select_best_of(energy, out["joints"], n_samples, diverse_mm / 1000.0)
+            keep = keep[best]
+            out = {k: v[best] for k, v in out.items()}
+            energy = energy[best]
+            maps = None if maps is None else maps[best]
+        if K > 1:
+            info["best_of_kept"] = keep.tolist()
+        if energy is not None:
+            info["energy_mean"] = float(energy.mean())
+        info["seconds"] = time.perf_counter() - t0
+        return Grasps(contact_maps=maps, obj_points=pts, scm=scm_t, subset=subset, info=info, faces=hand.faces,
+                      finger_labels=hand.finger_labels, scm_labels=hand.scm_labels, energy=energy, **out)
+
+    def _refine_part(self, params: Tensor, energy_fn, rcfg, centre: Tensor) -> dict[str, Tensor]:
+        """One chunk's refined params (when ``rcfg``), their hand and their energies (:mod:`clickdiff_lite.refine`).
+        params (S, 61) in the given frame; ``energy_fn`` is in the frame centred on ``centre`` (so the refinement is
+        the same wherever the object is)."""
+        from ..refine import refine_grasps
+
+        p = _shift(params, -centre).to(self.device)
+        with torch.enable_grad():
+            if rcfg is not None:
+                res = refine_grasps(p, energy_fn)
+                final, before, after = res.params, res.energy_before, res.energy_after
+            else:
+                final = p
+                before = after = energy_fn.total(p).detach()
+        final = _shift(final.detach().cpu(), centre)
+        out = self.hand()(final.to(self.device))
+        return {"mano": final, "vertices": out.vertices.cpu(), "joints": out.joints.cpu(),
+                "energy_before": before.cpu(), "energy": after.cpu()}
 
     def generate_from_clicks(self, mesh_or_points, clicks: Sequence, n_samples: int = 8, *, n_points: int = 2048,
                              normals=None, sample_seed: int = 0, **kwargs) -> Grasps:
@@ -430,6 +564,8 @@ class ClickDiff(nn.Module):
         cs = ClickSCM(pts, nrm)
         for k, c in enumerate(clicks):
             cs.add(c, k=k)
+        if nrm is not None and kwargs.get("sdf") is None:
+            kwargs.setdefault("normals", nrm)  # the refinement's penetration term (point-plane SDF)
         grasps = self.generate(torch.as_tensor(np.asarray(pts), dtype=torch.float32), cs.scm, n_samples, **kwargs)
         grasps.info["clicks"] = [c.to_dict() for c in cs.clicks]
         grasps.info["click_weights"] = cs.weights

@@ -15,6 +15,15 @@ sampling. Losses are computed on ``C~ = (y~ + 1) / 2``.
 Conditions (paper Table 3): ``"scm"`` the Semantic Contact Map (N, 5); ``"bm"`` the binary map (N, 1);
 ``"gm"`` the Gaussian map (N, 1); ``"none"`` no condition (the unconditioned baseline: the same network without
 condition channels).
+
+Condition features (``cond_features``, beyond the paper). ``"raw"`` feeds the condition as it is (the paper; the
+checkpoints written before this option). ``"proximity"`` (the default) adds, for the binary conditions (SCM, BM),
+one channel per condition channel: :func:`clickdiff_lite.contact.proximity_field`, how near each point is to that
+finger's touched points (1 on them, 0 from 3 cm). It is the same information as the SCM, encoded so that the
+per-point network can read it: with 8 neighbours of 512 points its local context is one hop (~1 cm), so from the
+raw SCM alone it cannot tell a point 1.5 cm from a touched patch from one 10 cm away, and on GRAB it marked 13-17 %
+of the points as contact where the ground truth has 4 % (a map computed from the SCM alone had an IoU of 0.73 with
+the ground truth against the module's 0.24; issue 12).
 """
 from __future__ import annotations
 
@@ -26,7 +35,7 @@ from torch import Tensor, nn
 
 from ..constants import N_FINGERS
 from ..errors import InputError
-from ..losses import LossWeights, semantic_loss
+from ..losses import LC_TARGETS, LossWeights, semantic_loss
 from .checkpoint import checkpoint_extra, module_from_state
 from .config import DiffusionModuleConfig, resolve_config
 from .denoisers import FlatSemanticDenoiser, FlatSemanticDenoiserConfig, SemanticDenoiser, SemanticDenoiserConfig
@@ -44,11 +53,17 @@ CONDITIONS: dict[str, tuple[Optional[str], int]] = {
 }
 
 
-def condition_channels(kind: str) -> int:
-    """Channels K of a condition kind ("scm" 5, "bm"/"gm" 1, "none" 0)."""
+#: ``SemanticModuleConfig.cond_features`` values (module docstring).
+COND_FEATURES = ("raw", "proximity")
+
+
+def condition_channels(kind: str, cond_features: str = "raw") -> int:
+    """Network input channels of a condition kind: "scm" 5, "bm"/"gm" 1, "none" 0; with ``cond_features=
+    "proximity"`` the binary kinds (scm, bm) have twice as many (their proximity field)."""
     if kind not in CONDITIONS:
         raise InputError(f"condition must be one of {sorted(CONDITIONS)} (paper Table 3), got {kind!r}.")
-    return CONDITIONS[kind][1]
+    k = CONDITIONS[kind][1]
+    return 2 * k if cond_features == "proximity" and kind in ("scm", "bm") else k
 
 
 @dataclass(frozen=True)
@@ -60,18 +75,35 @@ class SemanticModuleConfig(DiffusionModuleConfig):
     trained at (the flat denoiser needs exactly this N; the per-point one's kNN reach depends on it, so
     :class:`~.dual.ClickDiff` samples at this N). timesteps / schedule: the diffusion (paper T = 1000).
     lambda_alpha / lambda_beta: weights of L_R / L_C (paper 2, 0.5; 0 switches a term off).
-    net: overrides of the denoiser config fields.
+    net: overrides of the denoiser config fields. cond_features: "raw" | "proximity" (module docstring; a stored
+    config without the field is "raw", what it was trained with). lc_target: what L_C pulls the contact points
+    to, "gt" (the ground-truth heatmap, unbiased) | "one" (the literal reading; :mod:`clickdiff_lite.losses`; a
+    stored config without the field is "one").
     """
+
+    @classmethod
+    def upgrade_dict(cls, d: dict[str, Any]) -> dict[str, Any]:
+        out = super().upgrade_dict(d)
+        out.setdefault("cond_features", "raw")  # written before the field existed: trained on the raw condition
+        out.setdefault("lc_target", "one")      # ... and with the literal L_C
+        return out
 
     condition: str = "scm"
     denoiser: str = "point"
     net: dict[str, Any] = field(default_factory=dict)
+    cond_features: str = "proximity"
+    lc_target: str = "gt"
 
     def __post_init__(self):
         condition_channels(self.condition)
+        if self.cond_features not in COND_FEATURES:
+            raise InputError(f"cond_features must be one of {COND_FEATURES} ('raw': the condition as it is, the "
+                             f"paper; 'proximity': plus its proximity field), got {self.cond_features!r}.")
         if self.denoiser not in ("point", "flat"):
             raise InputError(f"denoiser must be 'point' or 'flat', got {self.denoiser!r}.")
         LossWeights(self.lambda_alpha, self.lambda_beta, 0.0)
+        if self.lc_target not in LC_TARGETS:
+            raise InputError(f"lc_target must be one of {LC_TARGETS}, got {self.lc_target!r}.")
 
 
 class SemanticModule(nn.Module):
@@ -89,7 +121,7 @@ class SemanticModule(nn.Module):
     def __init__(self, config: Optional[SemanticModuleConfig] = None, **overrides):
         super().__init__()
         self.config = c = resolve_config(SemanticModuleConfig, config, overrides, "SemanticModule")
-        k = condition_channels(c.condition)
+        k = condition_channels(c.condition, c.cond_features)
         if c.denoiser == "point":
             self.net_config = SemanticDenoiserConfig.preset(c.width, cond_channels=k, **c.net)
             self.net = SemanticDenoiser(self.net_config)
@@ -108,7 +140,8 @@ class SemanticModule(nn.Module):
         return cls(SemanticModuleConfig(
             condition=cfg.condition, denoiser=cfg.denoiser, width=cfg.width, n_points=cfg.n_points,
             timesteps=cfg.timesteps, schedule=cfg.schedule, lambda_alpha=cfg.lambda_alpha,
-            lambda_beta=cfg.lambda_beta, net=dict(cfg.net)))
+            lambda_beta=cfg.lambda_beta, net=dict(cfg.net), cond_features=getattr(cfg, "cond_features", "proximity"),
+            lc_target=getattr(cfg, "lc_target", "gt")))
 
     def checkpoint_extra(self) -> dict[str, Any]:
         """What :func:`clickdiff_lite.train.save_checkpoint` stores beside the weights to rebuild this module
@@ -167,12 +200,24 @@ class SemanticModule(nn.Module):
 
         return gaussian_map(obj_points, bm)[..., None].to(obj_points.dtype)
 
+    def condition_features(self, obj_points: Tensor, cond: Optional[Tensor]) -> Optional[Tensor]:
+        """What the network reads of a condition (B, N, K): the condition itself ("raw"), or with
+        ``cond_features="proximity"`` and a binary kind (scm, bm), ``[cond, proximity_field(obj_points, cond)]``
+        (B, N, 2K) (module docstring)."""
+        if cond is None or self.config.cond_features != "proximity" or self.condition not in ("scm", "bm"):
+            return cond
+        from ..contact import proximity_field
+
+        return torch.cat([cond, proximity_field(obj_points, cond).to(cond.dtype)], dim=-1)
+
     # ---------------------------------------------------------------------------------------------- network
     def model_fn(self, obj_points: Tensor, cond: Optional[Tensor] = None, knn: Optional[Tensor] = None):
         """The x0 predictor ``fn(y_t (B, N), t (B,)) -> y0_hat (B, N)`` for fixed object points (B, N, 3) and
         condition; the kNN graph (B, N, local_k) of the per-point denoiser is computed once here unless given
         (it is invariant to rigid motion, so :func:`clickdiff_lite.pipeline.train_module` computes it once per
-        training sample)."""
+        training sample). ``cond`` is the condition (B, N, K) of :meth:`condition_from_batch` /
+        :meth:`condition_from_scm`; its :meth:`condition_features` are computed here, once."""
+        cond = self.condition_features(obj_points, cond)
         if isinstance(self.net, SemanticDenoiser) and self.net_config.local_k > 0:
             if knn is None or knn.shape[-1] != self.net_config.local_k:
                 knn = knn_indices(obj_points, self.net_config.local_k)
@@ -201,14 +246,15 @@ class SemanticModule(nn.Module):
     def training_loss(self, batch: dict[str, Tensor], generator: torch.Generator) -> tuple[Tensor, dict[str, Tensor]]:
         """One x0-prediction step: ``t ~ U{0..T-1}``, ``y_t = q_sample(2 C - 1, t, eps)``, ``C~ = (net(y_t) + 1)/2``
         (paper Eq. 2; batch: :attr:`batch_fields`, and ``knn`` when present),
-        loss = lambda_alpha L_R(C~, C) + lambda_beta L_C(C~, BM) (paper Eq. 11). Every parameter is used (DDP-safe).
+        loss = lambda_alpha L_R(C~, C) + lambda_beta L_C(C~, BM) (paper Eq. 11; L_C's target: ``lc_target``). Every parameter is used (DDP-safe).
         """
         pts = batch["obj_points"]
         heat = batch["contact_heatmap"]
         fn = self.model_fn(pts, self.condition_from_batch(batch), batch.get("knn"))
         pred = x0_prediction_loss(self.schedule, fn, self.to_diffusion(heat), generator=generator)
         binary = batch["binary"] if self.weights.beta > 0 else None  # L_C only
-        loss, logs = semantic_loss(self.to_heatmap(pred.x0_hat), heat, binary, self.weights)
+        loss, logs = semantic_loss(self.to_heatmap(pred.x0_hat), heat, binary, self.weights,
+                                   lc_target=self.config.lc_target)
         return loss, logs
 
     @torch.no_grad()

@@ -199,6 +199,7 @@ class ClickWidget(W.VBox):
         self.seed = int(seed)
         self.obj = None
         self.obj_points = None
+        self.obj_normals = None
         self.clicker = None
         #: the grasps shown (the generator's finite ones), None before Generate or after a change of the clicks
         self.grasps: Grasps | None = None
@@ -249,7 +250,10 @@ class ClickWidget(W.VBox):
         self._which = W.HTML(value="", layout=W.Layout(width="230px"))
         self._all = W.Checkbox(value=False, description="show all", indent=False, layout=W.Layout(width="90px"))
         self._all.observe(lambda _c: self._show_current(), names="value")
-        self._bottom = W.HBox([self._n, self._gen, self._prev, self._which, self._next, self._all],
+        self._raw = W.Checkbox(value=False, description="raw sample", indent=False, layout=W.Layout(width="110px"),
+                               tooltip="show the diffusion sample before refinement (the paper's output)")
+        self._raw.observe(lambda _c: self._redraw_hands(), names="value")
+        self._bottom = W.HBox([self._n, self._gen, self._prev, self._which, self._next, self._all, self._raw],
                               layout=W.Layout(flex_flow="row wrap", align_items="center"))
         self._status_html = W.HTML(value="")
         self._set_finger(0)
@@ -349,6 +353,7 @@ class ClickWidget(W.VBox):
         radius = float(np.linalg.norm(display_v, axis=1).max())
         # everything is checked and built: commit
         self.obj, self.obj_points, self.clicker = obj, pts, clicker
+        self.obj_normals = nrm
         self._display_v, self._display_f, self._transfer = display_v, display_f, transfer
         self._reset_click_cache()
         self.grasps = None
@@ -525,7 +530,10 @@ class ClickWidget(W.VBox):
         n = self.n_samples if n_samples is None else int(n_samples)
         s = self.seed + self._n_generated if seed is None else int(seed)
         try:
-            out = self.generate_fn(self.obj_points, self.scm, n, s)
+            if getattr(self.generate_fn, "accepts_normals", False) and self.obj_normals is not None:
+                out = self.generate_fn(self.obj_points, self.scm, n, s, normals=self.obj_normals)
+            else:
+                out = self.generate_fn(self.obj_points, self.scm, n, s)
             if not isinstance(out, Grasps):
                 raise InputError(f"generate_fn returned {type(out).__name__}, not clickdiff_lite.grasps.Grasps: "
                                  "return Grasps(vertices=(S, 778, 3), faces=..., finger_labels=..., label=...).")
@@ -554,9 +562,7 @@ class ClickWidget(W.VBox):
         grasps.label = grasps.label or str(getattr(self.generate_fn, "label", "") or "")
         grasps.info.update(seed=s, n_nonfinite=n_bad)
         self.grasps = grasps
-        verts = grasps.vertices.detach().cpu().numpy().astype(np.float32)
-        for i, v in enumerate(verts):
-            self.scene.add_hand(f"hands/{i}", v, grasps.faces, finger_labels=grasps.finger_labels)
+        verts = self._draw_hands()
         self.current = 0
         self._show_current(refresh=False)
         # zoom out enough to see most of the hands; the object (the camera's target) stays the focus
@@ -582,7 +588,7 @@ class ClickWidget(W.VBox):
         if self.grasps is None:
             raise InputError("no grasps yet: call generate() first.")
         i = self.current if grasp is None else int(grasp)
-        g = self.grasps
+        g = self.shown_grasps
         lab = g.scm_labels if g.scm_labels is not None else g.finger_labels
         return click_deviation(g.vertices[i:i + 1], self.clicks, lab)[0] / 1000.0
 
@@ -611,6 +617,33 @@ class ClickWidget(W.VBox):
 
     def prev_grasp(self) -> None:
         self.show_grasp(self.current - 1)
+
+    @property
+    def shown_grasps(self) -> Grasps | None:
+        """The grasps drawn: ``grasps`` (refined by default), or their raw diffusion samples
+        (``grasps.unrefined()``) while the "raw sample" box is ticked."""
+        if self.grasps is None:
+            return None
+        return self.grasps.unrefined() if self._raw.value else self.grasps
+
+    def _draw_hands(self) -> np.ndarray:
+        """(Re)draw every hand of :attr:`shown_grasps`; returns their vertices (S, V, 3)."""
+        g = self.shown_grasps
+        verts = g.vertices.detach().cpu().numpy().astype(np.float32)
+        for i, v in enumerate(verts):
+            self.scene.add_hand(f"hands/{i}", v, g.faces, finger_labels=g.finger_labels)
+        return verts
+
+    def _redraw_hands(self) -> None:
+        """The "raw sample" box changed: draw the other version of the same grasps."""
+        if self.grasps is None:
+            return
+        self._draw_hands()
+        self._show_current()
+        kind = "raw diffusion samples (the paper's output)" if self._raw.value else (
+            "refined grasps" if self.grasps.refined else "grasps (not refined)")
+        self._say(f"Showing the {kind}; grasp {self.current + 1}: clicked fingers are "
+                  f"{np.mean(self.click_distances()) * 1000:.1f} mm from their clicks on average.", "info")
 
     def _show_current(self, refresh: bool = True) -> None:
         for i in range(self.n_grasps):

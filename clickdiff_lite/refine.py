@@ -1,0 +1,365 @@
+"""Test-time refinement of sampled grasps (beyond the paper): a few Adam steps on the MANO parameters.
+
+The paper's grasps are the contact module's diffusion samples as they come (Sec. 4.2). A small, under-trained
+model on a CPU puts the clicked fingers centimetres from their clicks and the palm through the object, so
+:meth:`clickdiff_lite.models.ClickDiff.generate` refines each sample by default (``refine=False``: the paper's pure
+diffusion output; every table shows both, labelled). The energy, per grasp, with the hand ``H(params)``::
+
+    E = w_tgc   L_TGC(H, O, SCM)                 paper Eq. 5: each finger's pad centroid to its SCM points (cm)
+      + w_touch mean_f min_v |T_f - v|           each touching finger's skin to its SCM patch centre T_f (cm)
+      + w_pen   sum_v (d_v + d_v^2), d = relu(-sdf) hand vertices inside the object (d in cm, the object SDF)
+      + w_limit sum_j relu(beyond limit_j)^2     finger joints past the grasp prior's limits (rad^2)
+      + w_prior |(pose - mean) / sigma|^2 / 45   the grasp prior's Mahalanobis distance (PCA, hand.prior)
+      + w_stay  |pose - pose_0|^2                stay near the sampled pose (rad^2): refine, do not replace
+
+minimised over the global orientation, the finger pose and the translation (the shape ``betas`` stays fixed) for
+``steps`` Adam steps (step sizes per group, cosine decay; the penetration weight ramped up over the first steps,
+``RefineConfig.pen_start``), all samples of a call in one batch. The object's signed
+distance comes from an :class:`~clickdiff_lite.objects.SDFGrid` when one is given (a mesh's), else from the
+object points and their normals (:class:`PointPlaneSDF`: signed distance to the tangent plane of the nearest
+point, accurate to a fraction of the point spacing near the surface, which is where the term acts).
+
+Why a touch term beside L_TGC: the pad centroid H_f of a curled finger lies off its skin (in front of the
+inner corner between the middle and distal segments), so pulling H_f onto the surface presses the segments into
+the object by a millimetre or two, and the penetration term then fights the contact. ``w_touch`` pulls the
+nearest skin vertex of the finger's fingertip region (``HandModel.scm_labels``) to the centre of that finger's
+SCM patch (the touched point nearest the patch's mean; for a click, the clicked point): what the click
+deviation measures (:func:`clickdiff_lite.metrics.click_deviation`).
+
+What it cannot do: move a grasp to another mode (a wine glass held by the bowl stays held by the bowl; choosing
+among modes is best-of-K's job, :func:`select_best_of`), or fix a wrong contact map (the SCM is the target).
+No contact-map attraction term: it added nothing and cost 4x in the experiments behind issue 12.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Callable, Optional
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from .constants import BETAS, GLOBAL_ORIENT, HAND_POSE, N_FINGERS, N_MANO, TRANSL
+from .errors import InputError, check_shape
+
+__all__ = ["RefineConfig", "PointPlaneSDF", "GraspEnergy", "refine_grasps", "select_best_of", "RefineResult"]
+
+#: Length unit of the energies (cm): distances are divided by it.
+UNIT = 0.01
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """The refinement's energy weights and optimiser (module docstring). Lengths in the energy are in cm.
+
+    steps: Adam steps (0 = no refinement). lr_orient / lr_pose (rad), lr_transl (m): initial Adam step sizes,
+    decayed by a cosine to 10 %. w_tgc (per cm), w_pen (per cm^2 summed over vertices), w_limit (per rad^2),
+    w_prior (per unit of the mean squared Mahalanobis distance), w_stay (per rad^2 summed over the 45 pose values):
+    the energy weights. pen_margin: a vertex counts as inside below this signed distance (m; slightly > 0 keeps
+    the skin off the surface by a hair instead of in it). pen_start, pen_ramp: the penetration weight starts at
+    ``pen_start * w_pen`` and grows linearly to ``w_pen`` over the first ``pen_ramp`` of the steps (then on to
+    ``pen_final * w_pen`` at the last step), so the
+    fingers first reach their SCM points (through the object if need be) and are then pushed out to its surface:
+    a full barrier from the start keeps a finger on the wrong side of a wall. tgc_offset (m): with an object SDF,
+    the L_TGC targets are the SCM points moved this far out along the surface normal (the SDF's gradient): a
+    pad's centroid lies inside its curved skin, about this deep under the pad's rim, so a centroid *on* the
+    surface would push the rim into the object. settle_steps, settle_tgc: the last ``settle_steps`` of the
+    ``steps`` weigh L_TGC by ``settle_tgc`` only, so the penetration term lifts the pads the millimetre or two that
+    L_TGC pressed them in (its targets, the touched points, lie on a curved patch whose mean is under it), with a
+    fresh Adam at ``settle_lr`` times the initial step sizes (the main phase decays them by a cosine to 10 %).
+    """
+
+    steps: int = 80
+    lr_orient: float = 0.03
+    lr_pose: float = 0.04
+    lr_transl: float = 0.004
+    w_tgc: float = 2.0
+    w_touch: float = 20.0
+    w_pen: float = 1.0
+    w_limit: float = 10.0
+    w_prior: float = 0.05
+    w_stay: float = 0.01
+    pen_margin: float = 0.0
+    pen_start: float = 0.05
+    pen_ramp: float = 0.7
+    pen_final: float = 1.0
+    tgc_offset: float = 0.003
+    settle_steps: int = 0
+    settle_tgc: float = 0.05
+    settle_lr: float = 0.5
+
+    def __post_init__(self):
+        for name in ("steps", "settle_steps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+                raise InputError(f"RefineConfig.{name} must be an int >= 0 (steps 0 = no refinement), got {v!r}.")
+        if self.settle_steps > self.steps:
+            raise InputError(f"RefineConfig.settle_steps ({self.settle_steps}) is part of steps ({self.steps}): "
+                             f"give settle_steps <= steps.")
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name not in ("steps", "settle_steps") and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise InputError(f"RefineConfig.{f.name} must be a finite number >= 0, got {v!r}.")
+
+    @classmethod
+    def coerce(cls, refine) -> Optional["RefineConfig"]:
+        """``generate(refine=...)``: True -> the defaults, False / None -> None (no refinement), a RefineConfig as
+        it is, a dict -> ``RefineConfig(**dict)``."""
+        if refine is None or refine is False:
+            return None
+        if refine is True:
+            return cls()
+        if isinstance(refine, cls):
+            return refine if refine.steps > 0 else None
+        if isinstance(refine, dict):
+            unknown = sorted(set(refine) - {f.name for f in fields(cls)})
+            if unknown:
+                raise InputError(f"unknown RefineConfig field(s) {unknown}; valid: {[f.name for f in fields(cls)]}.")
+            return cls.coerce(cls(**refine))
+        raise InputError(f"refine must be True (the default refinement), False (the paper's raw samples), a "
+                         f"RefineConfig or a dict of its fields, got {refine!r}.")
+
+
+class PointPlaneSDF:
+    """Approximate signed distance (m, negative inside) of an object known by surface points and outward normals.
+
+    points, normals (N, 3). ``sdf(x)`` for x (..., 3): ``(x - p) . n`` with p, n the nearest point and its normal
+    (the nearest index is found without gradient; the value is differentiable in x). Near the surface (within a
+    point spacing or so) it matches the true signed distance to a fraction of the spacing; far away it
+    under-estimates |distance| (the tangent plane), which keeps its sign. ``refresh``: the nearest points are
+    searched again every ``refresh`` calls with the same number of query points (an optimisation moves the hand
+    by millimetres a step; between searches the tangent planes of the last ones are used), and on every call
+    with another number.
+    """
+
+    def __init__(self, points, normals, refresh: int = 4):
+        p = torch.as_tensor(np.asarray(points) if not isinstance(points, Tensor) else points).float()
+        n = torch.as_tensor(np.asarray(normals) if not isinstance(normals, Tensor) else normals).float()
+        check_shape("points", p, (None, 3), "Pass the object's surface points (N, 3) in metres.")
+        check_shape("normals", n, tuple(p.shape), "Pass one outward unit normal per point (N, 3).")
+        if not (torch.isfinite(p).all() and torch.isfinite(n).all()):
+            raise InputError("PointPlaneSDF: points and normals must be finite.")
+        self.points = p
+        self.normals = n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+        self.refresh = int(refresh)
+        self._tree = None  # a cKDTree of the points, built on the first query
+        self._idx, self._calls = None, 0
+
+    def __call__(self, x: Tensor) -> Tensor:
+        flat = x.reshape(-1, 3)
+        if self._tree is None:
+            from scipy.spatial import cKDTree
+
+            self._tree = cKDTree(self.points.numpy().astype(np.float64))
+        self._calls += 1
+        if self._idx is None or self._idx.shape[0] != flat.shape[0] or self._calls % self.refresh == 0:
+            _, idx = self._tree.query(flat.detach().cpu().double().numpy(), k=1)
+            self._idx = torch.as_tensor(idx, device=self.points.device)
+        idx = self._idx
+        p, n = self.points[idx].to(x.dtype), self.normals[idx].to(x.dtype)
+        return ((flat - p) * n).sum(-1).reshape(x.shape[:-1])
+
+
+def surface_normals(sdf: Callable, points: Tensor) -> Tensor:
+    """(P, 3) unit outward normals at points (P, 3) near the surface: the normalised gradient of ``sdf``."""
+    with torch.enable_grad():
+        x = points.detach().clone().float().requires_grad_(True)
+        (grad,) = torch.autograd.grad(sdf(x).sum(), x)
+    return grad / grad.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+
+
+@dataclass
+class _Prior:
+    mean: Tensor     # (45,)
+    comps: Tensor    # (45, 45) unit rows
+    sigma: Tensor    # (45,)
+    lower: Tensor    # (45,)
+    upper: Tensor    # (45,)
+
+
+def _prior_for(hand) -> _Prior:
+    from .hand.prior import load_grasp_prior
+
+    p = load_grasp_prior(getattr(hand, "side", "right"))
+    f = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
+    return _Prior(f(p.mean), f(p.components), f(np.maximum(p.stddev, 1e-3)), f(p.lower), f(p.upper))
+
+
+class GraspEnergy:
+    """The refinement energy of one object (module docstring), for batches of MANO parameters.
+
+    hand: the hand layer (``params (B, 61) -> out.vertices (B, 778, 3), out.joints``); obj_points (N, 3) and scm
+    (N, 5) (1 = touched, the SCM that conditioned the samples); sdf: a callable ``(..., 3) -> (...)`` signed
+    distance in metres (an ``SDFGrid``, a :class:`PointPlaneSDF`) or None (no penetration term).
+    ``terms(params, pose0)`` -> dict of (B,) energies (weighted by ``config``), ``total`` -> (B,).
+    """
+
+    def __init__(self, hand, obj_points, scm, sdf: Optional[Callable] = None, config: RefineConfig = RefineConfig(),
+                 pads=None):
+        from .tgc import compute_pads
+
+        self.hand = hand
+        self.obj = torch.as_tensor(obj_points).float()
+        self.scm = torch.as_tensor(scm).float()
+        check_shape("obj_points", self.obj, (None, 3), "Pass one object's points (N, 3) in metres.")
+        check_shape("scm", self.scm, (self.obj.shape[0], N_FINGERS), "The SCM is (N, 5) on the object points.")
+        self.sdf = sdf
+        self.config = config
+        self.pads = pads if pads is not None else compute_pads(hand)
+        self.prior = _prior_for(hand)
+        # the SCM's touched pairs (point i, finger f), once: L_TGC over them is tgc.tgc_loss on a binary SCM
+        pairs = torch.nonzero(self.scm > 0.5)
+        self.pair_points, self.pair_fingers = self.obj[pairs[:, 0]], pairs[:, 1]
+        # the touch term: per touching finger the patch centre T_f and the finger's fingertip vertices (padded)
+        tips = np.asarray(hand.scm_labels).reshape(-1)
+        self.touch_fingers = [f for f in range(N_FINGERS) if bool((self.scm[:, f] > 0.5).any()) and (tips == f).any()]
+        centres = []
+        for f in self.touch_fingers:
+            patch = self.obj[self.scm[:, f] > 0.5]
+            centres.append(patch[(patch - patch.mean(0)).norm(dim=-1).argmin()])
+        self.touch_targets = torch.stack(centres) if centres else self.obj.new_zeros(0, 3)
+        width = max([int((tips == f).sum()) for f in self.touch_fingers], default=1)
+        ids = torch.zeros(len(self.touch_fingers), width, dtype=torch.long)
+        mask = torch.zeros(len(self.touch_fingers), width, dtype=torch.bool)
+        for r, f in enumerate(self.touch_fingers):
+            v = torch.as_tensor(np.nonzero(tips == f)[0])
+            ids[r, :len(v)], mask[r, :len(v)] = v, True
+        self.touch_ids, self.touch_mask = ids, mask
+        if sdf is not None and config.tgc_offset > 0 and len(pairs) and config.w_tgc > 0:
+            self.pair_points = self.pair_points + config.tgc_offset * surface_normals(sdf, self.pair_points)
+
+    def terms(self, params: Tensor, pose0: Tensor, pen_scale: float = 1.0,
+              tgc_scale: float = 1.0) -> tuple[dict[str, Tensor], Tensor]:
+        """Weighted energy terms (each (B,)) of params (B, 61) and the hand vertices (B, 778, 3). "tgc" is
+        :func:`clickdiff_lite.tgc.tgc_loss` (paper Eq. 5) over the SCM's touched pairs, computed on those pairs
+        only (the SCM thresholded at 0.5)."""
+        from .tgc import finger_centroids
+
+        c = self.config
+        out = self.hand(params)
+        v = out.vertices
+        t: dict[str, Tensor] = {}
+        if c.w_tgc > 0 and len(self.pair_fingers):  # paper Eq. 5, the mean over the touched pairs
+            H = finger_centroids(v, self.pads)[:, self.pair_fingers]  # (B, P, 3)
+            d = (self.pair_points[None].to(v.dtype) - H).pow(2).sum(-1).clamp_min(1e-12).sqrt()
+            t["tgc"] = tgc_scale * c.w_tgc * d.mean(1) / UNIT
+        if c.w_touch > 0 and len(self.touch_fingers):
+            tip = v[:, self.touch_ids]  # (B, F', M, 3)
+            d = (tip - self.touch_targets[None, :, None].to(v.dtype)).pow(2).sum(-1)
+            d = torch.where(self.touch_mask[None], d, d.new_full((), 1.0)).amin(-1).clamp_min(1e-12).sqrt()
+            t["touch"] = tgc_scale * c.w_touch * d.mean(1) / UNIT
+        if c.w_pen > 0 and self.sdf is not None:
+            inside = torch.relu(c.pen_margin - self.sdf(v)) / UNIT  # (B, V) cm
+            t["pen"] = pen_scale * c.w_pen * (inside + inside ** 2).sum(-1)
+        pose = params[:, HAND_POSE]
+        p = self.prior
+        if c.w_limit > 0:
+            t["limit"] = c.w_limit * (torch.relu(pose - p.upper) ** 2 + torch.relu(p.lower - pose) ** 2).sum(-1)
+        if c.w_prior > 0:
+            z = ((pose - p.mean) @ p.comps.T) / p.sigma
+            t["prior"] = c.w_prior * (z ** 2).mean(-1)
+        if c.w_stay > 0:
+            t["stay"] = c.w_stay * ((pose - pose0) ** 2).sum(-1)
+        return t, v
+
+    def total(self, params: Tensor, pose0: Optional[Tensor] = None) -> Tensor:
+        """(B,) total energy of params (B, 61) (``pose0`` None: the stay term is 0)."""
+        terms, _ = self.terms(params, params[:, HAND_POSE] if pose0 is None else pose0)
+        return sum(terms.values()) if terms else params.new_zeros(params.shape[0])
+
+
+@dataclass
+class RefineResult:
+    """params (S, 61) refined; energy_before / energy_after (S,) the total energy (without the stay term at
+    the start, where it is 0); terms_after: dict of (S,) weighted terms at the end."""
+
+    params: Tensor
+    energy_before: Tensor
+    energy_after: Tensor
+    terms_after: dict
+
+
+def _pen_scale(c: RefineConfig, step: int) -> float:
+    """The penetration weight's factor at ``step``: pen_start -> 1 over the first pen_ramp of the steps, then
+    1 -> pen_final at the last step before the settle steps (which keep pen_final)."""
+    main = c.steps - c.settle_steps
+    knee = max(1.0, c.pen_ramp * main)
+    if step <= knee:
+        return c.pen_start + (1.0 - c.pen_start) * step / knee
+    return 1.0 + (c.pen_final - 1.0) * min(1.0, (step - knee) / max(1.0, main - 1 - knee))
+
+
+def refine_grasps(params: Tensor, energy: GraspEnergy) -> RefineResult:
+    """Refine MANO params (S, 61) (object frame, metres) on ``energy`` for ``energy.config.steps`` Adam steps.
+
+    All S samples are one batch; ``betas`` stay as given. Returns a :class:`RefineResult`. Differentiable inputs
+    are detached (this is an optimisation, not a layer); the hand and the SDF must be on ``params``' device.
+    """
+    check_shape("params", params, (None, N_MANO), "Pass MANO parameters (S, 61).")
+    c = energy.config
+    p0 = params.detach().float()
+    pose0 = p0[:, HAND_POSE]
+    orient = p0[:, GLOBAL_ORIENT].clone().requires_grad_(True)
+    pose = pose0.clone().requires_grad_(True)
+    transl = p0[:, TRANSL].clone().requires_grad_(True)
+    betas = p0[:, BETAS]
+    with torch.no_grad():
+        before = energy.total(p0, pose0)
+    if c.steps == 0:
+        return RefineResult(p0.clone(), before, before.clone(), {})
+    def adam(scale: float):
+        return torch.optim.Adam([{"params": [orient], "lr": c.lr_orient * scale},
+                                 {"params": [pose], "lr": c.lr_pose * scale},
+                                 {"params": [transl], "lr": c.lr_transl * scale}])
+
+    main = c.steps - c.settle_steps
+    opt = adam(1.0)
+    base = [g["lr"] for g in opt.param_groups]
+    for step in range(c.steps):
+        if step == main:  # the settle phase: a fresh optimiser (no momentum toward the SCM points), half the rates
+            opt = adam(c.settle_lr)
+        elif step < main:  # cosine decay to 10 % over the main phase
+            decay = 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * step / max(1, main)))
+            for g, lr in zip(opt.param_groups, base):
+                g["lr"] = lr * decay
+        cur = torch.cat([orient, pose, transl, betas], dim=1)
+        terms, _ = energy.terms(cur, pose0, _pen_scale(c, step), c.settle_tgc if step >= main else 1.0)
+        total = sum(terms.values())
+        opt.zero_grad(set_to_none=True)
+        total.sum().backward()
+        opt.step()
+    with torch.no_grad():
+        final = torch.cat([orient, pose, transl, betas], dim=1)
+        terms, _ = energy.terms(final, pose0)  # the energy of the config's weights (pen factor 1)
+        after = sum(terms.values())
+    return RefineResult(final.detach(), before, after.detach(), {k: v.detach() for k, v in terms.items()})
+
+
+def select_best_of(energy: Tensor, joints: Tensor, keep: int, min_distance: float = 0.01) -> Tensor:
+    """Best-of-K: ``keep`` indices of low-energy grasps that differ from each other.
+
+    energy (M,) and joints (M, 21, 3) metres of M candidates -> (keep,) int64 indices, in increasing energy.
+    Greedy: go through the candidates by increasing energy and keep one when its mean joint distance to every
+    grasp kept so far is at least ``min_distance`` (m); if fewer than ``keep`` pass, the rest are filled with the
+    lowest-energy candidates left out (so near-duplicates are taken only when nothing else is left).
+    """
+    e = torch.as_tensor(energy).reshape(-1)
+    M = e.shape[0]
+    if not 1 <= keep <= M:
+        raise InputError(f"keep={keep} must be in 1..{M} (the number of candidates).")
+    order = e.argsort().tolist()
+    J = torch.as_tensor(joints).float().reshape(M, -1, 3)
+    kept: list[int] = []
+    for i in order:
+        if len(kept) == keep:
+            break
+        if not kept or float((J[kept] - J[i]).norm(dim=-1).mean(-1).min()) >= min_distance:
+            kept.append(i)
+    for i in order:
+        if len(kept) == keep:
+            break
+        if i not in kept:
+            kept.append(i)
+    kept.sort(key=lambda i: float(e[i]))
+    return torch.tensor(kept, dtype=torch.long)
