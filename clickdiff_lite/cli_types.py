@@ -87,6 +87,8 @@ lr = float_in(0.0, MAX_LR, lo_open=True, what="learning rate",
               hint=f"Above {MAX_LR:g} training diverges; the presets use 1e-3 (quick) and 1e-5 (paper).")
 #: EMA decay: [0, 1).
 ema_decay = float_in(0.0, 1.0, hi_open=True, what="EMA decay, e.g. 0.999")
+#: A loss weight (paper Eqs. 11-12): [0, 1000], 0 switches the term off.
+loss_weight = float_in(0.0, 1000.0, what="loss weight; 0 switches the term off")
 
 
 def _first_file_above(p: Path) -> Path | None:

@@ -28,13 +28,17 @@ truth (a contact point 3 mm from the hand has C = 0.85) and it is zero when the 
 point; it never sees a non-contact point.
 
 That literal reading biases the map upward: it pulls every contact point to C = 1 (up to 0.25 above the ground
-truth, TAU_BINARY / TAU_HEATMAP) with a constant L1 force, the smooth network carries the pull to the points next
-to them, and in the sampler the bias compounds over the steps (each x0 estimate a little too high, the next noisy
-map a little higher). Trained so on the GRAB subset, the module marked 13-17 % of the points as contact (heat >
-0.75) where the ground truth has 4 %, and more DDIM steps made it worse (issue 12). The default
-(``target="gt"``) keeps the paper's focus on the contact pairs and removes the bias: ``L_C = sum_o b_o |C~_o -
-C_o| / sum_o b_o``, an L1 reconstruction on the contact points only (zero at the ground truth). The literal form
-stays available (``SemanticModuleConfig.lc_target = "one"``; the checkpoints trained before were trained with it).
+truth, TAU_BINARY / TAU_HEATMAP) with a constant L1 force. Any contact-only form is biased too, even one that
+pulls to the ground truth: for a point the model is unsure about, the term acts only when the point is a contact,
+so it adds an upward pull weighted by the chance that it is one. In the sampler the bias compounds over the steps
+(each x0 estimate a little too high, the next noisy map a little higher). Measured on the GRAB subset (issue 12;
+1500 steps, the proximity-field condition, DDIM-40 samples of the test objects, IoU with the ground-truth map at
+heat > 0.75): literal L_C 0.22 (it marked 15 % of the points, the ground truth 4 %), "gt" 0.29, "union" 0.38,
+no L_C (lambda_beta = 0) 0.60. Forms (``lc_target``): ``"one"`` the literal reading; ``"gt"`` ``sum_o b_o |C~_o -
+C_o| / sum_o b_o``; ``"union"`` (the default form) the same over the points that are contact in the ground
+truth *or* in the prediction, so a false contact costs as much as a missed one. The bundled checkpoints are
+trained with lambda_beta = 0 (``tools/train_bundled.sh``); the paper's 0.5 stays the config default, for the
+ablation (paper Table 5) to be run as the paper states it.
 
 Length unit (L_V, L_TGC). Hand vertices are in metres, so ``||V~ - V||^2`` would be ~1e-4 next to an L_R of order 1
 on standardised MANO params and the paper's weights would switch it off in effect. Both geometric terms are

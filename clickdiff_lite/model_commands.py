@@ -44,6 +44,12 @@ def configure_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cond-features", default=None, choices=["raw", "proximity"],
                    help="semantic: what the network reads of the condition: raw (the paper) or proximity (default: "
                         "plus each finger's proximity field, clickdiff_lite.contact.proximity_field)")
+    p.add_argument("--lambda-alpha", type=T.loss_weight, default=None, help="weight of L_R (paper 2)")
+    p.add_argument("--lambda-beta", type=T.loss_weight, default=None,
+                   help="weight of L_C (semantic) / L_V (contact) (paper 0.5; 0 switches it off)")
+    p.add_argument("--lambda-theta", type=T.loss_weight, default=None, help="weight of L_TGC (contact; paper 1)")
+    p.add_argument("--lc-target", default=None, choices=["union", "gt", "one"],
+                   help="semantic: the form of L_C (clickdiff_lite.losses; 'one' is the literal reading)")
     p.add_argument("--out", default=None, type=T.out_dir,
                    help="run folder for last.pt / config.json (default runs/<data>_<module>_<condition>)")
     p.add_argument("--export", default=None, type=T.out_file, help="also write the EMA-only inference checkpoint here (.pt)")
@@ -76,7 +82,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     over = {k: v for k, v in dict(steps=args.steps, batch_size=args.batch_size, n_points=args.n_points, lr=args.lr,
                                   warmup_steps=args.warmup_steps, ema_decay=args.ema_decay, seed=args.seed,
                                   device=args.device, precision=args.precision, width=args.width,
-                                  cond_features=args.cond_features).items()
+                                  cond_features=args.cond_features, lambda_alpha=args.lambda_alpha,
+                                  lambda_beta=args.lambda_beta, lambda_theta=args.lambda_theta,
+                                  lc_target=args.lc_target).items()
             if v is not None}
     cond = args.condition
     if args.module == "contact":

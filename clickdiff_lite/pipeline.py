@@ -92,6 +92,8 @@ def train_module(cfg, samples=None, *, hand=None, progress: bool = True, resume:
     source = GraspBatchSource(samples, augment=cfg.augment, hand=hand, fields=list(module.batch_fields))
     if isinstance(module, SemanticModule) and getattr(module.net_config, "local_k", 0) > 0:
         source = KnnBatchSource(source, samples.obj_points, module.net_config.local_k)
+    if isinstance(module, SemanticModule) and module.config.cond_features != "raw":
+        source = FeatureBatchSource(source, samples, module)
     return train(cfg, module, source, resume=resume, progress=progress, stop_after=stop_after, on_log=on_log,
                  resume_anyway=resume_anyway)
 
@@ -120,6 +122,40 @@ class KnnBatchSource:
     def batch(self, indices: Tensor, generator: torch.Generator, device) -> dict[str, Tensor]:
         out = self.source.batch(indices, generator, device)
         out["knn"] = self.knn[indices].to(device=device, dtype=torch.long)
+        return out
+
+
+class FeatureBatchSource:
+    """A batch source that adds ``cond_features`` (B, N, C), the semantic module's condition features
+    (:meth:`SemanticModule.condition_features`: the condition and its proximity field) computed once for all
+    samples: they are distances between object points, unchanged by the rotation augmentation, and computing them
+    per step cost about 40 % of a CPU training step at N = 512."""
+
+    def __init__(self, source, samples, module, chunk: int = 64):
+        name = {"scm": "scm", "bm": "binary", "gm": "gaussian"}.get(module.condition)
+        self.source = source
+        self.features = None
+        if name is not None:
+            parts = []
+            with torch.no_grad():
+                for i in range(0, len(samples), chunk):
+                    b = {name: getattr(samples, name)[i:i + chunk]}
+                    pts = samples.obj_points[i:i + chunk]
+                    parts.append(module.condition_features(pts, module.condition_from_batch(b)))
+            self.features = torch.cat(parts)
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    @property
+    def fields(self) -> Optional[tuple[str, ...]]:
+        inner = getattr(self.source, "fields", None)
+        return None if inner is None or self.features is None else (*inner, "cond_features")
+
+    def batch(self, indices: Tensor, generator: torch.Generator, device) -> dict[str, Tensor]:
+        out = self.source.batch(indices, generator, device)
+        if self.features is not None:
+            out["cond_features"] = self.features[indices].to(device)
         return out
 
 
@@ -201,3 +237,47 @@ def held_out_loss(module: nn.Module, samples, draws: int = 4, batch: int = 64) -
         return float(np.mean([float(module.training_loss(b, torch.Generator().manual_seed(s))[0])
                               for s in range(draws)]))
 
+
+
+def gallery(model, data: str = "synthetic", split: str = "test", *, n_samples: int = 4, seed: int = 0,
+            objects: Optional[list] = None, n_points: int = 2048, root=None, **generate_kwargs):
+    """Grasps generated on each object of a split, for a picture a person can judge (issue 12's gallery).
+
+    For each object (default: every object of ``split``; for synthetic data the unseen test objects) the SCM of
+    its first ``split`` grasp (``data.load_samples(data, split, n_points)``) conditions :meth:`ClickDiff.generate`
+    (defaults: refined; ``generate_kwargs`` go there, e.g. ``best_of=2`` or ``refine=False``), with the points'
+    normals. Returns ``[(object name, mesh, sample index, Grasps)]``; the mesh is in the samples' frame (for GRAB,
+    posed like the frame). Draw with :func:`clickdiff_lite.viz.gallery_figure` (each grasp's ``unrefined()``
+    for the paper's raw samples).
+    """
+    from .data import load_samples
+    from .evaluate import ObjectSDFs
+
+    samples = load_samples(data, split, n_points, root)
+    names = list(dict.fromkeys(samples.object_names))
+    if objects is not None:
+        unknown = sorted(set(objects) - set(names))
+        if unknown:
+            raise InputError(f"no {data} {split} grasps of {unknown}; the {split} objects are {names}.")
+        names = list(objects)
+    if data == "synthetic":
+        from .objects import load_object
+
+        mesh_of = lambda name, i: load_object(name)  # noqa: E731 - the library mesh, the samples' frame
+    else:
+        from .data.features import grab_records
+
+        rec = grab_records(split, root)
+        sdfs = ObjectSDFs.from_meshes(rec.object_names, rec.mesh, rec.obj_rotmat, rec.obj_transl)
+
+        def mesh_of(name, i):
+            m = rec.mesh(name).copy()
+            m.vertices = m.vertices @ sdfs.rotmat[i].numpy().astype(np.float64) + sdfs.transl[i].numpy()
+            return m
+    out = []
+    for name in names:
+        i = samples.object_names.index(name)
+        g = model.generate(samples.obj_points[i], samples.scm[i], n_samples, seed=seed,
+                           normals=samples.obj_normals[i], progress=False, **generate_kwargs)
+        out.append((name, mesh_of(name, i), i, g))
+    return out

@@ -64,7 +64,8 @@ class RefineConfig:
     a full barrier from the start keeps a finger on the wrong side of a wall. tgc_offset (m): with an object SDF,
     the L_TGC targets are the SCM points moved this far out along the surface normal (the SDF's gradient): a
     pad's centroid lies inside its curved skin, about this deep under the pad's rim, so a centroid *on* the
-    surface would push the rim into the object. settle_steps, settle_tgc: the last ``settle_steps`` of the
+    surface would push the rim into the object. touch_offset (m): likewise for the touch targets (the skin is
+    pulled to a point this far out, so it rests on the surface instead of being pulled into it). settle_steps, settle_tgc: the last ``settle_steps`` of the
     ``steps`` weigh L_TGC by ``settle_tgc`` only, so the penetration term lifts the pads the millimetre or two that
     L_TGC pressed them in (its targets, the touched points, lie on a curved patch whose mean is under it), with a
     fresh Adam at ``settle_lr`` times the initial step sizes (the main phase decays them by a cosine to 10 %).
@@ -85,6 +86,7 @@ class RefineConfig:
     pen_ramp: float = 0.7
     pen_final: float = 1.0
     tgc_offset: float = 0.003
+    touch_offset: float = 0.0
     settle_steps: int = 0
     settle_tgc: float = 0.05
     settle_lr: float = 0.5
@@ -219,6 +221,8 @@ class GraspEnergy:
             patch = self.obj[self.scm[:, f] > 0.5]
             centres.append(patch[(patch - patch.mean(0)).norm(dim=-1).argmin()])
         self.touch_targets = torch.stack(centres) if centres else self.obj.new_zeros(0, 3)
+        if sdf is not None and config.touch_offset > 0 and len(centres):
+            self.touch_targets = self.touch_targets + config.touch_offset * surface_normals(sdf, self.touch_targets)
         width = max([int((tips == f).sum()) for f in self.touch_fingers], default=1)
         ids = torch.zeros(len(self.touch_fingers), width, dtype=torch.long)
         mask = torch.zeros(len(self.touch_fingers), width, dtype=torch.bool)

@@ -101,7 +101,7 @@ class TrainConfig:
     unit: float = DEFAULT_UNIT          # contact: length unit of L_V and L_TGC in metres (0.01 = cm)
     net: dict[str, Any] = field(default_factory=dict)  # overrides of the denoiser's config fields
     cond_features: str = "proximity"    # semantic: "raw" (the paper) | "proximity" (+ the SCM's proximity field)
-    lc_target: str = "gt"               # semantic: L_C pulls contact points to "gt" (unbiased) | "one" (literal)
+    lc_target: str = "union"            # semantic: the form of L_C, "union" | "gt" | "one" (literal); losses.py
 
     PRESETS = {
         "quick": dict(n_points=512, batch_size=64, steps=3000, lr=1e-3, width="quick", ckpt_every=500),

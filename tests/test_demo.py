@@ -161,10 +161,42 @@ def test_bundled_checkpoint_grasps_the_clicked_object(bundled_demo):
     assert own <= NEAR_BOUND_MM
 
 
-@pytest.mark.xfail(reason="the bundled synthetic checkpoint (2026-12-15) does not follow the clicks on the mug: "
-                          "click deviation 43.7 mm mean over seeds 0..7 vs 48.3 mm for the mirrored clicks' grasps; "
-                          "its contact module's hands ignore the sampled contact map (the GRAB checkpoint passes)",
-                   strict=False)
-def test_bundled_checkpoint_follows_the_clicks(bundled_demo):
+def test_bundled_checkpoint_beats_the_mirrored_clicks(bundled_demo):
     _, own, ctrl = bundled_demo
     assert own <= FOLLOW_BOUND_MM and own < FOLLOW_RATIO * ctrl
+
+
+@pytest.fixture(scope="module")
+def click_following():
+    """Issue 12's acceptance run: the bundled synthetic checkpoint on the mug, the demo's 3 default clicks, 8 grasps
+    for each of seeds 0, 1, 2 with generate's defaults (refined). Returns per seed (dev (8, 3) mm, inside %)."""
+    from clickdiff_lite.demo import default_clicks, load_demo_model
+    from clickdiff_lite.objects import load_object, sample_points, sdf_grid
+
+    _bundled_or_skip()
+    model = load_demo_model()
+    mesh = load_object("mug", center=True)
+    grid = sdf_grid(mesh)
+    runs = []
+    for seed in (0, 1, 2):
+        pts, nrm = sample_points(mesh, 2048, seed=seed)
+        clicks = default_clicks(pts)
+        g = model.generate_from_clicks(pts, clicks, 8, normals=nrm, seed=seed, progress=False)
+        with torch.no_grad():
+            inside = float((grid.query(g.vertices.float()) < 0).float().mean() * 100.0)
+        runs.append((click_deviation(g.vertices, clicks, load_hand().scm_labels), inside))
+    return runs
+
+
+#: Issue 12's bars: mean clicked-finger-to-click distance, each click's mean over grasps, share of hand vertices
+#: inside the mug.
+FOLLOW_MEAN_MM, FOLLOW_CLICK_MM, INSIDE_PCT = 6.0, 15.0, 2.0
+
+
+def test_bundled_checkpoint_follows_the_clicks(click_following):
+    mean = float(np.mean([d.mean() for d, _ in click_following]))
+    worst_click = float(max(d.mean(0).max() for d, _ in click_following))
+    inside = float(np.mean([i for _, i in click_following]))
+    print(f"\nmug, 3 clicks, 8 grasps x 3 seeds (refined): {mean:.1f} mm mean, worst click {worst_click:.1f} mm, "
+          f"{inside:.2f} % of hand vertices inside")
+    assert mean <= FOLLOW_MEAN_MM and worst_click <= FOLLOW_CLICK_MM and inside <= INSIDE_PCT

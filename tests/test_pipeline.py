@@ -237,3 +237,26 @@ def test_models_import_nothing_above_them():
                 if node.level == 1:
                     private = [a.name for a in node.names if a.name.startswith("_")]
                     assert not private, f"{path.name} imports private {private} from .{node.module}"
+
+
+def test_feature_batch_source_precomputes_the_condition_features(toy, hand):
+    """The semantic module's proximity features, precomputed once per sample, are the ones it would compute per
+    batch (rotation keeps distances; float rounding of the rotated points aside) and give the same loss."""
+    import torch
+
+    from clickdiff_lite.data.dataset import GraspBatchSource
+    from clickdiff_lite.models.semantic_module import SemanticModule
+    from clickdiff_lite.pipeline import FeatureBatchSource
+
+    s = toy(4, 64, 5)
+    m = SemanticModule(n_points=64, timesteps=10)
+    src = FeatureBatchSource(GraspBatchSource(s, augment=True, hand=hand, fields=list(m.batch_fields)), s, m)
+    assert "cond_features" in src.fields
+    b = src.batch(torch.arange(3), torch.Generator().manual_seed(0), "cpu")
+    direct = m.condition_features(b["obj_points"], m.condition_from_batch(b))
+    assert b["cond_features"].shape == (3, 64, 10) and float((direct - b["cond_features"]).abs().max()) < 2e-3
+    with_f = m.training_loss(b, torch.Generator().manual_seed(1))[0]
+    without = m.training_loss({k: v for k, v in b.items() if k != "cond_features"}, torch.Generator().manual_seed(1))[0]
+    assert float(with_f) == pytest.approx(float(without), rel=1e-3)
+    raw = SemanticModule(n_points=64, timesteps=10, cond_features="raw")
+    assert FeatureBatchSource(src.source, s, raw).features is not None  # "raw" features are the condition itself

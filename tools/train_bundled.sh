@@ -8,19 +8,23 @@
 #
 # Usage:  bash tools/train_bundled.sh synthetic|grab
 # The step counts and batch sizes below are the ones the bundled checkpoints were trained with (override them
-# with the environment variables). Two trainings run at a time with one torch thread each (a 2-core machine);
-# every run resumes from runs/bundled_<data>/<name>/last.pt when interrupted.
+# with the environment variables; the synthetic ones: SEM_STEPS=20000 CON_STEPS=30000). Two trainings run at a time
+# with one torch thread each (a 2-core machine); every run resumes from runs/bundled_<data>/<name>/last.pt when
+# interrupted. The semantic module is trained without L_C (SEM_LAMBDA_BETA=0): every form of L_C made its sampled
+# maps worse on GRAB (DDIM-40 IoU with the ground truth 0.22 literal / 0.29 "gt" / 0.38 "union" vs 0.60 without,
+# 1500 steps; clickdiff_lite.losses), so the paper's weight 0.5 is an option (SEM_LAMBDA_BETA=0.5), not the recipe.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${1:-synthetic}
 PY=${PY:-.venv/bin/python}
 OUT=${OUT:-data_samples/checkpoints/$DATA}
 RUNS=${RUNS:-runs/bundled_$DATA}
-SEM_STEPS=${SEM_STEPS:-1500}
+SEM_STEPS=${SEM_STEPS:-15000}
 SEM_BATCH=${SEM_BATCH:-32}
-CON_STEPS=${CON_STEPS:-2000}
+SEM_LAMBDA_BETA=${SEM_LAMBDA_BETA:-0}
+CON_STEPS=${CON_STEPS:-20000}
 CON_BATCH=${CON_BATCH:-64}
-EMA=${EMA:-0.995}
+EMA=${EMA:-0.999}
 THREADS=${THREADS:-1}
 mkdir -p "$OUT" "$RUNS"
 
@@ -34,7 +38,8 @@ train() {  # name, then clickdiff-lite train arguments
 
 echo "training the bundled $DATA checkpoints into $OUT (logs in $RUNS/)"
 start=$(date +%s)
-train semantic_scm --module semantic --condition scm --steps "$SEM_STEPS" --batch-size "$SEM_BATCH" &
+train semantic_scm --module semantic --condition scm --steps "$SEM_STEPS" --batch-size "$SEM_BATCH" \
+  --lambda-beta "$SEM_LAMBDA_BETA" &
 p1=$!
 train contact --module contact --condition scm --steps "$CON_STEPS" --batch-size "$CON_BATCH" &
 p2=$!
@@ -43,7 +48,8 @@ train contact_none --module contact --condition none --steps "$CON_STEPS" --batc
 p3=$!
 wait $p1
 if [ "${WITH_SEMANTIC_NONE:-0}" = "1" ]; then
-  train semantic_none --module semantic --condition none --steps "$SEM_STEPS" --batch-size "$SEM_BATCH"
+  train semantic_none --module semantic --condition none --steps "$SEM_STEPS" --batch-size "$SEM_BATCH" \
+    --lambda-beta "$SEM_LAMBDA_BETA"
 fi
 wait $p3
 echo "all trainings: $(( $(date +%s) - start )) s wall"
@@ -52,7 +58,7 @@ echo "all trainings: $(( $(date +%s) - start )) s wall"
   echo "# Bundled ClickDiff checkpoints ($DATA)"
   echo
   echo "EMA weights only (\`clickdiff_lite.pipeline.export_checkpoint\`). Stand-in hand (not MANO)."
-  echo "Trained with \`bash tools/train_bundled.sh $DATA\` (SEM_STEPS=$SEM_STEPS SEM_BATCH=$SEM_BATCH"
+  echo "Trained with \`bash tools/train_bundled.sh $DATA\` (SEM_STEPS=$SEM_STEPS SEM_BATCH=$SEM_BATCH SEM_LAMBDA_BETA=$SEM_LAMBDA_BETA"
   echo "CON_STEPS=$CON_STEPS CON_BATCH=$CON_BATCH EMA=$EMA, two runs at a time, $THREADS torch thread each);"
   echo "the exact command of each file is below. Evaluate with \`clickdiff-lite eval --data $DATA --split test\`."
   echo

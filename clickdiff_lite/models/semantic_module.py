@@ -76,9 +76,9 @@ class SemanticModuleConfig(DiffusionModuleConfig):
     :class:`~.dual.ClickDiff` samples at this N). timesteps / schedule: the diffusion (paper T = 1000).
     lambda_alpha / lambda_beta: weights of L_R / L_C (paper 2, 0.5; 0 switches a term off).
     net: overrides of the denoiser config fields. cond_features: "raw" | "proximity" (module docstring; a stored
-    config without the field is "raw", what it was trained with). lc_target: what L_C pulls the contact points
-    to, "gt" (the ground-truth heatmap, unbiased) | "one" (the literal reading; :mod:`clickdiff_lite.losses`; a
-    stored config without the field is "one").
+    config without the field is "raw", what it was trained with). lc_target: the form of L_C, "union" (the L1
+    error on the ground-truth or predicted contact points) | "gt" (on the ground-truth contact points) | "one" (the
+    literal reading: those pulled to 1); :mod:`clickdiff_lite.losses`; a stored config without the field is "one".
     """
 
     @classmethod
@@ -92,7 +92,7 @@ class SemanticModuleConfig(DiffusionModuleConfig):
     denoiser: str = "point"
     net: dict[str, Any] = field(default_factory=dict)
     cond_features: str = "proximity"
-    lc_target: str = "gt"
+    lc_target: str = "union"
 
     def __post_init__(self):
         condition_channels(self.condition)
@@ -141,7 +141,7 @@ class SemanticModule(nn.Module):
             condition=cfg.condition, denoiser=cfg.denoiser, width=cfg.width, n_points=cfg.n_points,
             timesteps=cfg.timesteps, schedule=cfg.schedule, lambda_alpha=cfg.lambda_alpha,
             lambda_beta=cfg.lambda_beta, net=dict(cfg.net), cond_features=getattr(cfg, "cond_features", "proximity"),
-            lc_target=getattr(cfg, "lc_target", "gt")))
+            lc_target=getattr(cfg, "lc_target", "union")))
 
     def checkpoint_extra(self) -> dict[str, Any]:
         """What :func:`clickdiff_lite.train.save_checkpoint` stores beside the weights to rebuild this module
@@ -211,13 +211,16 @@ class SemanticModule(nn.Module):
         return torch.cat([cond, proximity_field(obj_points, cond).to(cond.dtype)], dim=-1)
 
     # ---------------------------------------------------------------------------------------------- network
-    def model_fn(self, obj_points: Tensor, cond: Optional[Tensor] = None, knn: Optional[Tensor] = None):
+    def model_fn(self, obj_points: Tensor, cond: Optional[Tensor] = None, knn: Optional[Tensor] = None,
+                 features: Optional[Tensor] = None):
         """The x0 predictor ``fn(y_t (B, N), t (B,)) -> y0_hat (B, N)`` for fixed object points (B, N, 3) and
         condition; the kNN graph (B, N, local_k) of the per-point denoiser is computed once here unless given
         (it is invariant to rigid motion, so :func:`clickdiff_lite.pipeline.train_module` computes it once per
         training sample). ``cond`` is the condition (B, N, K) of :meth:`condition_from_batch` /
-        :meth:`condition_from_scm`; its :meth:`condition_features` are computed here, once."""
-        cond = self.condition_features(obj_points, cond)
+        :meth:`condition_from_scm`; its :meth:`condition_features` are computed here, once, unless given as
+        ``features`` (B, N, C) (precomputed per training sample: they are invariant to rigid motion).
+        """
+        cond = features if features is not None else self.condition_features(obj_points, cond)
         if isinstance(self.net, SemanticDenoiser) and self.net_config.local_k > 0:
             if knn is None or knn.shape[-1] != self.net_config.local_k:
                 knn = knn_indices(obj_points, self.net_config.local_k)
@@ -226,8 +229,9 @@ class SemanticModule(nn.Module):
         return lambda y, t: self.net(y, t, obj_points, cond)
 
     #: Batch fields :meth:`training_loss` reads when a batch has them (not required): ``knn`` (B, N, local_k), the
-    #: precomputed neighbour indices (:class:`clickdiff_lite.pipeline.KnnBatchSource`).
-    optional_batch_fields: tuple[str, ...] = ("knn",)
+    #: precomputed neighbour indices (:class:`clickdiff_lite.pipeline.KnnBatchSource`); ``cond_features`` (B, N, C),
+    #: the precomputed :meth:`condition_features` (:class:`clickdiff_lite.pipeline.FeatureBatchSource`).
+    optional_batch_fields: tuple[str, ...] = ("knn", "cond_features")
 
     @property
     def batch_fields(self) -> tuple[str, ...]:
@@ -250,7 +254,7 @@ class SemanticModule(nn.Module):
         """
         pts = batch["obj_points"]
         heat = batch["contact_heatmap"]
-        fn = self.model_fn(pts, self.condition_from_batch(batch), batch.get("knn"))
+        fn = self.model_fn(pts, self.condition_from_batch(batch), batch.get("knn"), batch.get("cond_features"))
         pred = x0_prediction_loss(self.schedule, fn, self.to_diffusion(heat), generator=generator)
         binary = batch["binary"] if self.weights.beta > 0 else None  # L_C only
         loss, logs = semantic_loss(self.to_heatmap(pred.x0_hat), heat, binary, self.weights,

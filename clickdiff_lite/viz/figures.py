@@ -289,3 +289,38 @@ def grasp_figure(obj=None, hand_vertices=None, hand_faces=None, views=("front", 
         cax = fig.add_axes((1 - 0.8 * bar, 0.2, 0.12 * bar, 0.6))
         heat_colorbar(fig, cax=cax, **({"label": colorbar} if isinstance(colorbar, str) else {}))
     return fig
+
+
+def gallery_figure(panels, *, rows=None, title: str | None = None, panel_size: float = 2.6, view="front"):
+    """A grid of grasps, one panel each: ``panels`` is a list of dicts with ``obj`` (a mesh), ``hand_vertices``
+    (778, 3), ``hand_faces``, ``finger_labels`` and optionally ``scm`` / ``obj_points`` / ``title`` / ``view``
+    (anything :func:`plot_grasp` takes). ``rows``: a list of row labels (the panels fill the rows in order, as many
+    per row as ``len(panels) // len(rows)``); default one row. Returns a :class:`Figure` with a finger legend."""
+    from matplotlib.patches import Patch
+
+    if not panels:
+        raise InputError("gallery_figure needs at least one panel.")
+    n_rows = len(rows) if rows else 1
+    n_cols = math.ceil(len(panels) / n_rows)
+    fig = Figure(figsize=(panel_size * n_cols + (0.4 if rows else 0), panel_size * n_rows + 0.5 + (0.3 if title else 0)))
+    axes = fig.subplots(n_rows, n_cols, squeeze=False)
+    for k, ax in enumerate(axes.reshape(-1)):
+        if k >= len(panels):
+            ax.set_axis_off()
+            continue
+        p = dict(panels[k])
+        p.setdefault("view", view)
+        plot_grasp(ax, p.pop("obj", None), p.pop("hand_vertices", None), p.pop("hand_faces", None), triad=False,
+                   **p)
+        ax.title.set_fontsize(8)
+    if rows:
+        for r, label in enumerate(rows):
+            axes[r, 0].annotate(label, xy=(-0.08, 0.5), xycoords="axes fraction", rotation=90, ha="center",
+                                va="center", fontsize=9)
+    handles = [Patch(color=C.FINGER_RGB[f], label=name) for f, name in enumerate(FINGERS)]
+    handles.append(Patch(color=C.PALM_RGB, label="palm"))
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0.02 if rows else 0, 0.06, 1, 0.94 if title else 1))
+    return fig
