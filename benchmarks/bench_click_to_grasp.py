@@ -15,7 +15,8 @@ warm-up call each; seed = round):
 - ``ddpm-1000``: ``refine=False``, ``sampler="ddpm"`` (T = 1000 steps), one call per round.
 
 CDev to clicks = the mean over grasps and clicks of :func:`clickdiff_lite.metrics.click_deviation` (mm); inside =
-the share of hand vertices inside the object (its SDF grid). The machine's load average is printed: timings mean
+the share of hand vertices inside the object (its SDF grid); diversity = the mean pairwise joint distance of a
+call's grasps (:func:`clickdiff_lite.metrics.diversity`, mm: does best-of-K keep them apart?). The machine's load average is printed: timings mean
 something only on an otherwise idle machine, one torch thread per process.
 """
 from __future__ import annotations
@@ -56,6 +57,7 @@ def main(argv=None) -> int:
     times = {k: [] for k in variants}
     dev = {k: [] for k in variants}
     inside = {k: [] for k in variants}
+    spread = {k: [] for k in variants}
 
     def call(kw, seed):
         pts, nrm = sample_points(mesh, 2048, seed=seed)
@@ -66,13 +68,14 @@ def main(argv=None) -> int:
         d = metrics.click_deviation(g.vertices, clicks, hand.scm_labels)
         with torch.no_grad():
             ins = float((grid.query(g.vertices.float()) < 0).float().mean() * 100.0)
-        return dt, float(d.mean()), ins
+        return dt, float(d.mean()), ins, metrics.diversity(g.joints)
 
     for kw in variants.values():  # warm-up (SDF grid, pads, prior, kd-trees)
         call(kw, 100)
     for r in range(args.calls):
         for name, kw in variants.items():
-            dt, d, ins = call(kw, r)
+            dt, d, ins, div = call(kw, r)
+            spread[name].append(div)
             times[name].append(dt)
             dev[name].append(d)
             inside[name].append(ins)
@@ -80,10 +83,12 @@ def main(argv=None) -> int:
     plain = statistics.median(times["plain"])
     print(f"{args.n_samples}-grasp calls on the {args.object} (N = 2048, 3 default clicks), {args.calls} rounds, "
           f"{args.threads} torch thread(s), load average {load:.2f}; checkpoint {model.sources.get('contact')}")
-    print(f"{'variant':14s} {'s / call':>9s} {'x plain':>8s} {'CDev to clicks (mm)':>20s} {'inside (%)':>11s}")
+    print(f"{'variant':14s} {'s / call':>9s} {'x plain':>8s} {'CDev to clicks (mm)':>20s} {'inside (%)':>11s} "
+          f"{'diversity (mm)':>15s}")
     for name in variants:
         t = statistics.median(times[name])
-        print(f"{name:14s} {t:9.3f} {t / plain:8.2f} {np.mean(dev[name]):20.1f} {np.mean(inside[name]):11.2f}")
+        print(f"{name:14s} {t:9.3f} {t / plain:8.2f} {np.mean(dev[name]):20.1f} {np.mean(inside[name]):11.2f} "
+              f"{np.mean(spread[name]):15.1f}")
     ref = statistics.median(times["refined"])
     print(f"refined default: {ref / plain:.2f}x plain (bar <= 2x), {ref:.3f} s per call (bar <= 0.6 s, quiet machine)")
     return 0

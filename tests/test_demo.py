@@ -197,11 +197,11 @@ def test_bundled_checkpoint_follows_the_clicks(click_following):
     mean = float(np.mean([d.mean() for d, _ in click_following]))
     worst_click = float(max(d.mean(0).max() for d, _ in click_following))
     print(f"\nmug, 3 clicks, 8 grasps x 3 seeds (refined): {mean:.1f} mm mean, worst click {worst_click:.1f} mm "
-          f"(2026-12-16: 1.8 and 6.7)")
+          f"(2026-12-16: 1.3 and 3.9)")
     assert mean <= FOLLOW_MEAN_MM and worst_click <= FOLLOW_CLICK_MM
 
 
-@pytest.mark.xfail(reason="issue 12's bar of <= 2 % of hand vertices inside the mug is not met yet: 6.75 % with the "
+@pytest.mark.xfail(reason="issue 12's bar of <= 2 % of hand vertices inside the mug is not met yet: 6.34 % with the "
                           "2026-12-16 checkpoint (the fingertips on the clicks, other finger segments through the "
                           "3 mm wall); refinement trades click distance for penetration, a better model is needed",
                    strict=False)
