@@ -50,6 +50,9 @@ def configure_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lambda-theta", type=T.loss_weight, default=None, help="weight of L_TGC (contact; paper 1)")
     p.add_argument("--lc-target", default=None, choices=["union", "gt", "one"],
                    help="semantic: the form of L_C (clickdiff_lite.losses; 'one' is the literal reading)")
+    p.add_argument("--prior-map", default=None, choices=["none", "scm"],
+                   help="semantic: none (default: the network predicts the map, the paper) | scm (a correction to "
+                        "the SCM-derived map; clickdiff_lite.models.semantic_module)")
     p.add_argument("--out", default=None, type=T.out_dir,
                    help="run folder for last.pt / config.json (default runs/<data>_<module>_<condition>)")
     p.add_argument("--export", default=None, type=T.out_file, help="also write the EMA-only inference checkpoint here (.pt)")
@@ -84,7 +87,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                                   device=args.device, precision=args.precision, width=args.width,
                                   cond_features=args.cond_features, lambda_alpha=args.lambda_alpha,
                                   lambda_beta=args.lambda_beta, lambda_theta=args.lambda_theta,
-                                  lc_target=args.lc_target).items()
+                                  lc_target=args.lc_target, prior_map=args.prior_map).items()
             if v is not None}
     cond = args.condition
     if args.module == "contact":

@@ -102,6 +102,7 @@ class TrainConfig:
     net: dict[str, Any] = field(default_factory=dict)  # overrides of the denoiser's config fields
     cond_features: str = "proximity"    # semantic: "raw" (the paper) | "proximity" (+ the SCM's proximity field)
     lc_target: str = "union"            # semantic: the form of L_C, "union" | "gt" | "one" (literal); losses.py
+    prior_map: str = "none"             # semantic: "none" (the paper) | "scm" (a correction to the SCM-derived map)
 
     PRESETS = {
         "quick": dict(n_points=512, batch_size=64, steps=3000, lr=1e-3, width="quick", ckpt_every=500),
@@ -195,7 +196,8 @@ def upgrade_config_dict(d: dict[str, Any]) -> dict[str, Any]:
     (:data:`LEGACY_EXTRA_KEYS`) become the fields of those names (other ``extra`` keys, read by nothing, are
     dropped with a warning), and a contact module's old ``condition`` ("map" | "scm" | "none") becomes
     ``use_contact_map`` (True | True | False) with ``condition`` back at its default "scm"; a semantic config
-    without ``cond_features`` / ``lc_target`` was trained on the raw condition ("raw") with the literal L_C ("one")."""
+    without ``cond_features`` / ``lc_target`` / ``prior_map`` was trained on the raw condition ("raw") with the
+    literal L_C ("one"), predicting the whole map ("none")."""
     out = dict(d)
     extra = out.pop("extra", None) or {}
     for k in LEGACY_EXTRA_KEYS:
@@ -208,6 +210,8 @@ def upgrade_config_dict(d: dict[str, Any]) -> dict[str, Any]:
         out["cond_features"] = "raw"  # saved before the field existed: trained on the raw condition
     if out.get("module") == "semantic" and "lc_target" not in out:
         out["lc_target"] = "one"  # ... and with the literal L_C
+    if out.get("module") == "semantic" and "prior_map" not in out:
+        out["prior_map"] = "none"  # ... and predicting the whole map
     if out.get("module") == "contact" and "use_contact_map" not in out and out.get("condition") in ("map", "scm",
                                                                                                     "none"):
         out["use_contact_map"], out["condition"] = out["condition"] != "none", "scm"

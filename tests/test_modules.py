@@ -195,3 +195,33 @@ def test_semantic_condition_features_and_old_configs(toy):
     assert TrainConfig.preset("quick", module="semantic").cond_features == "proximity"
     with pytest.raises(InputError, match="cond_features"):
         SemanticModule(n_points=64, cond_features="dist")
+
+
+def test_semantic_prior_map_starts_at_the_scm_derived_map(toy):
+    """prior_map="scm": the network predicts a correction to the SCM-derived map (contact.scm_heatmap); its output
+    layer starts at zero, so an untrained module's x0 estimate is exactly that map, at any t and any noisy input;
+    the prior read off the proximity channels equals scm_heatmap; stored configs without the field are "none"."""
+    from clickdiff_lite.contact import scm_heatmap
+
+    s = toy(2, 64, 0)
+    m = SemanticModule(n_points=64, timesteps=10, prior_map="scm")
+    want = scm_heatmap(s.obj_points, s.scm)
+    feats = m.condition_features(s.obj_points, s.scm)
+    assert torch.allclose(m.prior_from_features(feats), want, atol=1e-5)
+    fn = m.model_fn(s.obj_points, s.scm)
+    y = torch.randn(2, 64, generator=torch.Generator().manual_seed(0))
+    for t in (0, 9):
+        x0 = fn(y, torch.full((2,), t))
+        assert torch.allclose(m.to_heatmap(x0), want, atol=1e-5)
+    # a training step moves it off the prior (the correction is learned, not frozen)
+    batch = {"obj_points": s.obj_points, "contact_heatmap": s.contact_heatmap, "scm": s.scm, "binary": s.binary}
+    loss, _ = m.training_loss(batch, torch.Generator().manual_seed(0))
+    loss.backward()
+    assert float(m.net.out.weight.grad.abs().sum()) > 0
+    assert SemanticModule(n_points=64).config.prior_map == "none"  # the paper's by default
+    assert SemanticModuleConfig.from_dict({k: v for k, v in m.config.to_dict().items()
+                                           if k != "prior_map"}).prior_map == "none"
+    with pytest.raises(InputError, match="prior_map"):
+        SemanticModule(n_points=64, condition="gm", prior_map="scm")
+    with pytest.raises(InputError, match="prior_map"):
+        SemanticModule(n_points=64, prior_map="heat")

@@ -24,6 +24,18 @@ per-point network can read it: with 8 neighbours of 512 points its local context
 raw SCM alone it cannot tell a point 1.5 cm from a touched patch from one 10 cm away, and on GRAB it marked 13-17 %
 of the points as contact where the ground truth has 4 % (a map computed from the SCM alone had an IoU of 0.73 with
 the ground truth against the module's 0.24; issue 12).
+
+Prior map (``prior_map``, beyond the paper). ``"none"`` (the default; the paper): the network predicts the clean
+map. ``"scm"`` (an option): the network predicts a *correction* to the map computed
+from the SCM alone (:func:`clickdiff_lite.contact.scm_heatmap`, 1 on the touched points, 0 from 5 mm), i.e.
+``y0_hat = (2 C_scm - 1) + net(y_t, t, O, SCM)``, with the output layer zero-initialised so that an untrained module
+returns that map. The diffusion itself (paper Eq. 2: noise schedule, x0-prediction, the dual loop of Eq. 4) is
+unchanged; the SCM-derived map is the yardstick of issue 12 (GRAB test IoU 0.74 against the trained module's 0.59
+without the prior), so the module only has to learn what the fingertip patches do not say: the palm and the
+finger sides. Measured (GRAB test, 24 conditions, N = 512, DDIM 40: ``SemanticModule.sample`` against
+``contact_heatmap``): after 1,500 steps the module with the prior scores IoU 0.55 / correlation 0.71 against the
+SCM-derived map's 0.62 / 0.49 and the bundled 15k-step module's (no prior) 0.50 / 0.76: a sampled correction adds
+contact where the real hand might be (the palm), which lowers the thresholded IoU. Not the default until it wins.
 """
 from __future__ import annotations
 
@@ -56,6 +68,9 @@ CONDITIONS: dict[str, tuple[Optional[str], int]] = {
 #: ``SemanticModuleConfig.cond_features`` values (module docstring).
 COND_FEATURES = ("raw", "proximity")
 
+#: ``SemanticModuleConfig.prior_map`` values (module docstring).
+PRIOR_MAPS = ("none", "scm")
+
 
 def condition_channels(kind: str, cond_features: str = "raw") -> int:
     """Network input channels of a condition kind: "scm" 5, "bm"/"gm" 1, "none" 0; with ``cond_features=
@@ -79,6 +94,8 @@ class SemanticModuleConfig(DiffusionModuleConfig):
     config without the field is "raw", what it was trained with). lc_target: the form of L_C, "union" (the L1
     error on the ground-truth or predicted contact points) | "gt" (on the ground-truth contact points) | "one" (the
     literal reading: those pulled to 1); :mod:`clickdiff_lite.losses`; a stored config without the field is "one".
+    prior_map: "none" | "scm" (the network predicts a correction to the SCM-derived map; module docstring; needs
+    condition "scm" or "bm" with cond_features "proximity"); a stored config without the field is "none".
     """
 
     @classmethod
@@ -86,6 +103,7 @@ class SemanticModuleConfig(DiffusionModuleConfig):
         out = super().upgrade_dict(d)
         out.setdefault("cond_features", "raw")  # written before the field existed: trained on the raw condition
         out.setdefault("lc_target", "one")      # ... and with the literal L_C
+        out.setdefault("prior_map", "none")     # ... and predicting the whole map
         return out
 
     condition: str = "scm"
@@ -93,6 +111,7 @@ class SemanticModuleConfig(DiffusionModuleConfig):
     net: dict[str, Any] = field(default_factory=dict)
     cond_features: str = "proximity"
     lc_target: str = "union"
+    prior_map: str = "none"
 
     def __post_init__(self):
         condition_channels(self.condition)
@@ -104,6 +123,13 @@ class SemanticModuleConfig(DiffusionModuleConfig):
         LossWeights(self.lambda_alpha, self.lambda_beta, 0.0)
         if self.lc_target not in LC_TARGETS:
             raise InputError(f"lc_target must be one of {LC_TARGETS}, got {self.lc_target!r}.")
+        if self.prior_map not in PRIOR_MAPS:
+            raise InputError(f"prior_map must be one of {PRIOR_MAPS} ('none': the network predicts the map, the "
+                             f"paper; 'scm': a correction to the SCM-derived map), got {self.prior_map!r}.")
+        if self.prior_map == "scm" and (self.condition not in ("scm", "bm") or self.cond_features != "proximity"):
+            raise InputError(f"prior_map='scm' needs condition 'scm' or 'bm' with cond_features='proximity' (the "
+                             f"prior is read off the proximity field), got condition={self.condition!r}, "
+                             f"cond_features={self.cond_features!r}; pass prior_map='none'.")
 
 
 class SemanticModule(nn.Module):
@@ -128,6 +154,9 @@ class SemanticModule(nn.Module):
         else:
             self.net_config = FlatSemanticDenoiserConfig.preset(c.width, cond_channels=k, n_points=c.n_points, **c.net)
             self.net = FlatSemanticDenoiser(self.net_config)
+        if c.prior_map != "none":  # an untrained module returns the prior map (module docstring)
+            nn.init.zeros_(self.net.out.weight)
+            nn.init.zeros_(self.net.out.bias)
         self.schedule = NoiseSchedule.make(c.schedule, c.timesteps)
         self.weights = LossWeights(c.lambda_alpha, c.lambda_beta, 0.0)
 
@@ -141,7 +170,7 @@ class SemanticModule(nn.Module):
             condition=cfg.condition, denoiser=cfg.denoiser, width=cfg.width, n_points=cfg.n_points,
             timesteps=cfg.timesteps, schedule=cfg.schedule, lambda_alpha=cfg.lambda_alpha,
             lambda_beta=cfg.lambda_beta, net=dict(cfg.net), cond_features=getattr(cfg, "cond_features", "proximity"),
-            lc_target=getattr(cfg, "lc_target", "union")))
+            lc_target=getattr(cfg, "lc_target", "union"), prior_map=getattr(cfg, "prior_map", "none")))
 
     def checkpoint_extra(self) -> dict[str, Any]:
         """What :func:`clickdiff_lite.train.save_checkpoint` stores beside the weights to rebuild this module
@@ -225,8 +254,25 @@ class SemanticModule(nn.Module):
             if knn is None or knn.shape[-1] != self.net_config.local_k:
                 knn = knn_indices(obj_points, self.net_config.local_k)
             knn = knn.to(device=obj_points.device, dtype=torch.long)
-            return lambda y, t: self.net(y, t, obj_points, cond, knn=knn)
-        return lambda y, t: self.net(y, t, obj_points, cond)
+            net = lambda y, t: self.net(y, t, obj_points, cond, knn=knn)  # noqa: E731
+        else:
+            net = lambda y, t: self.net(y, t, obj_points, cond)  # noqa: E731
+        if self.config.prior_map == "none":
+            return net
+        prior = self.to_diffusion(self.prior_from_features(cond))
+        return lambda y, t: prior + net(y, t)
+
+    def prior_from_features(self, features: Tensor) -> Tensor:
+        """The SCM-derived map (B, N) in [0, 1] (:func:`clickdiff_lite.contact.scm_heatmap`, tau 5 mm) read off the
+        proximity channels of :meth:`condition_features` (B, N, 2K): with ``p_k = 1 - d_k / s`` (s the proximity
+        scale, 3 cm) the distance to the nearest touched point is ``(1 - max_k p_k) s``, so the map is
+        ``clip(1 - (1 - max_k p_k) s / tau, 0, 1)`` - exact, and without a second all-pairs distance."""
+        from ..constants import TAU_SCM
+        from ..contact.maps import PROXIMITY_SCALE
+
+        k = features.shape[-1] // 2
+        near = features[..., k:].amax(-1)
+        return (1.0 - (1.0 - near) * (PROXIMITY_SCALE / TAU_SCM)).clamp(0.0, 1.0)
 
     #: Batch fields :meth:`training_loss` reads when a batch has them (not required): ``knn`` (B, N, local_k), the
     #: precomputed neighbour indices (:class:`clickdiff_lite.pipeline.KnnBatchSource`); ``cond_features`` (B, N, C),
