@@ -14,7 +14,7 @@ NaN per grasp and skipped by the mean (``nanmean``, as ARCTIC does).
 ``success_rate``         contact-set agreement, ``mode="precision"`` (default) or ``"iou"`` (%)
 ``penetration``          max penetration depth (mm) and intersection volume (cm^3)
 ``contact_ratio``        % of grasps with a vertex inside or within 5 mm of the object
-``diversity``            mean pairwise joint distance (mm), or k-means cluster entropy (bits)
+``diversity``            mean pairwise joint distance (mm); HALO's k-means entropy (nats) and cluster size (cm)
 ``evaluate_grasps``      all of the above in one dict whose keys name the SR mode
 =======================  ============================================================================
 
@@ -48,8 +48,10 @@ __all__ = [
     "penetration_depth",
     "intersection_volume",
     "winding_number",
+    "voxel_inside_mesh",
     "contact_ratio",
     "diversity",
+    "canonical_joints",
     "evaluate_grasps",
     "format_metrics",
     "SR_MODES",
@@ -289,32 +291,118 @@ def winding_number(points, vertices, faces, *, chunk_elements: int = 1 << 22) ->
     return torch.cat(out) if out else p.new_zeros(0)
 
 
-def intersection_volume(hand_vertices, faces_closed, sdf, *, pitch: float = 0.001, reduction: str = "mean"):
-    """Hand-object intersection volume (cm^3) by voxelisation (HALO / ContactGen ``intersection_eval`` style).
+def voxel_inside_mesh(vertices, faces, lo, shape, pitch: float) -> np.ndarray:
+    """Which voxel centres of a regular grid lie inside a closed triangle mesh: (nx, ny, nz) bool.
 
-    A regular grid of voxel centres at ``pitch`` (default 1 mm, as contactgen#9) over the hand's bounding box;
-    a centre counts when it is inside the object (``sdf < 0``) and inside the closed hand mesh
-    (``|winding number| > 0.5`` with ``HandModel.faces_closed``). Volume = count x pitch^3.
+    The centres are ``lo + (i + 1/2) * pitch`` (``lo`` (3,) metres, ``shape`` (nx, ny, nz), ``pitch`` metres).
+    Exact for a closed mesh (no sampling of the surface): each z-column of centres is cut by the triangles it
+    passes through, and a centre is inside when an odd number of crossings lie below it (ray parity). The columns
+    are shifted by 1e-7 voxel-widths in x and y so that none passes exactly through an edge or a vertex.
+    Cost ~ (triangles x columns they cover) + voxels: a hand at 1 mm in ~10 ms.
 
-    Args: hand_vertices (B, V, 3) m; faces_closed (F, 3) int; sdf: object SDF / callable / mesh (negative inside).
-    Returns float cm^3 or (B,) tensor.
+    Args: vertices (V, 3) metres; faces (F, 3) int (closed, e.g. ``HandModel.faces_closed``; orientation does not
+    matter). A mesh that is not closed gives columns with an odd number of crossings: its inside is undefined.
     """
-    h = _t("hand_vertices", hand_vertices)
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
+        raise InputError(f"vertices must be (V, 3) and faces (F, 3), got {v.shape} and {f.shape}.")
+    if not pitch > 0:
+        raise InputError(f"pitch must be a positive voxel size in metres, got {pitch}.")
+    nx, ny, nz = (int(n) for n in shape)
+    out = np.zeros((max(nx, 0), max(ny, 0), max(nz, 0)), dtype=bool)
+    if out.size == 0 or len(f) == 0:
+        return out
+    p = (v - (np.asarray(lo, dtype=np.float64) + 0.5 * pitch)) / pitch  # in voxel units, centre 0 at 0
+    px, py, pz = p[:, 0] - 1.3e-7, p[:, 1] - 0.7e-7, p[:, 2]
+    a, b, c = f[:, 0], f[:, 1], f[:, 2]
+    tx, ty = np.stack([px[a], px[b], px[c]], 1), np.stack([py[a], py[b], py[c]], 1)  # (F, 3)
+    i0 = np.clip(np.ceil(tx.min(1)), 0, nx).astype(np.int64)
+    i1 = np.clip(np.floor(tx.max(1)), -1, nx - 1).astype(np.int64)
+    j0 = np.clip(np.ceil(ty.min(1)), 0, ny).astype(np.int64)
+    j1 = np.clip(np.floor(ty.max(1)), -1, ny - 1).astype(np.int64)
+    wi, wj = np.maximum(i1 - i0 + 1, 0), np.maximum(j1 - j0 + 1, 0)
+    cnt = wi * wj
+    tri = np.repeat(np.arange(len(f)), cnt)  # one row per (triangle, column in its xy box)
+    if tri.size == 0:
+        return out
+    local = np.arange(tri.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    ci, cj = i0[tri] + local // wj[tri], j0[tri] + local % wj[tri]
+    ax, ay, bx, by, cx, cy = tx[tri, 0], ty[tri, 0], tx[tri, 1], ty[tri, 1], tx[tri, 2], ty[tri, 2]
+    det = (by - cy) * (ax - cx) + (cx - bx) * (ay - cy)
+    ok = np.abs(det) > 1e-12  # a triangle seen edge-on from +z is crossed by no column
+    det = np.where(ok, det, 1.0)
+    l1 = ((by - cy) * (ci - cx) + (cx - bx) * (cj - cy)) / det
+    l2 = ((cy - ay) * (ci - cx) + (ax - cx) * (cj - cy)) / det
+    l3 = 1.0 - l1 - l2
+    hit = ok & (l1 >= 0) & (l2 >= 0) & (l3 >= 0)
+    z = l1 * pz[a[tri]] + l2 * pz[b[tri]] + l3 * pz[c[tri]]
+    ci, cj, z = ci[hit], cj[hit], z[hit]
+    k = np.clip(np.ceil(z), 0, nz).astype(np.int64)  # the first centre above each crossing
+    acc = np.zeros((nx, ny, nz + 1), dtype=np.int32)
+    np.add.at(acc, (ci, cj, k), 1)
+    return (np.cumsum(acc[..., :nz], axis=-1) % 2) == 1
+
+
+def _mesh_arrays(obj):
+    """(vertices, faces) of a trimesh-like object (``.vertices`` / ``.faces``) or a (vertices, faces) pair; None
+    for anything else (an SDF)."""
+    if hasattr(obj, "vertices") and hasattr(obj, "faces") and not hasattr(obj, "query"):
+        return np.asarray(obj.vertices, dtype=np.float64), np.asarray(obj.faces, dtype=np.int64)
+    if isinstance(obj, tuple) and len(obj) == 2:
+        return np.asarray(obj[0], dtype=np.float64), np.asarray(obj[1], dtype=np.int64)
+    return None
+
+
+def intersection_volume(hand_vertices, faces_closed, obj, *, pitch: float = 0.001, reduction: str = "mean"):
+    """Hand-object intersection volume (cm^3): HALO's definition (korrawe/halo ``halo/utils/intersection.py``,
+    ``intersection_eval``; ContactGen and GraspTTA-era tables use the same), re-derived.
+
+    Voxels of ``pitch`` (1 mm, as in those tables) over the overlap of the hand's and the object's bounding boxes;
+    a voxel counts when its centre is inside the object and inside the hand, whose wrist is sealed
+    (``HandModel.faces_closed``); volume = count x pitch^3. Inside the hand: exact ray parity on the closed mesh
+    (:func:`voxel_inside_mesh`). Inside the object: the same on its mesh when ``obj`` is a mesh (exact), else
+    ``obj``'s signed distance < 0 (an SDF grid is as exact as its grid). Differences from the reference, on
+    purpose: voxel *centres* (HALO samples grid *nodes* from one voxel below the box's corner, so a box pushed
+    into a box counts a layer of nodes on each face: +0.5 voxel per face) and no early exit (HALO returns 0 when
+    no hand vertex is inside the object, though voxels may be). Known answers: tests/test_metrics.py (a box
+    pushed into a box: exact; a sphere into a slab: the spherical cap within 1 %).
+
+    Args: hand_vertices (B, V, 3) or (V, 3) metres; faces_closed (F, 3) int; obj: a mesh (``.vertices``,
+    ``.faces``, or a (vertices, faces) pair: exact) or an SDF (``.query``) / callable (negative inside; its
+    bounding box is the hand's). Returns float cm^3 (mean) or (B,) tensor. ~10-30 ms per hand at 1 mm.
+    """
+    h = _t("hand_vertices", hand_vertices).double()
+    if h.dim() == 2:
+        h = h[None]
     check_shape("hand_vertices", h, (None, None, 3))
     if not pitch > 0:
         raise InputError(f"pitch must be a positive voxel size in metres, got {pitch}.")
+    fc = np.asarray(faces_closed, dtype=np.int64)
+    if fc.ndim != 2 or fc.shape[1] != 3 or (fc.size and (fc.min() < 0 or fc.max() >= h.shape[1])):
+        raise InputError(f"faces_closed must be (F, 3) indices into the {h.shape[1]} hand vertices "
+                         f"(HandModel.faces_closed), got shape {fc.shape}.")
+    mesh = _mesh_arrays(obj)
     vols = []
-    for hb in h:
-        lo, hi = hb.amin(0), hb.amax(0)
-        axes = [torch.arange(float(lo[i]) + pitch / 2, float(hi[i]), pitch, dtype=torch.float64) for i in range(3)]
-        grid = torch.stack(torch.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-        count = 0
-        for g0 in range(0, grid.shape[0], 1 << 18):
-            g = grid[g0:g0 + (1 << 18)].to(h.device)
-            inside_obj = _signed_distance(g[None].to(h.dtype), sdf)[0] < 0
-            g = g[inside_obj]
-            if g.shape[0]:
-                count += int((winding_number(g, hb, faces_closed).abs() > 0.5).sum())
+    for hb in h.numpy():
+        lo, hi = hb.min(0), hb.max(0)
+        if mesh is not None:
+            lo, hi = np.maximum(lo, mesh[0].min(0)), np.minimum(hi, mesh[0].max(0))
+        if np.any(hi <= lo):
+            vols.append(0.0)
+            continue
+        shape = np.ceil((hi - lo) / pitch).astype(np.int64)
+        in_hand = voxel_inside_mesh(hb, fc, lo, shape, pitch)
+        if mesh is not None:
+            both = in_hand & voxel_inside_mesh(mesh[0], mesh[1], lo, shape, pitch)
+            count = int(both.sum())
+        else:
+            idx = np.argwhere(in_hand)
+            if len(idx) == 0:
+                vols.append(0.0)
+                continue
+            centres = torch.as_tensor(lo + (idx + 0.5) * pitch, dtype=torch.float32)
+            count = int((_signed_distance(centres[None], obj)[0] < 0).sum())
         vols.append(count * pitch ** 3 * 1e6)
     return _reduce(torch.tensor(vols, dtype=torch.float64), reduction)
 
@@ -335,16 +423,41 @@ def penetration(hand_vertices, sdf, faces_closed=None, *, pitch: float = 0.001, 
 
 
 # ------------------------------------------------------------------------------------------- diversity
-def diversity(joints, *, mode: str = "pairwise", k: int = 8, seed: int = 0) -> float:
-    """Spread of a set of grasps of one object.
+#: MANO joint ids (:data:`~clickdiff_lite.constants.JOINT_NAMES`) that fix the canonical hand frame.
+_WRIST, _INDEX1, _MIDDLE1, _PINKY1 = 0, 1, 4, 7
 
-    - ``mode="pairwise"`` (default): mean over all pairs of grasps (i < j) of the mean per-joint distance
-      between their 21 joints in the object frame, in mm (no root alignment: where the hand is matters).
-    - ``mode="entropy"``: k-means (``k`` clusters, seeded, 50 Lloyd iterations) on the flattened joints;
-      the entropy of the cluster sizes in bits (0 = all grasps alike, log2(k) = evenly spread), as in
-      GraspTTA / GanHand-style diversity.
 
-    Args: joints (B, 21, 3) metres (B >= 2).
+def canonical_joints(joints) -> torch.Tensor:
+    """Joints (B, 21, 3) in each hand's own frame (the "canonical hand frame" in which HALO / ContactGen cluster
+    grasps): origin at the wrist (joint 0), x towards the middle finger's base (joint 4), z the palm normal
+    ``x x (index base - pinky base)`` (joints 1, 7), y = z x x. Same units as the input; a rigid motion of the hand
+    does not change them. (HALO's ``transform_to_canonical`` builds its frame from the same palm joints in its own
+    joint convention; the axes' labels differ, distances do not.)"""
+    j = _t("joints", joints).double()
+    check_shape("joints", j, (None, N_JOINTS, 3), "Pass (B, 21, 3) joints.")
+    rel = j - j[:, _WRIST:_WRIST + 1]
+    x = torch.nn.functional.normalize(rel[:, _MIDDLE1], dim=-1)
+    z = torch.nn.functional.normalize(torch.cross(x, rel[:, _INDEX1] - rel[:, _PINKY1], dim=-1), dim=-1)
+    y = torch.cross(z, x, dim=-1)
+    R = torch.stack([x, y, z], dim=-1)  # (B, 3, 3): columns are the axes
+    return rel @ R
+
+
+def diversity(joints, *, mode: str = "pairwise", k: int = 20, seed: int = 0) -> float:
+    """Spread of a set of generated grasps; three measures, each named for what it is.
+
+    - ``mode="pairwise"`` (default; no published counterpart, our "Diversity (mm)"): the mean over all pairs of
+      grasps (i < j) of the mean per-joint distance between their 21 joints in the object frame, in mm (where
+      the hand is matters).
+    - ``mode="entropy"`` (HALO / ContactGen, korrawe/halo ``halo/evaluate_cluster.py`` ``diversity``): the 21
+      joints of every grasp in its canonical hand frame (:func:`canonical_joints`), in cm, flattened to 63 values;
+      k-means with ``k`` = 20 clusters (scipy ``kmeans``, seeded); the entropy of the cluster sizes in **nats**
+      (0: all grasps in one cluster; ln 20 = 3.00 at most). The grasps of all objects of a test set are pooled.
+    - ``mode="cluster_size"`` (the same papers' second number): the mean distance (cm, in those 63 values) of each
+      grasp to the centre of its cluster.
+
+    Both clustering modes need more grasps than clusters to mean anything; with B <= k every grasp is its own
+    cluster (entropy ln B, cluster size 0), so ``k`` is capped at B - 1 here. Args: joints (B, 21, 3) metres, B >= 2.
     """
     j = _t("joints", joints).double()
     check_shape("joints", j, (None, None, 3), "Pass (B, 21, 3) joints of B grasps.")
@@ -355,21 +468,19 @@ def diversity(joints, *, mode: str = "pairwise", k: int = 8, seed: int = 0) -> f
         d = (j[:, None] - j[None]).norm(dim=-1).mean(-1)  # (B, B)
         iu = torch.triu_indices(B, B, 1)
         return float(d[iu[0], iu[1]].mean() * 1000.0)
-    if mode != "entropy":
-        raise InputError(f"mode must be 'pairwise' or 'entropy', got {mode!r}.")
-    x = j.reshape(B, -1)
-    k = int(min(k, B))
-    g = torch.Generator().manual_seed(seed)
-    cent = x[torch.randperm(B, generator=g)[:k]].clone()
-    for _ in range(50):
-        assign = torch.cdist(x, cent).argmin(1)
-        for c in range(k):
-            m = assign == c
-            if m.any():
-                cent[c] = x[m].mean(0)
-    counts = torch.bincount(torch.cdist(x, cent).argmin(1), minlength=k).double()
+    if mode not in ("entropy", "cluster_size"):
+        raise InputError(f"mode must be 'pairwise', 'entropy' or 'cluster_size', got {mode!r}.")
+    from scipy.cluster.vq import kmeans, vq
+
+    x = (canonical_joints(j) * 100.0).reshape(B, -1).numpy()  # cm
+    k = int(max(1, min(k, B - 1)))
+    codes, _ = kmeans(x, k, seed=np.random.default_rng(seed))
+    assign, dist = vq(x, codes)
+    if mode == "cluster_size":
+        return float(np.mean(dist))
+    counts = np.bincount(assign, minlength=len(codes)).astype(np.float64)
     p = counts[counts > 0] / B
-    return float(-(p * torch.log2(p)).sum())
+    return float(-(p * np.log(p)).sum())
 
 
 # ----------------------------------------------------------------------------------------------- tables

@@ -127,17 +127,97 @@ def test_winding_number_and_intersection_volume():
     assert out["volume_cm3"] == pytest.approx(4.0, rel=1e-6) and out["depth_mm"] == pytest.approx(10.0, abs=1e-4)
 
 
+def test_intersection_volume_box_pushed_into_box_is_exact():
+    # object: a 4 cm cube centred at 0; "hand": a 2 x 3 x 1.5 cm box pushed 7 mm into its +x face, so the
+    # overlap is 7 x 30 x 15 mm = 3.150 cm^3 exactly; voxel centres (not HALO's nodes) count it exactly
+    obj = _box_mesh([-0.02, -0.02, -0.02], [0.02, 0.02, 0.02])
+    box = _box_mesh([0.013, -0.011, -0.004], [0.033, 0.019, 0.011])
+    vol = metrics.intersection_volume(torch.as_tensor(box.vertices), box.faces, obj, pitch=0.001)
+    assert vol == pytest.approx(3.150, rel=1e-9)
+    # the mesh path and the SDF path agree; far apart: 0
+    sdf = lambda p: (p.abs() - 0.02).amax(-1)  # noqa: E731  the cube's SDF inside, its sign outside
+    assert metrics.intersection_volume(torch.as_tensor(box.vertices), box.faces, sdf) == pytest.approx(3.150, rel=1e-9)
+    away = torch.as_tensor(box.vertices) + torch.tensor([0.05, 0.0, 0.0], dtype=torch.float64)
+    assert metrics.intersection_volume(away, box.faces, obj) == 0.0
+
+
+def test_intersection_volume_sphere_into_slab_within_one_percent():
+    trimesh = pytest.importorskip("trimesh")
+    # a 2 cm sphere (fine icosphere, off the voxel grid) pushed 1 cm into a slab whose top is at z = -1 cm:
+    # the spherical cap pi h^2 (3 r - h) / 3 with r = 2, h = 1 cm: 5.236 cm^3
+    sphere = trimesh.creation.icosphere(subdivisions=6, radius=0.02)
+    sphere.apply_translation((0.00013, 0.00031, 0.0))
+    slab = _box_mesh([-0.1, -0.1, -0.03], [0.1, 0.1, -0.01])
+    exact = math.pi * 1.0 ** 2 * (3 * 2.0 - 1.0) / 3
+    vol = metrics.intersection_volume(torch.as_tensor(sphere.vertices), sphere.faces, slab, pitch=0.001)
+    assert vol == pytest.approx(exact, rel=0.01)
+
+
+def test_intersection_volume_of_posed_hands_converges(hand):
+    from clickdiff_lite.objects import load_object
+
+    mug = load_object("mug")
+    rest = torch.as_tensor(hand.rest_vertices)
+    centre = torch.as_tensor(mug.vertices.mean(0))
+    coarse, fine = [], []
+    # the hand at rest moved so that its palm centre sits 12 / 16 / 20 mm inside the mug's side wall
+    for depth, direction in ((0.012, (1.0, 0.0, 0.0)), (0.016, (0.0, 1.0, 0.0)), (0.02, (-0.7, 0.7, 0.0))):
+        u = torch.tensor(direction, dtype=torch.float64)
+        u = u / u.norm()
+        reach = float(((torch.as_tensor(mug.vertices) - centre) @ u).max())
+        v = rest - rest.mean(0) + centre + u * (reach + 0.01 - depth)
+        coarse.append(metrics.intersection_volume(v, hand.faces_closed, mug, pitch=0.001))
+        fine.append(metrics.intersection_volume(v, hand.faces_closed, mug, pitch=0.0004))
+    print('posed hands: 1 mm', coarse, '0.4 mm', fine)
+    assert min(fine) > 1.0  # cm^3: a small overlap is a few voxels, whose count no grid gets within 1 %
+    for c, f in zip(coarse, fine):  # 1 mm voxels against 0.4 mm ones (the exact volume to ~0.3 %)
+        assert c == pytest.approx(f, rel=0.015)
+    assert sum(coarse) == pytest.approx(sum(fine), rel=0.01)
+
+
+def test_voxel_inside_mesh_parity_and_errors():
+    box = _box_mesh([0.0, 0.0, 0.0], [0.004, 0.003, 0.002])
+    inside = metrics.voxel_inside_mesh(box.vertices, box.faces, [0.0, 0.0, 0.0], (6, 5, 4), 0.001)
+    assert inside.shape == (6, 5, 4) and inside.sum() == 4 * 3 * 2
+    assert inside[:4, :3, :2].all() and not inside[4:].any()
+    with pytest.raises(InputError, match="pitch"):
+        metrics.voxel_inside_mesh(box.vertices, box.faces, [0, 0, 0], (2, 2, 2), 0.0)
+    with pytest.raises(InputError, match="faces_closed"):
+        metrics.intersection_volume(torch.as_tensor(box.vertices), np.array([[0, 1, 99]]), box)
+
+
 def test_diversity_hand_computed():
     j = _joints(B=1)
     t = torch.tensor([0.0, 0.006, 0.008], dtype=torch.float64)  # 10 mm apart
     assert metrics.diversity(torch.cat([j, j + t])) == pytest.approx(10.0)
     # three grasps at 0, 10 mm, 20 mm along one axis: pairwise 10, 10, 20 -> mean 40/3 mm
     assert metrics.diversity(torch.cat([j, j + t, j + 2 * t])) == pytest.approx(40.0 / 3)
-    # two tight, equally sized clusters -> entropy log2(2) = 1 bit; all equal -> 0 bits
-    far = torch.tensor([0.3, 0.0, 0.0], dtype=torch.float64)
-    two = torch.cat([j + 1e-4 * k for k in range(4)] + [j + far + 1e-4 * k for k in range(4)])
-    assert metrics.diversity(two, mode="entropy", k=2) == pytest.approx(1.0)
+    # HALO's entropy / cluster size live in the canonical hand frame: two hand *shapes* (the tip of joint 20
+    # moved 3 cm) x 4 grasps each, every grasp at its own random pose -> two equal clusters: ln 2 nats
+    from clickdiff_lite.hand.rotations import axis_angle_to_matrix
+
+    g = torch.Generator().manual_seed(1)
+    base = _joints(B=1)
+    other = base.clone()
+    other[:, 20] += torch.tensor([0.03, 0.0, 0.0], dtype=torch.float64)
+    # within a cluster one joint sits 1 mm / 3 mm from the others' mean: its cluster size is hand-computable
+    shapes = []
+    for b in (base, other):
+        for dz in (-0.002, 0.0, 0.0, 0.002):
+            x = b.clone()
+            x[:, 16, 2] += dz
+            shapes.append(x)
+    shapes = torch.cat(shapes)
+    R = axis_angle_to_matrix(torch.randn(8, 3, generator=g, dtype=torch.float64))
+    posed = shapes @ R.transpose(1, 2) + 0.1 * torch.randn(8, 1, 3, generator=g, dtype=torch.float64)
+    assert metrics.diversity(posed, mode="entropy", k=2) == pytest.approx(math.log(2), abs=1e-9)
+    # distances to the cluster centre (cm): 0.2, 0, 0, 0.2 in each cluster -> mean 0.1 cm
+    assert metrics.diversity(posed, mode="cluster_size", k=2) == pytest.approx(0.1, abs=1e-6)
+    assert metrics.canonical_joints(posed[:1]).numpy() == pytest.approx(metrics.canonical_joints(shapes[:1]).numpy(),
+                                                                         abs=1e-9)
     assert metrics.diversity(j.repeat(5, 1, 1), mode="entropy", k=3) == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(InputError, match="cluster_size"):
+        metrics.diversity(posed, mode="bits")
     with pytest.raises(InputError, match="at least 2"):
         metrics.diversity(j)
 
