@@ -8,15 +8,25 @@ unconditioned baseline from O alone), and each generated grasp is scored against
 MPJPE (mm)             21 joints, wrist-relative (:func:`clickdiff_lite.metrics.mpjpe`)
 CDev (mm)              g's hand vertices within 3 mm of the object, paired with their nearest object point;
                        mean distance of the generated hand's same vertices to those points
-                       (:func:`~clickdiff_lite.metrics.cdev`, on ``metric_points`` = 2048 surface points)
-Success Rate (%)       ``|A ∩ B| / |A|`` (mode "precision", our reading of paper Sec. 5.1, :func:`clickdiff_lite.metrics.success_rate`): A = generated-hand vertices inside the
-                       object or within 3 mm (object SDF), B = the same for g; the IoU mode is reported too
-Penetration (mm)       deepest generated-hand vertex inside the object (SDF)
+                       (:func:`~clickdiff_lite.metrics.cdev`, on the object's mesh vertices as in the paper /
+                       ARCTIC; "on surface samples": on ``metric_points`` = 2048 surface points)
+Success Rate (%)       ``|A ∩ B| / |A|`` (mode "precision", our reading of paper Sec. 5.1,
+                       :func:`clickdiff_lite.metrics.success_rate`): A = generated-hand vertices inside the
+                       object or within 3 mm (object SDF), B = the same for g; the IoU mode always beside it
+Penetration (cm)       deepest generated-hand vertex inside the object (SDF)
+Volume (cm^3)          hand-object intersection volume, 1 mm voxels (HALO's definition,
+                       :func:`~clickdiff_lite.metrics.intersection_volume`)
 Inside (%)             share of the generated hand's vertices inside the object (depth under-reports on thin
                        walls such as a mug's: a hand through a 3 mm wall is at most 1.5 mm deep)
-Contact ratio (%)      grasps with a vertex inside or within 5 mm of the object
-Diversity (mm)         mean pairwise joint distance among the grasps generated for one condition
+Contact ratio (%)      grasps with a vertex inside or within 5 mm of the object (GraspTTA); and grasps with a
+                       vertex inside it (HALO / ContactGen)
+Diversity              mean pairwise joint distance among the grasps of one condition (mm); HALO's k-means
+                       entropy (nats) and cluster size (cm) over all generated grasps
+Simulation (cm)        with ``simulate``: GraspTTA's simulation displacement (:mod:`clickdiff_lite.simulation`)
 =====================  ====================================================================================
+
+Calibration rows (``calibration``) say what a number means: the ground truth moved 2 / 5 / 10 mm in a random
+direction, and another real grasp of the same object, scored like generated grasps.
 
 Methods are rows of :class:`EvalReport`; :func:`default_methods` loads the bundled checkpoints of a dataset
 (``data_samples/checkpoints/<data>``): ClickDiff with SCM (dual) and the same architecture trained without any
@@ -50,12 +60,17 @@ PAPER_NOTE = "not comparable one to one (stand-in hand, 903-frame GRAB subset)"
 METRIC_KEYS = {
     "mpjpe_mm": "MPJPE (mm)",
     "cdev_mm": "CDev (mm)",
+    "cdev_samples_mm": "CDev on surface samples (mm)",
     "sr_precision_pct": "Success Rate, |A∩B|/|A| (%)",
-    "sr_iou_pct": "Success Rate, IoU (%)",
-    "penetration_mm": "Penetration depth (mm)",
+    "sr_iou_pct": "Success Rate, IoU |A∩B|/|A∪B| (%)",
+    "penetration_cm": "Penetration depth (cm)",
+    "volume_cm3": "Intersection volume (cm^3)",
     "inside_pct": "Hand vertices inside the object (%)",
-    "contact_ratio_pct": "Contact ratio (%)",
-    "diversity_mm": "Diversity (mm)",
+    "contact_ratio_pct": "Contact ratio, within 5 mm (GraspTTA) (%)",
+    "contact_ratio_pen_pct": "Contact ratio, penetrating (HALO) (%)",
+    "diversity_mm": "Diversity, mean pairwise joint dist. (mm)",
+    "diversity_entropy_nats": "Diversity, k-means entropy (HALO) (nats)",
+    "diversity_cluster_cm": "Diversity, cluster size (HALO) (cm)",
 }
 
 
@@ -69,7 +84,9 @@ class EvalConfig:
     samples. diagnostics: the rows that say where the error comes from (the contact module given the
     ground-truth map; given the SCM-derived map) and the contact-map table (the semantic module's map vs the
     SCM-derived one, against the ground truth). calibration: what a number means (the ground truth moved 2 / 5 /
-    10 mm in a random direction; another real grasp of the same object)."""
+    10 mm in a random direction; another real grasp of the same object). volume: the intersection volume
+    (1 mm voxels, ~40 ms a grasp). simulate: the simulation displacement (:mod:`clickdiff_lite.simulation`,
+    GraspTTA's protocol; seconds a grasp, so off unless asked for: ``clickdiff-lite eval --full``)."""
 
     n_per_condition: int = 4
     max_per_object: Optional[int] = 30
@@ -81,6 +98,8 @@ class EvalConfig:
     refine: bool = True
     diagnostics: bool = True
     calibration: bool = True
+    volume: bool = True
+    simulate: bool = False
 
     def __post_init__(self):
         if self.n_per_condition < 1 or self.batch < 1:
@@ -136,8 +155,10 @@ class ObjectSDFs:
     """
 
     def __init__(self, names: list[str], sdf_of, rotmat: Optional[np.ndarray] = None,
-                 transl: Optional[np.ndarray] = None):
+                 transl: Optional[np.ndarray] = None, mesh_of=None):
         self.names = list(names)
+        self._mesh_of = mesh_of
+        self._meshes: dict[str, Any] = {}
         S = len(self.names)
         self.rotmat = torch.as_tensor(np.array(rotmat if rotmat is not None else np.broadcast_to(np.eye(3), (S, 3, 3))),
                                       dtype=torch.float32)
@@ -150,7 +171,29 @@ class ObjectSDFs:
         """SDF grids (``objects.sdf_grid``, cached on disk) of the meshes ``mesh_of(name)``."""
         from .objects import sdf_grid
 
-        return cls(names, lambda n: sdf_grid(mesh_of(n)), rotmat, transl)
+        return cls(names, lambda n: sdf_grid(mesh_of(n)), rotmat, transl, mesh_of=mesh_of)
+
+    def mesh(self, name: str):
+        """The object's mesh in its template frame (None when built from SDFs alone)."""
+        if self._mesh_of is None:
+            return None
+        if name not in self._meshes:
+            self._meshes[name] = self._mesh_of(name)
+        return self._meshes[name]
+
+    def to_local(self, rows: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+        """Points (B, P, 3) of the samples ``rows`` (B,) from the posed frame into the template frame of their
+        object (``(p - t) @ R^T``)."""
+        return (points.double() - self.transl[rows].double()[:, None]) @ self.rotmat[rows].double().transpose(1, 2)
+
+    def posed_vertices(self, rows: torch.Tensor) -> Optional[torch.Tensor]:
+        """The object's mesh vertices posed per sample (B, V, 3) for samples ``rows`` of one object, or None."""
+        names = {self.names[int(i)] for i in rows}
+        mesh = self.mesh(names.pop()) if len(names) == 1 else None
+        if mesh is None:
+            return None
+        v = torch.as_tensor(np.asarray(mesh.vertices), dtype=torch.float32)
+        return v[None] @ self.rotmat[rows] + self.transl[rows][:, None]
 
     def grid(self, name: str):
         if name not in self._grids:
@@ -274,20 +317,41 @@ def refine_for_conditions(model, mano: torch.Tensor, metric_samples, rows: torch
     return refined, h.vertices.cpu().reshape(R, K, -1, 3), h.joints.cpu().reshape(R, K, -1, 3), seconds
 
 
-def score(vertices: torch.Tensor, joints: torch.Tensor, metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs
-          ) -> dict[str, Any]:
+def _closed_hand_faces() -> np.ndarray:
+    """The sealed hand surface (``HandModel.faces_closed``) of the hand the samples were posed with."""
+    global _FACES_CLOSED
+    if _FACES_CLOSED is None:
+        from .hand import load_hand
+
+        _FACES_CLOSED = np.asarray(load_hand().faces_closed)
+    return _FACES_CLOSED
+
+
+_FACES_CLOSED: Optional[np.ndarray] = None
+
+
+def score(vertices: torch.Tensor, joints: torch.Tensor, metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs,
+          *, volume: bool = True, faces_closed=None) -> dict[str, Any]:
     """Metrics of generated grasps (R, K, ...) against the ground truth of ``metric_samples[rows]``: means over all
-    R*K grasps (diversity: over the R conditions), plus ``per_object``."""
-    from .metrics import CONTACT_RATIO_TOL, cdev, contact_vertices, diversity, mpjpe, penetration_depth, success_rate
+    R*K grasps, plus ``per_object``. Units as in the literature (:data:`METRIC_KEYS`): MPJPE / CDev in mm,
+    penetration depth in cm, intersection volume in cm^3 (``volume``; 1 mm voxels, :func:`~clickdiff_lite.metrics.
+    intersection_volume` on the object's mesh when ``sdfs`` has meshes, else its SDF); CDev on the object's mesh
+    vertices when it has meshes (the paper's / ARCTIC's setting) and on the ``metric_points`` surface samples
+    (``cdev_samples_mm``); both contact ratios; diversity three ways (:func:`~clickdiff_lite.metrics.diversity`:
+    the pairwise distance per condition; HALO's entropy and cluster size over all R*K grasps pooled)."""
+    from .metrics import (CONTACT_RATIO_TOL, cdev, contact_vertices, diversity, intersection_volume, mpjpe,
+                          penetration_depth, success_rate)
 
     R, K = vertices.shape[:2]
-    per: dict[str, list] = {k: [] for k in ("mpjpe_mm", "cdev_mm", "sr_precision_pct", "sr_iou_pct",
-                                            "penetration_mm", "inside_pct", "contact")}
+    keys = ("mpjpe_mm", "cdev_mm", "cdev_samples_mm", "sr_precision_pct", "sr_iou_pct", "penetration_cm",
+            "volume_cm3", "inside_pct", "contact", "contact_pen")
+    per: dict[str, list] = {k: [] for k in keys}
     names = [metric_samples.object_names[int(i)] for i in rows]
     by_obj: dict[str, list[int]] = {}
     for j, n in enumerate(names):
         by_obj.setdefault(n, []).append(j)
     per_object = {}
+    fc = _closed_hand_faces() if faces_closed is None and volume else faces_closed
     for name, js in by_obj.items():
         js_t = torch.tensor(js)
         r = rows[js_t].repeat_interleave(K)
@@ -295,25 +359,44 @@ def score(vertices: torch.Tensor, joints: torch.Tensor, metric_samples, rows: to
         pj = joints[js_t].reshape(-1, *joints.shape[2:])
         gv, gj = metric_samples.hand_vertices[r], metric_samples.hand_joints[r]
         obj = sdfs.for_rows(r)
+        sample_cdev = cdev(pv, gv, metric_samples.obj_points[r], reduction="none")
+        mesh_pts = sdfs.posed_vertices(r)
+        depth = penetration_depth(pv, obj, reduction="none")
         m = {
             "mpjpe_mm": mpjpe(pj, gj, reduction="none"),
-            "cdev_mm": cdev(pv, gv, metric_samples.obj_points[r], reduction="none"),
+            "cdev_mm": sample_cdev if mesh_pts is None else cdev(pv, gv, mesh_pts, reduction="none"),
+            "cdev_samples_mm": sample_cdev,
             "sr_precision_pct": success_rate(pv, gv, obj, mode="precision", reduction="none"),
             "sr_iou_pct": success_rate(pv, gv, obj, mode="iou", reduction="none"),
-            "penetration_mm": penetration_depth(pv, obj, reduction="none"),
+            "penetration_cm": torch.as_tensor(depth, dtype=torch.float64) / 10.0,
             "inside_pct": (obj.query(pv) < 0).double().mean(1) * 100.0,
         }
-        # contact ratio (metrics.contact_ratio) kept per grasp, for the per-object means
+        if volume:
+            mesh = sdfs.mesh(name)
+            if mesh is not None:
+                m["volume_cm3"] = intersection_volume(sdfs.to_local(r, pv), fc, mesh, reduction="none")
+            else:
+                m["volume_cm3"] = torch.stack([intersection_volume(pv[b:b + 1], fc, _RowsSDF(
+                    obj.grid, obj.R[b:b + 1], obj.t[b:b + 1]), reduction="none")[0] for b in range(len(pv))])
+        else:
+            m["volume_cm3"] = torch.full((len(pv),), float("nan"), dtype=torch.float64)
+        # contact ratio (metrics.contact_ratio) per grasp, for the per-object means: GraspTTA's (a vertex inside
+        # or within 5 mm) and HALO / ContactGen's (a vertex inside: the hands that penetrate)
         m["contact"] = contact_vertices(pv, obj, CONTACT_RATIO_TOL).any(1).double() * 100.0
+        m["contact_pen"] = (torch.as_tensor(depth) > 0).double() * 100.0
         for k, v in m.items():
             per[k].append(torch.as_tensor(v, dtype=torch.float64).reshape(-1))
         per_object[name] = {k: float(torch.nanmean(torch.as_tensor(v, dtype=torch.float64))) for k, v in m.items()}
         per_object[name]["n_conditions"] = len(js)
     out = {k: float(torch.nanmean(torch.cat(v))) for k, v in per.items()}
-    out["contact_ratio_pct"] = out.pop("contact")
-    for d in per_object.values():
+    for d in [out, *per_object.values()]:
         d["contact_ratio_pct"] = d.pop("contact")
+        d["contact_ratio_pen_pct"] = d.pop("contact_pen")
     out["diversity_mm"] = (float(np.mean([diversity(joints[j]) for j in range(R)])) if K >= 2 else float("nan"))
+    pooled = joints.reshape(-1, *joints.shape[2:])
+    many = pooled.shape[0] > 20  # HALO's k = 20 clusters need more grasps than clusters
+    out["diversity_entropy_nats"] = diversity(pooled, mode="entropy") if many else float("nan")
+    out["diversity_cluster_cm"] = diversity(pooled, mode="cluster_size") if many else float("nan")
     out["n_conditions"], out["n_grasps"] = int(R), int(R * K)
     out["per_object"] = per_object
     return out
@@ -338,14 +421,16 @@ def ground_truth_row(metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs) -> di
     v = metric_samples.hand_vertices[rows][:, None]
     j = metric_samples.hand_joints[rows][:, None]
     out = score(v, j, metric_samples, rows, sdfs)
-    return {k: out[k] for k in ("penetration_mm", "inside_pct", "contact_ratio_pct", "n_conditions")}
+    return {k: out[k] for k in ("penetration_cm", "volume_cm3", "inside_pct", "contact_ratio_pct",
+                                "contact_ratio_pen_pct", "n_conditions")}
 
 
 #: The ground-truth displacements of the calibration rows (m).
 CALIBRATION_SHIFTS = (0.002, 0.005, 0.010)
 
 
-def calibration_rows(metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs, seed: int = 0) -> dict[str, dict]:
+def calibration_rows(metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs, seed: int = 0, *,
+                     volume: bool = True) -> dict[str, dict]:
     """What the numbers mean: the ground-truth grasps moved by 2 / 5 / 10 mm in a random direction (one direction
     per grasp, seeded), and another real grasp of the same object (the next test grasp of that object, cyclic,
     moved into this grasp's object frame), each scored like a generated grasp."""
@@ -356,7 +441,7 @@ def calibration_rows(metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs, seed:
     d = torch.randn(len(rows), 1, 3, generator=g)
     d = d / d.norm(dim=-1, keepdim=True)
     for shift in CALIBRATION_SHIFTS:
-        r = score((v + shift * d)[:, None], (j + shift * d)[:, None], metric_samples, rows, sdfs)
+        r = score((v + shift * d)[:, None], (j + shift * d)[:, None], metric_samples, rows, sdfs, volume=volume)
         out[f"Ground truth moved {shift * 1000:.0f} mm (calibration)"] = r
     names = [metric_samples.object_names[int(i)] for i in rows]
     other = torch.empty(len(rows), dtype=torch.long)
@@ -373,7 +458,7 @@ def calibration_rows(metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs, seed:
     ov = to_this(metric_samples.hand_vertices[other], other, rows)
     oj = to_this(metric_samples.hand_joints[other], other, rows)
     out["Another real grasp of the same object (calibration)"] = score(ov[:, None], oj[:, None], metric_samples,
-                                                                       rows, sdfs)
+                                                                       rows, sdfs, volume=volume)
     return out
 
 
@@ -435,10 +520,12 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
                                 "grasps in the same order; clear the features cache (cache_dir()/features).")
         cond = by_n[n]
         mano, v, j, seconds, heats = generate_for_conditions(model, cond, rows, cfg, progress, return_maps=True)
-        results[name] = {**score(v, j, metric, rows, sdfs), "seconds": seconds, "condition": model.condition}
+        results[name] = {**score(v, j, metric, rows, sdfs, volume=cfg.volume), "seconds": seconds,
+                         "condition": model.condition}
         if cfg.refine:
             _, rv, rj, rs = refine_for_conditions(model, mano, metric, rows, progress=progress)
-            results[f"{name} + refinement (beyond the paper)"] = {**score(rv, rj, metric, rows, sdfs),
+            results[f"{name} + refinement (beyond the paper)"] = {**score(rv, rj, metric, rows, sdfs,
+                                                                         volume=cfg.volume),
                                                                    "seconds": seconds + rs,
                                                                    "condition": model.condition}
         if cfg.diagnostics and model.semantic is not None and not diagnosed:
@@ -450,21 +537,28 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
             for label, given in (("Contact module given the GT map (diagnostic)", gt_maps),
                                  ("Contact module given the SCM-derived map (diagnostic)", scm_maps)):
                 _, dv, dj, ds = generate_for_conditions(model, cond, rows, cfg, progress, contact_maps=given)
-                results[label] = {**score(dv, dj, metric, rows, sdfs), "seconds": ds, "condition": "given map"}
+                results[label] = {**score(dv, dj, metric, rows, sdfs, volume=cfg.volume), "seconds": ds,
+                                  "condition": "given map"}
             gt_rows = gt_maps[rows][:, None]
             maps[f"{name}: semantic module's map"] = map_quality(heats, gt_rows)
             maps["SCM-derived map (distance to the touched points, 5 mm)"] = map_quality(scm_maps[rows][:, None],
                                                                                        gt_rows)
             maps["Ground-truth map"] = map_quality(gt_rows, gt_rows)
     if cfg.calibration:
-        results.update(calibration_rows(metric, rows, sdfs, cfg.seed))
+        results.update(calibration_rows(metric, rows, sdfs, cfg.seed, volume=cfg.volume))
     from .models.dual import DEFAULT_DDIM_STEPS
 
     steps = cfg.steps or (DEFAULT_DDIM_STEPS if cfg.sampler == "ddim" else "T")
     notes = [f"SCM from the ground-truth test grasps; {cfg.n_per_condition} grasps generated per condition, "
              f"{len(rows)} conditions on {len(set(metric.object_names[int(i)] for i in rows))} objects; "
              f"sampler {cfg.sampler.upper()} with {steps} steps; hand: {hand_kind}.",
-             "Success Rate = |A∩B|/|A| (precision mode, our reading of paper Sec. 5.1); IoU mode also shown."]
+             "Success Rate = |A∩B|/|A| (precision mode, our reading of paper Sec. 5.1); IoU mode also shown.",
+             ("CDev on the objects' mesh vertices (the paper's / ARCTIC's setting); 'on surface samples': on "
+              f"{cfg.metric_points} points sampled on the surface." if sdfs.mesh(metric.object_names[0]) is not None
+              else f"CDev on {cfg.metric_points} surface samples (no meshes given)."),
+             "Units as in the literature: penetration depth cm, intersection volume cm^3 (1 mm voxels, HALO), "
+             "MPJPE / CDev mm; contact ratio two ways (GraspTTA: a vertex within 5 mm; HALO / ContactGen: a vertex "
+             "inside); diversity three ways (metrics.diversity)."]
     ref = {}
     if data == "grab":
         ref = dict(PAPER_GRAB)

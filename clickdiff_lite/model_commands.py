@@ -263,6 +263,11 @@ def configure_eval(p: argparse.ArgumentParser) -> None:
                    help="leave out the contact module on the GT / SCM-derived map and the contact-map table")
     p.add_argument("--no-calibration", action="store_true",
                    help="leave out the calibration rows (GT moved 2 / 5 / 10 mm; another real grasp)")
+    p.add_argument("--no-volume", action="store_true", help="leave out the intersection volume (~40 ms a grasp)")
+    p.add_argument("--simulate", action="store_true",
+                   help="also the simulation displacement (GraspTTA's protocol in MuJoCo; seconds a grasp)")
+    p.add_argument("--full", action="store_true",
+                   help="the whole test split (every grasp of every object) with the simulation displacement")
 
 
 def _check_output_file(path: str, option: str) -> Path:
@@ -296,10 +301,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from .evaluate import EvalConfig, evaluate, format_table
 
     _threads(args.threads)
-    cfg = EvalConfig(n_per_condition=args.n_per_condition, max_per_object=args.max_per_object or None,
+    cfg = EvalConfig(n_per_condition=args.n_per_condition,
+                     max_per_object=None if args.full else (args.max_per_object or None),
                      sampler=args.sampler, steps=args.steps, batch=args.batch, seed=args.seed,
                      refine=not args.no_refine, diagnostics=not args.no_diagnostics,
-                     calibration=not args.no_calibration)
+                     calibration=not args.no_calibration, volume=not args.no_volume,
+                     simulate=args.simulate or args.full)
     if args.json:
         _check_output_file(args.json, "--json")
     report = evaluate(args.data, args.split, folder=args.checkpoint, cfg=cfg, root=args.root)

@@ -170,3 +170,39 @@ def test_contact_module_on_a_given_map_and_the_refined_rows(samples, sdfs, hand)
     assert rv.shape == v.shape and secs > 0 and not torch.allclose(rv, v)
     before, after = score(v, j, samples, rows, sdfs), score(rv, rj, samples, rows, sdfs)
     assert np.isfinite(after["inside_pct"]) and 0.0 <= before["inside_pct"] <= 100.0
+
+
+def test_score_with_meshes_reports_literature_units(samples):
+    """With meshes, score() reports the intersection volume of each hand against the object's mesh in its template
+    frame (the posed hand mapped back), penetration depth in cm, both contact ratios and CDev on the mesh vertices
+    beside the sample-based one (issue 13)."""
+    from clickdiff_lite import metrics
+    from clickdiff_lite.evaluate import _closed_hand_faces
+
+    radius = dict(zip(samples.object_names, samples.meta["radius"]))
+    spheres = {n: trimesh.creation.icosphere(subdivisions=4, radius=r) for n, r in radius.items()}
+    ang = 0.4
+    R = np.array([[np.cos(ang), -np.sin(ang), 0], [np.sin(ang), np.cos(ang), 0], [0, 0, 1]], np.float32)
+    S = len(samples)
+    sd = ObjectSDFs.from_meshes(samples.object_names, spheres.__getitem__, rotmat=np.broadcast_to(R, (S, 3, 3)),
+                                transl=np.zeros((S, 3), np.float32))
+    rows = torch.arange(S)
+    centre_ward = -samples.hand_vertices.mean(1, keepdim=True)
+    push = 0.012 * centre_ward / centre_ward.norm(dim=-1, keepdim=True)  # 12 mm towards the sphere's centre
+    v, j = (samples.hand_vertices + push)[:, None], (samples.hand_joints + push)[:, None]
+    m = score(v, j, samples, rows, sd)
+    fc = _closed_hand_faces()
+    want = np.mean([metrics.intersection_volume(sd.to_local(rows[i:i + 1], v[i]), fc, spheres[samples.object_names[i]])
+                    for i in range(S)])
+    assert m["volume_cm3"] == pytest.approx(want, rel=1e-9) and m["volume_cm3"] > 0.5
+    # spheres are rotation-invariant about their centre, so the posed and the template volumes agree
+    direct = np.mean([metrics.intersection_volume(v[i], fc, spheres[samples.object_names[i]]) for i in range(S)])
+    assert m["volume_cm3"] == pytest.approx(direct, rel=0.02)
+    depth_mm = np.mean([metrics.penetration_depth(v[i], sd.for_rows(rows[i:i + 1])) for i in range(S)])
+    assert m["penetration_cm"] == pytest.approx(depth_mm / 10.0) and m["penetration_cm"] > 1.0  # cm, >= the push
+    assert m["contact_ratio_pen_pct"] == pytest.approx(100.0) and m["contact_ratio_pct"] == pytest.approx(100.0)
+    assert np.isfinite(m["cdev_mm"]) and np.isfinite(m["cdev_samples_mm"])
+    off = score(v + 0.5, j + 0.5, samples, rows, sd)  # half a metre away: nothing inside
+    assert off["volume_cm3"] == 0.0 and off["contact_ratio_pen_pct"] == 0.0
+    no_vol = score(v, j, samples, rows, sd, volume=False)
+    assert np.isnan(no_vol["volume_cm3"])
