@@ -50,7 +50,8 @@ import torch
 from .errors import DataError, InputError
 
 __all__ = ["available_data", "plot_training_curves", "checkpoint_summary", "EvalConfig", "EvalReport", "ObjectSDFs", "evaluate_model", "evaluate", "default_methods",
-           "format_table", "select_conditions", "PAPER_GRAB", "METRIC_KEYS", "grab_click_rebuild_iou"]
+           "format_table", "select_conditions", "PAPER_GRAB", "METRIC_KEYS", "grab_click_rebuild_iou",
+           "calibration_report"]
 
 #: The paper's GRAB averages (Table 1, "Dual" with SCM): MPJPE, CDev (mm), Success Rate (%).
 PAPER_GRAB = {"mpjpe_mm": 40.57, "cdev_mm": 52.05, "sr_precision_pct": 72.85}
@@ -758,14 +759,39 @@ def grab_click_rebuild_iou(root=None, split: str = "train", *, n_points: int = 2
     }
 
 
+def calibration_report(data: str = "synthetic", split: str = "test", *, cfg: EvalConfig = EvalConfig(), root=None
+                       ) -> EvalReport:
+    """The reference rows alone, no model: the ground-truth grasps themselves and the calibration rows
+    (:func:`calibration_rows`), scored like generated grasps, so that a reader can place any number of a table."""
+    from .data import load_samples
+
+    metric = load_samples(data, split, cfg.metric_points, root)
+    sdfs = ObjectSDFs.for_samples(data, split, metric, root)
+    rows = select_conditions(metric.object_names, cfg.max_per_object)
+    gt = score(metric.hand_vertices[rows][:, None], metric.hand_joints[rows][:, None], metric, rows, sdfs,
+               volume=cfg.volume)
+    methods = {"Ground truth": gt, **calibration_rows(metric, rows, sdfs, cfg.seed, volume=cfg.volume)}
+    notes = [f"{len(rows)} ground-truth test grasps on {len(set(metric.object_names[int(i)] for i in rows))} "
+             f"objects; each row scores these hands against the ground truth like a generated grasp."]
+    return EvalReport(data=data, split=split, methods=methods, config=asdict(cfg), notes=notes)
+
+
 def _main(argv=None) -> int:
-    """``python -m clickdiff_lite.evaluate curves DIR``: write DIR/training_curves.png and print the summary."""
+    """``python -m clickdiff_lite.evaluate curves DIR``: write DIR/training_curves.png and print the summary;
+    ``python -m clickdiff_lite.evaluate calibration [--data grab]``: print the calibration table."""
     import argparse
 
     ap = argparse.ArgumentParser(prog="python -m clickdiff_lite.evaluate")
-    ap.add_argument("what", choices=["curves"])
-    ap.add_argument("folder")
+    ap.add_argument("what", choices=["curves", "calibration"])
+    ap.add_argument("folder", nargs="?", help="curves: the checkpoint folder")
+    ap.add_argument("--data", default="synthetic", choices=["synthetic", "grab"])
+    ap.add_argument("--split", default="test", choices=["train", "val", "test"])
     a = ap.parse_args(argv)
+    if a.what == "calibration":
+        print(format_table(calibration_report(a.data, a.split)))
+        return 0
+    if a.folder is None:
+        raise SystemExit("curves needs the checkpoint folder: python -m clickdiff_lite.evaluate curves DIR")
     folder = Path(a.folder)
     cks = {p.stem: p for p in sorted(folder.glob("*.pt"))}
     if not cks:
