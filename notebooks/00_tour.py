@@ -32,6 +32,23 @@
 #
 # Every cell asserts what it shows. Units are metres in the object's frame (centred on its centroid), +Z up.
 
+# %% [markdown]
+# ## The course
+# This tour is the first of the notebooks; take them in this order (times: all cells at quick size, measured on 2
+# CPU cores shared with a training run; * = an estimate):
+#
+# | # | notebook | what it teaches | time |
+# |---|---|---|---|
+# | 00 | `00_tour.py` | the ground: the hand model, the object library, GRAB and synthetic grasps, meshcat, the finger pads | ~1 min |
+# | 01 | `01_semantic_contact_map.py` | the Semantic Contact Map (paper Eq. 1) from GRAB, a synthetic grasp and clicks; heatmap, BM, GM | ~1 min |
+# | 02 | `02_data_and_grasp_synthesis.py` | where the training pairs come from: grasp synthesis, the quality bar, the bundled dataset, GRAB | ~30 s |
+# | 03 | `03_semantic_conditional_module.py` | the Semantic Conditional Module, SCM -> contact map (Eq. 2) | ~1 min* |
+# | 04 | `04_contact_conditional_module.py` | the Contact Conditional Module, contact map -> MANO grasp (Eq. 3) | ~1 min* |
+# | 05 | `05_tactile_guided_constraint.py` | the Tactile-Guided Constraint (Eq. 5): pads, centroids, what it can and cannot do | ~30 s |
+# | 06 | `06_training_small_subsets.py` | the training loop on small subsets, both modules chained | ~1 min* |
+# | 09 | `09_click_to_scm_demo.py` | the whole method in the click widget: click, pick a finger, Generate, browse | ~1 min* |
+# | 10 | `10_evaluation.py` (being written) | what each evaluation number measures: MPJPE, CDev, success rate, penetration | ~2 min* |
+
 # %%
 import os
 import platform
@@ -75,7 +92,7 @@ assert int(torch.__version__.split(".")[0]) >= 2
 # `load_hand(model_dir=...)`), then rerun; this cell then says "real MANO".
 
 # %%
-from clickdiff_lite.constants import FINGERS, TIP_VERTEX_IDS
+from clickdiff_lite.constants import FINGERS, N_FINGERS, TIP_VERTEX_IDS
 from clickdiff_lite.hand import load_hand
 
 hand = load_hand()
@@ -95,7 +112,7 @@ print(f"hand length at rest (largest extent): {length * 100:.1f} cm")
 assert tuple(out.vertices.shape) == (1, 778, 3) and tuple(out.joints.shape) == (1, 21, 3)
 assert hand.faces.shape == (1538, 3) and list(np.asarray(hand.tip_ids)) == list(TIP_VERTEX_IDS)
 assert np.allclose(out.joints[0, 16:].numpy(), out.vertices[0, list(TIP_VERTEX_IDS)].numpy())  # tips = tip vertices
-assert sorted(set(np.asarray(hand.finger_labels).tolist())) == [-1, 0, 1, 2, 3, 4]
+assert sorted(set(np.asarray(hand.finger_labels).tolist())) == [-1, *range(N_FINGERS)]
 assert 0.15 <= length <= 0.22  # an adult hand
 assert hand.is_standin == (paths.mano_dir() is None)
 
@@ -148,7 +165,12 @@ else:
     assert len(stats.contact_mm) == 903
     assert stats.median_contact_mm <= 3.0 and stats.median_penetration_mm <= 10.0
 
-    # one frame to look at: the one whose penetration is closest to the median, with a finger on the surface
+# %% [markdown]
+# One frame to look at: the one whose penetration is closest to the median, with a finger on the surface, moved
+# into its object's template frame (centroid at the origin).
+
+# %%
+if grab_root is not None:
     g = load_grab_split(grab_root, "train")
     ok = np.flatnonzero(stats.contact_mm < 0.5)
     i = int(ok[np.argmin(np.abs(stats.penetration_mm[ok] - stats.median_penetration_mm))])
@@ -180,13 +202,18 @@ assert len(syn) == 1, "no synthetic grasp passed the quality bar"
 touch = [FINGERS[f] for f in np.flatnonzero(syn.touching[0])]
 print("touching fingers:", touch, " nearest pad vertex per finger (mm):", syn.finger_distance_mm[0].round(1),
       f" deepest penetration {syn.penetration_mm[0]:.1f} mm")
+assert len(touch) >= 2 and syn.penetration_mm[0] <= 5.0
+assert (syn.finger_distance_mm[0][syn.touching[0]] <= 2.0 + 1e-3).all()  # within 2 mm (slightly inside counts)
+
+# %% [markdown]
+# The grasp drawn (hand coloured by finger).
+
+# %%
 with torch.no_grad():
     syn_v = hand(torch.as_tensor(syn.params)).vertices[0].numpy()
 fig = grasp_figure(mesh, syn_v, hand.faces, finger_labels=hand.finger_labels,
                    title=f"synthetic grasp of the mug ({HAND_TAG}), touching: {', '.join(touch)}")
 display(fig)
-assert len(touch) >= 2 and syn.penetration_mm[0] <= 5.0
-assert (syn.finger_distance_mm[0][syn.touching[0]] <= 2.0 + 1e-3).all()  # within 2 mm (slightly inside counts)
 
 # %% [markdown]
 # ## 5 · The same scene in meshcat
@@ -223,18 +250,26 @@ rest_v, fl = np.asarray(hand.rest_vertices), np.asarray(hand.finger_labels)
 pads = default_pads(hand.side)
 normals = trimesh.Trimesh(rest_v, hand.faces, process=False).vertex_normals
 palm_dir = np.array([0.0, -1.0, 0.0])  # MANO's canonical frame: fingers toward -x, palm toward -y, thumb at +z
-facing = [float(np.mean(normals[pads.sets[f]] @ palm_dir > 0)) for f in range(5)]
-print("pad vertices facing the palm:", ", ".join(f"{FINGERS[f]} {facing[f]:.0%}" for f in range(5)))
-pad_pts = rest_v[np.concatenate([pads.sets[f] for f in range(5)])]
-pad_f = np.concatenate([np.full(len(pads.sets[f]), f) for f in range(5)])
+facing = [float(np.mean(normals[pads.sets[f]] @ palm_dir > 0)) for f in range(N_FINGERS)]
+print("pad vertices facing the palm:", ", ".join(f"{FINGERS[f]} {facing[f]:.0%}" for f in range(N_FINGERS)))
+assert all(facing[f] >= 0.8 for f in range(1, N_FINGERS)), facing  # index..pinky pads face the palm
+assert facing[0] >= 0.5, facing  # the thumb's pad: half toward the palm, the rest toward the fingers
+
+# %% [markdown]
+# The rest hand from the back and from the palm, the pad vertices as dots.
+
+# %%
+pad_pts = rest_v[np.concatenate([pads.sets[f] for f in range(N_FINGERS)])]
+pad_f = np.concatenate([np.full(len(pads.sets[f]), f) for f in range(N_FINGERS)])
 fig = grasp_figure(pad_pts, rest_v, hand.faces, finger_labels=fl, views=[(0.0, 90.0), (0.0, -90.0)],
-                   scm=np.eye(5, dtype=np.float32)[pad_f], point_size=0.0012, panel_size=4.0,
+                   scm=np.eye(N_FINGERS, dtype=np.float32)[pad_f], point_size=0.0012, panel_size=4.0,
                    title=f"the hand at rest ({HAND_TAG}), TGC pad vertices as dots")
 for ax, label in zip(fig.axes, ["nail side (back of the hand, +y)", "pad side (palm, -y)"]):
     ax.set_title(label, fontsize=9)
 display(fig)
-assert all(facing[f] >= 0.8 for f in range(1, 5)), facing  # index..pinky pads face the palm
-assert facing[0] >= 0.5, facing  # the thumb's pad: half toward the palm, the rest toward the fingers
+
+# %% [markdown]
+# The tour's own time (CPU seconds, so a shared machine does not fail it).
 
 # %%
 cpu = time.process_time() - cpu_start

@@ -44,7 +44,7 @@ import torch
 from IPython.display import display
 
 from clickdiff_lite import contact
-from clickdiff_lite.constants import FINGERS, TAU_BINARY, TAU_HEATMAP, TAU_SCM
+from clickdiff_lite.constants import FINGERS, N_FINGERS, TAU_BINARY, TAU_HEATMAP, TAU_SCM
 from clickdiff_lite.hand import load_hand
 from clickdiff_lite.objects import load_object, sample_points
 from clickdiff_lite.paths import grab_subset_dir
@@ -55,10 +55,16 @@ QUICK = os.environ.get("CLICKDIFF_PRESET", "quick") == "quick"
 hand = load_hand()
 HAND_TXT = "stand-in hand, not MANO" if hand.is_standin else "MANO hand"
 print("hand:", HAND_TXT, "| preset:", "quick" if QUICK else "paper")
+
+# %% [markdown]
+# The hand's **fingertip regions** (`hand.scm_labels`: 0..4 on each finger's distal segment, -1 elsewhere): the
+# vertices the SCM's definition measures from. `scm_table` is a small printing helper used below.
+
+# %%
 labels = torch.as_tensor(np.asarray(hand.scm_labels))
-per_finger = np.bincount(np.asarray(hand.scm_labels)[np.asarray(hand.scm_labels) >= 0], minlength=5)
+per_finger = np.bincount(np.asarray(hand.scm_labels)[np.asarray(hand.scm_labels) >= 0], minlength=N_FINGERS)
 print("fingertip-region vertices per finger:", dict(zip(FINGERS, per_finger.tolist())))
-assert labels.shape == (778,) and (per_finger > 10).all()
+assert labels.shape == (778,) and len(per_finger) == N_FINGERS and (per_finger > 10).all()
 
 
 def scm_table(scm):
@@ -83,7 +89,15 @@ else:
     frames = grab.load_grab_split(root, "train")
     idx = np.arange(0, len(frames), 10)
     with torch.no_grad():
-        verts_all = hand(torch.as_tensor(frames.params[idx])).vertices
+        verts_all = hand(torch.as_tensor(frames.params[idx])).vertices  # (len(idx), 778, 3), GRAB's world frame
+    print(f"{len(frames)} train frames; every 10th posed: {tuple(verts_all.shape)} hand vertices")
+
+# %% [markdown]
+# The search: an SCM for each of those frames (object points sampled once per object and cached, then posed like
+# the frame's object), scored by the number of touching fingers, then touched points.
+
+# %%
+if root is not None:
     cache, best = {}, None
     for k, i in enumerate(idx):
         name = frames.obj_names[i]
@@ -94,6 +108,13 @@ else:
         score = (int((scm_i.sum(0) > 0).sum()), float(scm_i.sum()))
         if best is None or score > best[0]:
             best = (score, i, k, pts, scm_i)
+    print(f"searched {len(idx)} frames ({len(cache)} objects); best: {best[0][0]} fingers, {best[0][1]:.0f} touches")
+
+# %% [markdown]
+# The chosen frame, moved so that the object's centroid is the origin (mesh, points and hand together).
+
+# %%
+if root is not None:
     (_, i, k, pts, scm_g) = best
     name = frames.obj_names[i]
     centre = pts.mean(0)
@@ -105,12 +126,19 @@ else:
     print("touched points per finger:", scm_table(grab_case["scm"]))
     assert grab_case["scm"].shape == (2048, 5) and set(np.unique(grab_case["scm"])) <= {0.0, 1.0}
     assert (grab_case["scm"].sum(0) > 0).sum() >= 3  # at least three fingers touch
-    # the definition, checked by brute force on this frame: touched <=> within 5 mm of a fingertip vertex of f
+
+# %% [markdown]
+# The definition, checked by brute force on this frame: point `i` is touched by finger `f` exactly when it lies
+# within `TAU_SCM` (5 mm) of a fingertip-region vertex of `f` (points within 1e-6 m of the threshold are left out).
+
+# %%
+if grab_case is not None:
     dmat = np.linalg.norm(grab_case["points"][:, None] - grab_case["vertices"][None], axis=-1)  # (2048, 778)
-    for f in range(5):
+    for f in range(N_FINGERS):
         dmin = dmat[:, np.asarray(labels) == f].min(1)
         clear = np.abs(dmin - TAU_SCM) > 1e-6
         assert np.array_equal(grab_case["scm"][clear, f] > 0, dmin[clear] < TAU_SCM)
+    print("definition holds on all", len(dmat), "points for every finger")
 
 # %% [markdown]
 # Object points coloured by finger (thumb red, index blue, middle green, ring purple, pinky orange; grey =
@@ -124,6 +152,9 @@ if grab_case is not None:
                        scm=grab_case["scm"], obj_points=grab_case["points"], finger_labels=hand.finger_labels)
     display(scene)
     assert len(scene) > 3
+
+# %% [markdown]
+# The same grasp as a PNG (the hand drawn translucent).
 
 # %%
 if grab_case is not None:
@@ -147,6 +178,12 @@ mesh = load_object("mug")
 res = synthesize_grasps(mesh, n=4, seed=0, hand=hand, batch_size=16, steps=100 if QUICK else 160, progress=False)
 print(res.report)
 assert len(res) >= 1
+
+# %% [markdown]
+# The SCM of every passing grasp on 2048 seeded points of the mug (one object, K hands in one call); we keep the
+# one with the most fingers.
+
+# %%
 points, normals = sample_points(mesh, 2048, seed=0)
 obj_t = torch.from_numpy(points)[None]
 with torch.no_grad():
@@ -156,14 +193,22 @@ j = int(np.lexsort((scms.sum((1, 2)).numpy(), (scms.sum(1) > 0).sum(1).numpy()))
 print(f"kept grasp {j}: pads touching (generator's 2 mm check):", [FINGERS[f] for f in np.flatnonzero(res.touching[j])],
       f"| penetration {res.penetration_mm[j]:.1f} mm")
 verts = verts_k[j:j + 1]  # (1, 778, 3)
-scm = scms[j].numpy()  # (2048, 5), 1 = touched
-scm_whole = contact.semantic_contact_map(obj_t, verts, hand.finger_labels)[0].numpy()  # whole-finger variant
+scm = scms[j].numpy()  # (2048, N_FINGERS), 1 = touched
 print("SCM (fingertip regions), touched points per finger:", scm_table(scm))
-print("whole-finger variant,     touched points per finger:", scm_table(scm_whole))
-assert scm.shape == (2048, 5) and set(np.unique(scm)) <= {0.0, 1.0}
+assert scm.shape == (2048, N_FINGERS) and set(np.unique(scm)) <= {0.0, 1.0}
 assert (scm.sum(0) > 0).sum() >= 2  # the generator's quality bar: at least two fingers touch
-assert (scm_whole >= scm).all()  # fingertip regions are part of the fingers: every SCM bit is also set there
 print("points carrying two or more fingers:", int((scm.sum(1) >= 2).sum()))
+
+# %% [markdown]
+# The same grasp measured from whole fingers (`hand.finger_labels`) instead of fingertip regions: a superset.
+
+# %%
+scm_whole = contact.semantic_contact_map(obj_t, verts, hand.finger_labels)[0].numpy()  # whole-finger variant
+print("whole-finger variant,     touched points per finger:", scm_table(scm_whole))
+assert (scm_whole >= scm).all()  # fingertip regions are part of the fingers: every SCM bit is also set there
+
+# %% [markdown]
+# The kept grasp in meshcat, then as a PNG.
 
 # %%
 # NBVAL_IGNORE_OUTPUT
@@ -200,6 +245,10 @@ assert np.array_equal(bm > 0, dist[0].numpy() < TAU_BINARY)
 # every SCM point is in contact (within 5 mm of a fingertip vertex => within 5 mm of some vertex)
 assert (bm[scm.sum(1) > 0] == 1).all()
 
+# %% [markdown]
+# The four maps on the mug, seen from the contact.
+
+# %%
 fig = Figure(figsize=(14, 3.6))
 axes = fig.subplots(1, 4)
 view = view_towards(points[scm.sum(1) > 0].mean(0))  # look at the contact
@@ -233,24 +282,34 @@ for loc, f in clicks:
 print(clicker)
 click_scm, weights = clicker.scm.numpy(), clicker.weights.numpy()
 iou = contact.per_finger_iou(click_scm, scm)
-print("per-finger IoU (clicks vs real SCM):", {FINGERS[f]: round(float(iou[f]), 2) for f in range(5) if np.isfinite(iou[f])})
-assert click_scm.shape == weights.shape == (2048, 5)
+print("per-finger IoU (clicks vs real SCM):", {FINGERS[f]: round(float(iou[f]), 2) for f in range(N_FINGERS)
+                                              if np.isfinite(iou[f])})
+assert click_scm.shape == weights.shape == (2048, N_FINGERS)
 assert len(clicker.clicks) == len(clicks) == int((scm.sum(0) > 0).sum())
 assert np.array_equal(click_scm.sum(0) > 0, scm.sum(0) > 0)  # exactly the touching fingers
 assert 0 <= weights.min() and weights.max() <= 1 and np.array_equal(click_scm, (weights > 0).astype(np.float32))
 assert np.nanmedian(iou) >= 0.3
 
-# a few hand-placed clicks and the editing calls: undo, clear
+# %% [markdown]
+# Hand-placed clicks and the editing calls: `clear`, then three clicks (a point or a point index, a finger name
+# from `FINGERS`, a radius in metres; one point can carry several fingers), then `undo`.
+
+# %%
+THUMB, INDEX, MIDDLE = range(3)  # finger ids, the order of FINGERS (thumb, index, middle, ring, pinky)
 clicker.clear()
 top = points[np.argmax(points[:, 2])]
-clicker.click(top, "thumb", radius=0.012)
-clicker.click(int(np.argmin(points[:, 1])), "index", radius=0.01)
-clicker.click(int(np.argmin(points[:, 1])), "middle", radius=0.006)  # one point can carry several fingers
-assert clicker.scm[:, 2].sum() > 0 and (clicker.scm[:, 1] >= clicker.scm[:, 2]).all()
+clicker.click(top, FINGERS[THUMB], radius=0.012)
+clicker.click(int(np.argmin(points[:, 1])), FINGERS[INDEX], radius=0.01)
+clicker.click(int(np.argmin(points[:, 1])), FINGERS[MIDDLE], radius=0.006)  # the same point as the index click
+assert clicker.scm[:, MIDDLE].sum() > 0 and (clicker.scm[:, INDEX] >= clicker.scm[:, MIDDLE]).all()
 clicker.undo()
-assert clicker.scm[:, 2].sum() == 0 and len(clicker.clicks) == 2
+assert clicker.scm[:, MIDDLE].sum() == 0 and len(clicker.clicks) == 2
 print("after undo:", clicker)
 
+# %% [markdown]
+# The real SCM, the one-click-per-finger SCM (click points as markers) and the two hand-placed clicks.
+
+# %%
 fig = Figure(figsize=(10, 3.6))
 axes = fig.subplots(1, 3)
 plot_grasp(axes[0], mesh, obj_points=points, scm=scm, view=view, title="real SCM (synthetic grasp)")

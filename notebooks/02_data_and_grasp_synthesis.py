@@ -38,7 +38,7 @@ import numpy as np
 import torch
 from IPython.display import Image, display
 
-from clickdiff_lite.constants import FINGERS
+from clickdiff_lite.constants import FINGERS, N_FINGERS, N_MANO
 from clickdiff_lite.data import load_samples, object_surface
 from clickdiff_lite.data.bundle import BUNDLE_SYNTHESIS, FILE_NAME, default_dir
 from clickdiff_lite.data.synthetic import synthesize_grasps, touching_fingers_text
@@ -47,7 +47,8 @@ from clickdiff_lite.objects import load_object
 from clickdiff_lite.paths import grab_dir
 from clickdiff_lite.viz import Figure, plot_grasp
 
-torch.set_num_threads(max(1, min(4, os.cpu_count() or 1)))
+# OMP_NUM_THREADS caps the threads when set (a shared machine); else up to 4
+torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS") or 0) or max(1, min(4, os.cpu_count() or 1)))
 PRESET = os.environ.get("CLICKDIFF_PRESET", "quick")
 QUICK = PRESET != "paper"
 SIZE = dict(attempts=6, steps=80, n_points=512) if QUICK else dict(attempts=32, steps=160, n_points=2048)
@@ -107,6 +108,9 @@ fig.suptitle(f"attempt {a} on the {OBJECT} ({'kept' if len(res) else 'not kept'}
 fig.tight_layout()
 fig
 
+# %% [markdown]
+# The unweighted energy terms of the same attempt at the traced steps (log scale).
+
 # %%
 terms = [(s, t) for s, _, t in steps if t is not None]
 fig = Figure(figsize=(7, 3))
@@ -130,6 +134,11 @@ fig
 rep = res.report
 print(f"attempted {rep.attempted}: kept {rep.kept}, surplus {rep.surplus}, rejected {rep.rejected}")
 assert rep.attempted == rep.kept + rep.surplus + sum(rep.rejected.values())
+
+# %% [markdown]
+# Each kept grasp meets the bar: at least two touching fingers, at most 5 mm deep.
+
+# %%
 for i in range(len(res)):
     print(f"grasp {i}: touching {touching_fingers_text(res.touching[i]):<30} penetration {res.penetration_mm[i]:.2f} mm")
     assert res.touching[i].sum() >= 2 and res.penetration_mm[i] <= 5.0
@@ -157,6 +166,9 @@ else:
         print(f"  {'pass' if ok else 'FAIL'}  {name}: {value}")
     assert sum(sc.values()) == st["n"]
 
+# %% [markdown]
+# Two distributions of the bundle: touching fingers per grasp and the deepest penetration.
+
 # %%
 if st is not None:
     key = "scm_fingers_hist" if "scm_fingers_hist" in st else "pad_fingers_hist"
@@ -165,7 +177,7 @@ if st is not None:
     pen = read_bundle(BUNDLE)["penetration_mm"]
     fig = Figure(figsize=(9, 3))
     ax1, ax2 = fig.subplots(1, 2)
-    ax1.bar(range(6), st[key], color="#377eb8")
+    ax1.bar(range(N_FINGERS + 1), st[key], color="#377eb8")
     ax1.set_xlabel("touching fingers per grasp (" + ("SCM" if key.startswith("scm") else "pad") + " sense)")
     ax1.set_ylabel("grasps")
     ax2.hist(pen, bins=40, color="#e41a1c")
@@ -173,9 +185,14 @@ if st is not None:
     ax2.set_xlabel("deepest penetration (mm)"), ax2.legend(fontsize=8)
     fig.tight_layout()
     display(fig)
-    gallery = BUNDLE.parent / "gallery.png"
-    if gallery.is_file():
-        display(Image(filename=str(gallery)))
+
+# %% [markdown]
+# The bundle's gallery (`make-data` draws it next to the file): one kept grasp per object.
+
+# %%
+gallery = BUNDLE.parent / "gallery.png"
+if st is not None and gallery.is_file():
+    display(Image(filename=str(gallery)))
 
 # %% [markdown]
 # ## 5 · One training sample, and a GRAB frame in the same format
@@ -198,10 +215,18 @@ if grab_dir() is not None:
     panels.append(("GRAB", grab, 0))
 else:
     print("no GRAB folder (../shared/data/grab_subset or CLICKDIFF_GRAB_DIR): the GRAB frame is skipped")
+
+# %% [markdown]
+# Both sources hold the same fields with the same shapes.
+
+# %%
 for name, s, i in panels:
     shapes = {k: tuple(v.shape) for k, v in s.tensors().items()}
     print(f"{name}: {len(s)} samples of {s.objects[:3]}...; fields {shapes}")
-    assert shapes["obj_points"] == (len(s), N, 3) and shapes["scm"] == (len(s), N, 5) and shapes["mano"] == (len(s), 61)
+    assert shapes["obj_points"] == (len(s), N, 3) and shapes["scm"] == (len(s), N, N_FINGERS) and shapes["mano"] == (len(s), N_MANO)
+
+# %% [markdown]
+# Each sample's SCM seen from where the hand is (hand hidden), then the grasp itself.
 
 # %%
 if panels:
@@ -210,7 +235,7 @@ if panels:
     for k, (name, s, i) in enumerate(panels):
         v = s.hand_vertices[i].numpy()
         az = float(np.degrees(np.arctan2(v.mean(0)[1], v.mean(0)[0])))
-        touched = ", ".join(FINGERS[f] for f in range(5) if s.scm[i, :, f].any()) or "none"
+        touched = ", ".join(FINGERS[f] for f in range(N_FINGERS) if s.scm[i, :, f].any()) or "none"
         # left: the SCM on the object points, seen from where the hand is (hand hidden); right: the grasp
         surface = object_surface(s, i)  # the object's surface behind its N points
         plot_grasp(axes[2 * k], s.obj_points[i].numpy(), scm=s.scm[i].numpy(), view=(20.0, az), triad=False,

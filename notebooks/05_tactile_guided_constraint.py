@@ -19,7 +19,7 @@
 # # 05 · The Tactile-Guided Constraint
 #
 # The Contact Conditional Module is trained with three losses; the third, the **Tactile-Guided Constraint**
-# (paper section 4.3, Eq. 4), ties the generated hand to the Semantic Contact Map:
+# (paper section 4.3, Eq. 5), ties the generated hand to the Semantic Contact Map:
 #
 # $$L_{TGC} = \sum_{(i, f):\ SCM_{i,f} = 1} \lVert O_i - H_f \rVert_2$$
 #
@@ -43,7 +43,7 @@ import numpy as np
 import torch
 
 from clickdiff_lite import contact, metrics, tgc
-from clickdiff_lite.constants import FINGERS, HAND_POSE, TIP_VERTEX_IDS
+from clickdiff_lite.constants import FINGERS, HAND_POSE, N_FINGERS, TIP_VERTEX_IDS
 from clickdiff_lite.hand import load_grasp_prior, load_hand
 from clickdiff_lite.objects import load_object, sample_points, sdf_grid
 from clickdiff_lite.viz import Figure, plot_grasp, show_grasp
@@ -55,7 +55,7 @@ HAND_TXT = "stand-in hand, not MANO" if hand.is_standin else "MANO hand"
 pads = tgc.compute_pads(hand)
 print("hand:", HAND_TXT, "| pads built in:", pads.info["reference_pose"])
 print("pad vertices per finger:", dict(zip(FINGERS, [len(s) for s in pads.sets])))
-assert pads.ids.shape[0] == 5 and torch.allclose(pads.weights.sum(1), torch.ones(5))
+assert pads.ids.shape[0] == N_FINGERS and torch.allclose(pads.weights.sum(1), torch.ones(N_FINGERS))
 assert all(len(s) >= 10 for s in pads.sets)
 
 # %% [markdown]
@@ -66,14 +66,19 @@ assert all(len(s) >= 10 for s in pads.sets)
 
 # %%
 def pad_points(vertices):
-    """Pad vertices (K, 3), one-hot finger (K, 5) and weights (K, 5) of one posed hand (778, 3)."""
+    """Pad vertices (K, 3), one-hot finger (K, N_FINGERS) and weights (K, N_FINGERS) of one posed hand (778, 3)."""
     ids = np.concatenate(pads.sets)
     fing = np.concatenate([np.full(len(s), f) for f, s in enumerate(pads.sets)])
     w = np.concatenate([pads.weights[f, : len(s)].numpy() for f, s in enumerate(pads.sets)])
-    onehot = np.eye(5, dtype=np.float32)[fing]
+    onehot = np.eye(N_FINGERS, dtype=np.float32)[fing]
     return vertices[ids], onehot, onehot * (w / w.max())[:, None]
 
 
+# %% [markdown]
+# The touch centroids `H_f` of two poses: the rest pose and the mean grasp pose of the prior. Each centroid lies
+# within 3 cm of its finger's tip vertex.
+
+# %%
 prior = load_grasp_prior()
 params = torch.zeros(2, 61)
 params[1, HAND_POSE] = torch.as_tensor(prior.mean, dtype=torch.float32)
@@ -86,6 +91,10 @@ assert H.shape == (2, 5, 3) and float((H - tips).norm(dim=-1).max()) < 0.03
 n = tgc.vertex_normals(posed.vertices[0], hand.faces)[np.concatenate(pads.sets)].mean(0).numpy().astype(float)
 palm_view = (float(np.degrees(np.arcsin(n[2] / np.linalg.norm(n)))), float(np.degrees(np.arctan2(n[1], n[0]))))
 
+# %% [markdown]
+# The pads and centroids of both poses drawn on the hand (the rest pose seen from the palm).
+
+# %%
 fig = Figure(figsize=(9, 4.4))
 axes = fig.subplots(1, 2)
 for ax, k, view, title in ((axes[0], 0, palm_view, "rest pose, palm side"),
@@ -93,16 +102,19 @@ for ax, k, view, title in ((axes[0], 0, palm_view, "rest pose, palm side"),
     v = posed.vertices[k].numpy()
     pp, onehot, w = pad_points(v)
     plot_grasp(ax, pp, hand_vertices=v, hand_faces=hand.faces, scm=onehot, weights=w, hand_alpha=0.25,
-               point_size=0.0012, click_points=H[k].numpy(), click_fingers=range(5), view=view, title=title)
+               point_size=0.0012, click_points=H[k].numpy(), click_fingers=range(N_FINGERS), view=view, title=title)
 fig.suptitle(f"TGC pads (weights: brighter = larger) and touch centroids ({HAND_TXT})", fontsize=10)
 fig.tight_layout()
 fig
+
+# %% [markdown]
+# The curled pose in meshcat (drag to orbit).
 
 # %%
 # NBVAL_IGNORE_OUTPUT
 pp, onehot, w = pad_points(posed.vertices[1].numpy())
 show_grasp(pp, hand_vertices=posed.vertices[1].numpy(), hand_faces=hand.faces, scm=onehot, weights=w,
-           finger_labels=hand.finger_labels, opacity=0.5, click_points=H[1].numpy(), click_fingers=range(5))
+           finger_labels=hand.finger_labels, opacity=0.5, click_points=H[1].numpy(), click_fingers=range(N_FINGERS))
 
 # %% [markdown]
 # ## 2. A target from clicks
@@ -128,7 +140,12 @@ j = int(np.lexsort((scms.sum((1, 2)).numpy(), (scms.sum(1) > 0).sum(1).numpy()))
 gt_params = torch.as_tensor(res.params[j:j + 1])
 gt_v, gt_j = gts.vertices[j:j + 1], gts.joints[j:j + 1]
 gt_scm = scms[j].numpy()
+print("ground-truth SCM, touching fingers:", [FINGERS[f] for f in np.flatnonzero(gt_scm.sum(0) > 0)])
 
+# %% [markdown]
+# One click per touching finger of the ground truth gives the click SCM, the optimisation's target.
+
+# %%
 clicker = contact.ClickSCM(points, normals)
 for loc, f in contact.clicks_from_scm(gt_scm, points):
     i = clicker.snap(loc)[0]
@@ -160,6 +177,10 @@ init[:, 48:51] = gt_params[:, 48:51] + 0.06 * gt_j[0, 0] / gt_j[0, 0].norm()
 STEPS = 300
 
 
+# %% [markdown]
+# `fit(w_pen)`: the optimisation loop, one objective for both runs (`w_pen = 0` is TGC only).
+
+# %%
 def fit(w_pen: float, steps: int = STEPS, lr: float = 0.01):
     """Adam on (global orient, finger pose, translation); returns final params and per-step (L_TGC, pen) in mm."""
     q = init[:, :51].clone().requires_grad_(True)  # orient (3) | finger pose (45) | translation (3)
@@ -180,12 +201,21 @@ def fit(w_pen: float, steps: int = STEPS, lr: float = 0.01):
     return torch.cat([q.detach(), betas], 1), np.asarray(trace)
 
 
+# %% [markdown]
+# Run both objectives from the same start.
+
+# %%
 t0 = time.perf_counter()
 p_tgc, tr_tgc = fit(0.0)
 p_pen, tr_pen = fit(0.1)
 print(f"two fits of {STEPS} steps: {time.perf_counter() - t0:.1f} s")
 
 
+# %% [markdown]
+# `score(p)`: the numbers of one hand: its own `L_TGC`, CDev and MPJPE against the ground truth, penetration, and
+# how far its joints leave the ranges seen in GRAB.
+
+# %%
 def score(p):
     """The numbers of one hand (1, 61) against the target SCM and the ground-truth grasp."""
     with torch.no_grad():
@@ -202,12 +232,22 @@ def score(p):
     }, out.vertices[0].numpy()
 
 
+# %% [markdown]
+# The table: the start pose, both fits and the ground-truth hand.
+
+# %%
 rows = {"start": score(init), "TGC only": score(p_tgc), "TGC + penetration": score(p_pen),
         "ground truth": score(gt_params)}
 print(f"{'':32s}" + "".join(f"{k:>19s}" for k in rows))
 for key in rows["start"][0]:
     print(f"{key:32s}" + "".join(f"{r[0][key]:19.1f}" for r in rows.values()))
 s0, s1, s2, sg = (r[0] for r in rows.values())
+
+# %% [markdown]
+# What the table must show: both fits pull the fingers onto the clicks; only the penalty keeps the hand outside;
+# neither recovers the real pose.
+
+# %%
 assert s1["L_TGC (mm)"] < 0.25 * s0["L_TGC (mm)"] and s2["L_TGC (mm)"] < 0.25 * s0["L_TGC (mm)"]  # it pulls
 assert s2["CDev vs GT (mm)"] < 0.25 * s0["CDev vs GT (mm)"]  # ... onto where the real hand touched
 assert s1["penetration (mm)"] > 5 and s2["penetration (mm)"] < 2  # alone it goes through the object
@@ -245,6 +285,9 @@ for ax, (name, (_, v)) in zip(axes, rows.items()):
 fig.suptitle(f"L_TGC moves a hand onto clicked points (bottle; {HAND_TXT}; GT = synthetic grasp)", fontsize=10)
 fig.tight_layout()
 fig
+
+# %% [markdown]
+# The "TGC + penetration" hand in meshcat (drag to orbit).
 
 # %%
 # NBVAL_IGNORE_OUTPUT

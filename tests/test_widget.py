@@ -382,3 +382,84 @@ def test_widget_generate_fn_without_checkpoint_names_the_file(tmp_path, monkeypa
     monkeypatch.setenv("CLICKDIFF_DATA_SAMPLES", str(tmp_path))
     with pytest.raises(CheckpointError, match="semantic_scm.pt"):
         widget_generate_fn()
+
+
+def test_frame_sphere_looks_at_the_centre_from_a_distance_proportional_to_the_radius():
+    """The camera math, pure: a sphere of radius r at c -> target c, camera at c + d(r) * u(view), d ~ r."""
+    import math
+
+    from clickdiff_lite.viz.scene import DEFAULT_FOV, DEFAULT_VIEW, camera_position, frame_sphere
+
+    c = np.array([0.03, -0.02, 0.05])
+    pos, target = frame_sphere(c, 0.04, view=(30.0, 45.0), fov=40.0, margin=1.1)
+    assert np.allclose(target, c)
+    d = np.linalg.norm(pos - c)
+    assert d == pytest.approx(1.1 * 0.04 / math.sin(math.radians(20.0)))
+    assert np.allclose((pos - c) / d, camera_position((30.0, 45.0), 1.0))  # seen from (elev 30, azim 45)
+    assert math.asin(0.04 / d) < math.radians(20.0)  # the outline fits inside the vertical field of view
+    pos2, _ = frame_sphere(c, 0.08, view=(30.0, 45.0), fov=40.0, margin=1.1)
+    assert np.linalg.norm(pos2 - c) == pytest.approx(2 * d)  # twice the radius, twice the distance
+    # a tall narrow view: the horizontal field of view decides, so the camera backs off
+    narrow, _ = frame_sphere(c, 0.04, view=(30.0, 45.0), fov=40.0, aspect=0.5, margin=1.1)
+    h_half = math.atan(0.5 * math.tan(math.radians(20.0)))
+    assert np.linalg.norm(narrow - c) == pytest.approx(1.1 * 0.04 / math.sin(h_half))
+    # defaults: the scene's default view and field of view
+    p0, t0 = frame_sphere(np.zeros(3), 0.05)
+    assert np.allclose(t0, 0) and np.allclose(p0 / np.linalg.norm(p0), camera_position(DEFAULT_VIEW, 1.0))
+    assert np.linalg.norm(p0) == pytest.approx(1.1 * 0.05 / math.sin(math.radians(DEFAULT_FOV / 2)))
+
+
+def test_bounding_sphere_of_a_known_object():
+    from clickdiff_lite.viz.scene import bounding_sphere
+
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.04)
+    c, r = bounding_sphere(np.asarray(ball.vertices) + [0.01, 0.02, -0.03])
+    assert np.allclose(c, [0.01, 0.02, -0.03], atol=1e-9) and r == pytest.approx(0.04, rel=1e-6)
+    c, r = bounding_sphere(trimesh.creation.box(extents=(0.08, 0.06, 0.04)).vertices)
+    assert np.allclose(c, 0) and r == pytest.approx(np.sqrt(0.04 ** 2 + 0.03 ** 2 + 0.02 ** 2))
+    with pytest.raises(InputError):
+        bounding_sphere(np.zeros((0, 3)))
+
+
+def test_the_widget_frames_the_object():
+    """set_object aims the camera at the object's bounding sphere: the root is moved by -centre (meshcat orbits
+    its world origin), the camera sits at the frame_sphere distance, and clicks still use object coordinates."""
+    from clickdiff_lite.viz.scene import CAMERA_PATH, FRAME_MARGIN, frame_sphere, object_to_three
+
+    c = np.array([0.01, -0.005, 0.008])
+    for r in (0.03, 0.06):
+        ball = trimesh.creation.icosphere(subdivisions=3, radius=r)
+        ball.apply_translation(c)
+        w = ClickWidget(ball, scm_factory=lambda p, n: FakeClickSCM(p))
+        sc = w.scene
+        assert np.allclose(sc.target, c, atol=1e-4) and sc.radius == pytest.approx(r, rel=1e-3)
+        cmds = sc.decoded()
+        root = [x for x in cmds if x["type"] == "set_transform" and x["path"] == "/clickdiff"]
+        assert len(root) == 1
+        m = np.asarray(root[0]["matrix"], dtype=np.float64).reshape(4, 4).T  # meshcat: column-major
+        assert np.allclose(m[:3, 3], -sc.target) and np.allclose(m[:3, :3], np.eye(3))
+        cam = {x["property"]: x["value"] for x in cmds if x["type"] == "set_property" and x["path"] == CAMERA_PATH}
+        pos, target = frame_sphere(sc.target, sc.radius, sc.view, cam["fov"], margin=FRAME_MARGIN)
+        # the camera property is relative to the orbit centre (= the target), in three.js axes (Y-up)
+        assert np.allclose(cam["position"], object_to_three(pos - target), atol=1e-9)
+        assert np.linalg.norm(cam["position"]) == pytest.approx(FRAME_MARGIN * r / np.sin(np.radians(20)), rel=1e-3)
+        assert cam["near"] < np.linalg.norm(cam["position"]) - r and cam["far"] > np.linalg.norm(cam["position"]) + r
+        # the widget's clicks are in the object frame, untouched by the framing
+        top = c + [0, 0, r]
+        assert w.click(top, "thumb") and np.allclose(w.clicks[0].point, top, atol=0.01)
+
+
+def test_meshcat_controls_are_hidden_by_default():
+    """Meshcat's own dat.GUI panel ("Open Controls") covers the view's top-right corner: hidden unless asked."""
+    assert MeshcatView().show_controls is False
+    box = trimesh.creation.box(extents=(0.08, 0.06, 0.04))
+    w = ClickWidget(box, scm_factory=lambda p, n: FakeClickSCM(p))
+    assert w.view.show_controls is False
+    assert ClickWidget(box, scm_factory=lambda p, n: FakeClickSCM(p), show_controls=True).view.show_controls is True
+    assert "show_controls" in w.view.keys  # a synced trait: the front end reads and watches it
+    src = esm_source()
+    assert 'model.get("show_controls")' in src and '"change:show_controls"' in src
+    assert 'style.display = show ? "" : "none"' in src
+    from clickdiff_lite.viz.testpage import widget_state
+
+    assert widget_state(w.view)["show_controls"] is False

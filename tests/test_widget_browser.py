@@ -4,8 +4,9 @@ A local page (served from a temp folder by a localhost server started and stoppe
 the widget's ES module with a fake anywidget model fed with a real widget's state. Checked: the scene renders
 (screenshot not blank, object pixels where the object is), a real pointer click on the object yields the
 surface point a raycast gives (computed here in Python with trimesh, within 2 mm), the message for Python is
-well formed and drives ClickWidget, an orbit drag is not a click, a miss says so, and the static HTML export
-renders too. Skips (with the reason) only where chromium / chromedriver / selenium are not installed.
+well formed and drives ClickWidget, an orbit drag is not a click, a miss says so, the camera frames the object
+(looks at its bounding sphere's centre), meshcat's "Open Controls" panel is hidden unless asked, and the static
+HTML export renders too. Skips (with the reason) only where chromium / chromedriver / selenium are not installed.
 """
 from __future__ import annotations
 
@@ -25,11 +26,15 @@ pytestmark = pytest.mark.skipif(why is not None, reason=f"browser tests need hea
 from test_widget import FakeClickSCM  # noqa: E402  (same folder; the fake ClickSCM contract)
 
 W, H = 640, 420  # page width, viewer height (px)
+#: the box is moved off the origin, so the camera's target (its centre) is not the object frame's origin
+OFFSET = np.array([0.01, -0.005, 0.004])
 
 
 @pytest.fixture(scope="module")
 def obj():
-    return trimesh.creation.box(extents=(0.08, 0.06, 0.05))
+    box = trimesh.creation.box(extents=(0.08, 0.06, 0.05))
+    box.apply_translation(OFFSET)
+    return box
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +43,8 @@ def widget(obj):
 
     pts = trimesh.sample.sample_surface(obj, 1500, seed=0)[0].astype(np.float32)
     w = ClickWidget(obj, obj_points=pts, scm_factory=lambda p, n: FakeClickSCM(p), height=H)
-    w.click([0.04, 0.0, 0.0], "thumb")  # paint something
+    w.click(OFFSET + [0.04, 0.0, 0.0], "thumb")  # paint something (the +x face)
+    assert np.allclose(w.scene.target, OFFSET, atol=1e-6)
     return w
 
 
@@ -89,8 +95,9 @@ def _screenshot(el):
     return np.asarray(Image.open(io.BytesIO(el.screenshot_as_png)).convert("RGB")).astype(np.float32) / 255
 
 
-def _camera(d):
-    """Camera position in the object frame (m), vertical fov (deg), canvas size (CSS px), from the page."""
+def _camera(d, target=(0.0, 0.0, 0.0)):
+    """Camera position in the object frame (m), vertical fov (deg), canvas size (CSS px), from the page.
+    ``target``: the scene's target (the object-frame point at meshcat's world origin: ``Scene.frame``)."""
     c = d.execute_script("""
         const v = globalThis.__clickdiffViews[0].viewer, cam = v.camera;
         v.scene.updateMatrixWorld(true);
@@ -99,13 +106,13 @@ def _camera(d):
         const r = v.renderer.domElement.getBoundingClientRect();
         return {p: [p.x, p.y, p.z], fov: cam.fov, aspect: cam.aspect, w: r.width, h: r.height};""")
     pw = np.asarray(c["p"])  # three.js world (Y-up) -> object frame (Z-up): (x, y, z) -> (x, -z, y)
-    return np.array([pw[0], -pw[2], pw[1]]), c["fov"], c["aspect"], c["w"], c["h"]
+    return np.array([pw[0], -pw[2], pw[1]]) + np.asarray(target), c["fov"], c["aspect"], c["w"], c["h"]
 
 
-def _expected_hit(mesh, cam, fov, aspect, w, h, px, py):
-    """Ray through pixel (px, py) of a perspective camera at ``cam`` looking at the origin with +Z up
+def _expected_hit(mesh, cam, fov, aspect, w, h, px, py, target=(0.0, 0.0, 0.0)):
+    """Ray through pixel (px, py) of a perspective camera at ``cam`` looking at ``target`` with +Z up
     (the viewer's convention), intersected with ``mesh`` by trimesh: the nearest surface point (3,) or None."""
-    f = -cam / np.linalg.norm(cam)
+    f = (np.asarray(target) - cam) / np.linalg.norm(np.asarray(target) - cam)
     r = np.cross(f, [0, 0, 1.0])
     r /= np.linalg.norm(r)
     u = np.cross(r, f)
@@ -148,11 +155,47 @@ def test_scene_renders(page, widget):
     red = np.array([0.894, 0.102, 0.110])
     assert (np.abs(img - red).max(-1) < 0.25).sum() > 30
     # the camera the page uses is the one the Python scene commands set
-    from clickdiff_lite.viz.scene import camera_position, fit_distance
+    from clickdiff_lite.viz.scene import frame_sphere
 
-    cam, fov, _, _, _ = _camera(page)
-    want = camera_position(widget.scene.view, fit_distance(widget.scene.radius))
+    sc = widget.scene
+    cam, fov, _, _, _ = _camera(page, sc.target)
+    want, _ = frame_sphere(sc.target, sc.radius, sc.view, 40.0, margin=sc.margin)
     assert np.allclose(cam, want, atol=1e-6) and fov == pytest.approx(40)
+
+
+def test_camera_frames_the_object(page, widget):
+    """The object fills the view (framed by its bounding sphere): it spans most of the canvas height, centred."""
+    img = _screenshot(_canvas(page))
+    ys, xs = np.nonzero(img.min(-1) < 0.95)
+    height = (ys.max() - ys.min() + 1) / img.shape[0]
+    print(f"object spans {height:.0%} of the canvas height, {(xs.max() - xs.min() + 1) / img.shape[1]:.0%} of its width")
+    assert 0.55 < height < 0.98  # before the fit (a looser sphere, margin 1.25): about 45 %
+    assert abs((ys.max() + ys.min()) / 2 - img.shape[0] / 2) < 0.1 * img.shape[0]
+    assert abs((xs.max() + xs.min()) / 2 - img.shape[1] / 2) < 0.1 * img.shape[1]
+    # the camera looks at the target: its world direction points at meshcat's world origin
+    look = page.execute_script("""
+        const v = globalThis.__clickdiffViews[0].viewer, cam = v.camera;
+        v.scene.updateMatrixWorld(true);
+        const p = new cam.position.constructor(), d = new cam.position.constructor();
+        cam.getWorldPosition(p); cam.getWorldDirection(d);
+        return [p.x, p.y, p.z, d.x, d.y, d.z];""")
+    p, d = np.asarray(look[:3]), np.asarray(look[3:])
+    assert np.allclose(d, -p / np.linalg.norm(p), atol=1e-6)
+
+
+def test_meshcat_controls_panel_is_hidden_unless_asked(page):
+    """Meshcat's dat.GUI panel ("Open Controls") would cover the top-right corner: hidden by default, shown when
+    the model's show_controls turns True, hidden again when it turns False."""
+    js = """const g = globalThis.__clickdiffViews[0].viewer.gui.domElement;
+            const b = g.querySelector('.close-button') || g;  // the "Open Controls" bar
+            return [getComputedStyle(g).display, b.getBoundingClientRect().height];"""
+    disp, h = page.execute_script(js)
+    assert disp == "none" and h == 0
+    page.execute_script("window.model.set('show_controls', true)")
+    disp, h = page.execute_script(js)
+    assert disp != "none" and h > 0
+    page.execute_script("window.model.set('show_controls', false)")
+    assert page.execute_script(js)[0] == "none"
 
 
 def test_click_picks_the_raycast_surface_point(page, widget, obj):
@@ -173,8 +216,9 @@ def test_click_picks_the_raycast_surface_point(page, widget, obj):
         assert m["size"] == pytest.approx([W, H], abs=2)
         assert m["pixel"] == pytest.approx([W / 2 + ox, H / 2 + oy], abs=1.5)
         # the same ray, cast in Python
-        cam, fov, aspect, w, h = _camera(page)
-        want = _expected_hit(obj, cam, fov, aspect, w, h, *m["pixel"])
+        tgt = widget.scene.target
+        cam, fov, aspect, w, h = _camera(page, tgt)
+        want = _expected_hit(obj, cam, fov, aspect, w, h, *m["pixel"], target=tgt)
         assert want is not None
         err = np.linalg.norm(np.asarray(m["point"]) - want)
         print(f"pixel {m['pixel']}: picked {np.round(m['point'], 5).tolist()}, Python raycast "
@@ -205,24 +249,25 @@ def test_click_marker_sits_at_the_clicked_point(page, widget):
         node.object.traverse(o => { if (o.isMesh) mesh = o; });
         mesh.updateMatrixWorld(true);
         return Array.from(mesh.matrixWorld.elements.slice(12, 15));""")
-    want = object_to_three(widget.clicks[0].point)
+    want = object_to_three(np.asarray(widget.clicks[0].point) - widget.scene.target)  # the root is moved by -target
     assert np.allclose(pos, want, atol=1e-6), (pos, want)
 
 
-def test_drag_orbits_and_is_not_a_click(page, obj):
+def test_drag_orbits_and_is_not_a_click(page, obj, widget):
     canvas = _canvas(page)
-    cam0 = _camera(page)[0]
+    tgt = widget.scene.target
+    cam0 = _camera(page, tgt)[0]
     n0 = len(_clicks(page))
     _pointer(page, canvas, -20, 0, drag=60)
     assert len(_clicks(page)) == n0, "an orbit drag must not report a click"
     _wait_rendered(page)
-    cam1, fov, aspect, w, h = _camera(page)
+    cam1, fov, aspect, w, h = _camera(page, tgt)
     assert np.linalg.norm(cam1 - cam0) > 0.01, "the drag should have orbited the camera"
     # after orbiting, picking is still right (the frame conversion does not depend on the view)
     _pointer(page, canvas, 10, 10)
     m = _clicks(page)[-1]
     assert m["hit"] is True
-    want = _expected_hit(obj, cam1, fov, aspect, w, h, *m["pixel"])
+    want = _expected_hit(obj, cam1, fov, aspect, w, h, *m["pixel"], target=tgt)
     assert np.linalg.norm(np.asarray(m["point"]) - want) < 0.002
 
 
@@ -239,7 +284,7 @@ def test_scene_updates_replay_in_the_page(page, widget):
 
     from clickdiff_lite.viz.testpage import widget_state
 
-    widget.click([0.0, 0.0, 0.025], "middle")
+    widget.click(OFFSET + [0.0, 0.0, 0.025], "middle")
     st = widget_state(widget.view)
     page.execute_script("""
         const st = JSON.parse(arguments[0]);

@@ -9,9 +9,11 @@ A :class:`Scene` records meshcat's own command classes (``SetObject``, ``SetTran
 
 Coordinate convention (the same in the HTML, the widget and the PNG figures of :mod:`.figures`):
 object-frame metres are drawn as they are, with the object frame's **+Z up** (meshcat is Z-up, so no
-transform is applied anywhere), and the default camera looks at the object's centroid (the origin) from
-the direction given by ``view = (elevation, azimuth)`` in degrees, matplotlib's convention
-(azimuth in the XY plane from +X, elevation from the XY plane towards +Z).
+rotation is applied anywhere), and the default camera looks at the scene's ``target`` (default the object's
+centroid, the origin) from the direction given by ``view = (elevation, azimuth)`` in degrees, matplotlib's
+convention (azimuth in the XY plane from +X, elevation from the XY plane towards +Z). Meshcat's orbit controls
+always turn about meshcat's world origin, so a target other than the origin is brought there by translating the
+scene's root by ``-target`` (:meth:`Scene.frame`); everything under the root keeps object-frame coordinates.
 
 Everything the scene draws lives under one root path (default ``/clickdiff``); viewer settings
 (camera, background, grid) live at meshcat's own paths.
@@ -50,6 +52,9 @@ DEFAULT_VIEW = (25.0, -60.0)
 DEFAULT_FOV = 40.0
 #: Meshcat's path of the default camera object (its frame is three.js world: Y-up).
 CAMERA_PATH = "/Cameras/default/rotated/<object>"
+#: Default margin of :func:`fit_distance`; :data:`FRAME_MARGIN` is the tighter one :meth:`Scene.frame` uses.
+FIT_MARGIN = 1.25
+FRAME_MARGIN = 1.1
 
 
 def _mpath(path: str) -> MPath:
@@ -70,9 +75,49 @@ def object_to_three(p) -> np.ndarray:
     return np.stack([p[..., 0], p[..., 2], -p[..., 1]], -1)
 
 
-def fit_distance(radius: float, fov: float = DEFAULT_FOV, margin: float = 1.25) -> float:
-    """Camera distance (m) at which a sphere of ``radius`` (m) around the target fills the view."""
+def fit_distance(radius: float, fov: float = DEFAULT_FOV, margin: float = FIT_MARGIN) -> float:
+    """Camera distance (m) at which a sphere of ``radius`` (m) around the target fills the view: ``margin *
+    radius / sin(fov / 2)`` (``fov`` in degrees; ``margin`` 1 = the sphere touches the view's edges)."""
     return margin * max(float(radius), 1e-3) / math.sin(math.radians(fov) / 2)
+
+
+def bounding_sphere(points) -> tuple[np.ndarray, float]:
+    """A sphere holding every point: ``points`` (N, 3) m -> (centre (3,) m, radius m).
+
+    The centre is the middle of the axis-aligned bounding box and the radius the largest distance from it: not the
+    smallest enclosing sphere, but exact for boxes and spheres and close for compact objects (a mug's handle moves
+    the centre towards it, unlike the centroid)."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(p) == 0 or not np.isfinite(p).all():
+        raise InputError(f"bounding_sphere needs finite points (N, 3), N >= 1, got {p.shape} "
+                         f"({'non-finite values' if len(p) else 'no points'}).")
+    c = 0.5 * (p.min(0) + p.max(0))
+    return c, float(np.linalg.norm(p - c, axis=1).max())
+
+
+def frame_sphere(center, radius: float, view=DEFAULT_VIEW, fov: float = DEFAULT_FOV, aspect: float = 1.0,
+                 margin: float = FRAME_MARGIN) -> tuple[np.ndarray, np.ndarray]:
+    """Camera position and target that frame a sphere; pure (no scene).
+
+    Args:
+        center: (3,) m, the sphere's centre in the object frame (Z-up).
+        radius: m.
+        view: (elevation, azimuth) degrees of the camera seen from the centre (matplotlib's convention).
+        fov: the camera's vertical field of view, degrees.
+        aspect: width / height of the view; below 1 the horizontal field of view is the narrower one and decides.
+        margin: >= 1; the distance is ``margin`` times the one at which the sphere touches the view's edges.
+
+    Returns:
+        (position (3,), target (3,)), metres in the object frame: ``target = center`` and ``position = center +
+        d * u(view)`` with ``u`` the unit vector of :func:`camera_position` and ``d = margin * radius /
+        sin(half)``, ``half`` the smaller of the vertical and horizontal half fields of view. ``d`` is
+        proportional to ``radius``; the sphere's outline subtends ``asin(sin(half) / margin)`` from the camera.
+    """
+    c = np.asarray(center, dtype=np.float64).reshape(3)
+    v_half = math.radians(float(fov)) / 2
+    half = min(v_half, math.atan(float(aspect) * math.tan(v_half)))
+    d = fit_distance(radius, math.degrees(2 * half), margin)
+    return c + camera_position(view, d), c
 
 
 def display_mesh(vertices, faces, max_edge: float = 0.004, max_faces: int = 60000, near=None,
@@ -201,6 +246,10 @@ class Scene:
         self._next_id = 0
         self.view = tuple(view)
         self.radius = float(radius)
+        #: (3,) m, object frame: the point the camera looks at and orbits (see :meth:`frame`)
+        self.target = np.zeros(3)
+        #: the margin of the camera distance (:func:`fit_distance`)
+        self.margin = FIT_MARGIN
         self.set_property("/Grid", "visible", bool(grid))
         self.set_property("/Axes", "visible", False)
         # meshcat's gradient background is a 1x2 RGB texture that some WebGL back ends (SwiftShader) draw
@@ -303,20 +352,44 @@ class Scene:
     # ------------------------------------------------------------------ camera and helpers
     def set_camera(self, view=None, radius: float | None = None, fov: float = DEFAULT_FOV,
                    distance: float | None = None) -> None:
-        """Point meshcat's default camera at the origin from ``view = (elev, azim)`` (degrees).
+        """Point meshcat's default camera at :attr:`target` (the origin unless :meth:`frame` moved it) from
+        ``view = (elev, azim)`` (degrees).
 
-        ``distance`` (m) defaults to the distance at which a sphere of ``radius`` fills the view.
+        ``distance`` (m) defaults to the distance at which a sphere of ``radius`` fills the view
+        (:func:`fit_distance` with :attr:`margin`).
         """
         if view is not None:
             self.view = tuple(view)
         if radius is not None:
             self.radius = float(radius)
-        d = distance if distance is not None else fit_distance(self.radius, fov)
+        d = distance if distance is not None else fit_distance(self.radius, fov, self.margin)
         pos = object_to_three(camera_position(self.view, d))
         self.set_property(CAMERA_PATH, "fov", float(fov))
         self.set_property(CAMERA_PATH, "near", float(max(d / 100, 1e-3)))
         self.set_property(CAMERA_PATH, "far", float(d * 50))
         self.set_property(CAMERA_PATH, "position", [float(x) for x in pos])
+
+    def frame(self, center, radius: float, view=None, fov: float = DEFAULT_FOV, margin: float = FRAME_MARGIN) -> None:
+        """Aim the camera at a sphere (``center`` (3,) m in the object frame, ``radius`` m) and fill the view with
+        it (:func:`frame_sphere`; e.g. an object's :func:`bounding_sphere`).
+
+        Meshcat's orbit controls look at and turn about meshcat's world origin (even when ``/Cameras/default`` is
+        moved), so the target is brought there: the scene's root gets the transform "translate by ``-center``".
+        Coordinates under the root (meshes, markers, hands) stay object-frame metres, and the click widget's picked
+        points come back in the object frame. Sets :attr:`target`, :attr:`radius`, :attr:`margin`.
+        """
+        c = np.asarray(center, dtype=np.float64).reshape(3)
+        if not np.isfinite(c).all() or not (np.isfinite(radius) and radius > 0):
+            raise InputError(f"frame needs a finite centre (3,) m and a radius > 0 m, got {c.tolist()}, {radius}.")
+        if view is not None:
+            self.view = tuple(view)
+        pos, target = frame_sphere(c, radius, self.view, fov, margin=margin)
+        self.target = target
+        self.margin = float(margin)
+        m = np.eye(4)
+        m[:3, 3] = -target
+        self.set_transform(self.root, m)
+        self.set_camera(radius=float(radius), fov=fov, distance=float(np.linalg.norm(pos - target)))
 
     def add_mesh(self, name: str, vertices, faces, color=C.OBJECT_RGB, vertex_colors=None,
                  opacity: float = 1.0, material: str = "lambert") -> int:

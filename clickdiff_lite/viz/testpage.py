@@ -64,7 +64,8 @@ def widget_state(view) -> dict:
     sc = dict(view._scene)
     if sc:
         sc["cmds"] = [base64.b64encode(bytes(b)).decode("ascii") for b in sc["cmds"]]
-    return {"_scene": sc, "pick_path": view.pick_path, "height": view.height, "last_click": {}}
+    return {"_scene": sc, "pick_path": view.pick_path, "height": view.height,
+            "show_controls": bool(getattr(view, "show_controls", False)), "last_click": {}}
 
 
 def write_page(folder, view, width: int = 640) -> Path:

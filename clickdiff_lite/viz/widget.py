@@ -7,6 +7,8 @@ Two layers:
   command bytes (a synced trait, so every view of the widget shows the same scene). A click on the object mesh
   (press and release within 4 px; more is an orbit drag) is raycast in three.js against the object mesh only
   and comes back to Python in ``last_click`` as the picked surface point in the object's frame (metres).
+  The camera frames the object (its bounding sphere fills the view: :meth:`Scene.frame`), and meshcat's own
+  "Open Controls" panel (dat.GUI: scene tree, save/load) is hidden unless ``show_controls`` is True.
 * :class:`ClickWidget` (an ipywidgets VBox): the view plus controls (finger selector in the finger colours,
   contact radius, undo, clear, number of samples, Generate, previous/next grasp, a status line).
 
@@ -38,7 +40,7 @@ from ..contact.clicks import Click
 from ..errors import ClickDiffError, InputError
 from ..grasps import GenerateFn, Grasps
 from . import colors as C
-from .scene import Scene, display_mesh
+from .scene import Scene, bounding_sphere, display_mesh
 
 log = logging.getLogger(__name__)
 
@@ -98,12 +100,14 @@ class MeshcatView(anywidget.AnyWidget):
     """Meshcat's viewer replaying a :class:`Scene`; reports clicks on the mesh at ``pick_path``.
 
     ``last_click`` (set by the front end): ``{seq, hit, point: [x, y, z] m (object frame) or None, face,
-    distance (m, camera to hit), pixel: [x, y], size: [w, h], shift}``.
+    distance (m, camera to hit), pixel: [x, y], size: [w, h], shift}``. ``show_controls``: show meshcat's own
+    controls panel ("Open Controls", top right of the view); hidden by default (it covers the view's corner).
     """
 
     _scene = T.Dict().tag(sync=True)
     pick_path = T.Unicode("/clickdiff/object").tag(sync=True)
     height = T.Int(480).tag(sync=True)
+    show_controls = T.Bool(False).tag(sync=True)
     last_click = T.Dict().tag(sync=True)
 
     def __init__(self, scene: Scene | None = None, **kwargs):
@@ -186,11 +190,14 @@ class ClickWidget(W.VBox):
             (default: from ``clickdiff_lite.hand.load_hand()``).
         scm_factory: ``(obj_points, normals) -> ClickSCM``-like object (default ``contact.ClickSCM``).
         radius: default contact radius (m); n_samples: default number of grasps; height: viewer height (px).
+        show_controls: show meshcat's own controls panel in the viewer (hidden by default; also
+            ``widget.view.show_controls = True`` later).
     """
 
     def __init__(self, obj=None, obj_points=None, normals=None, *, generate_fn: GenerateFn | None = None,
                  hand_faces=None, finger_labels=None, scm_factory: Callable | None = None, n_points: int = 2048,
-                 seed: int = 0, radius: float = 0.01, n_samples: int = 4, height: int = 480):
+                 seed: int = 0, radius: float = 0.01, n_samples: int = 4, height: int = 480,
+                 show_controls: bool = False):
         self.generate_fn = generate_fn
         self.hand_faces = hand_faces
         self.finger_labels = finger_labels
@@ -210,7 +217,8 @@ class ClickWidget(W.VBox):
         self._transfer = None
         self._reset_click_cache()
         self.scene = Scene()
-        self.view = MeshcatView(self.scene, height=height, pick_path=self.scene.path(OBJECT_NAME))
+        self.view = MeshcatView(self.scene, height=height, pick_path=self.scene.path(OBJECT_NAME),
+                                show_controls=bool(show_controls))
         self.view.observe(self._on_last_click, names="last_click")
         self._build_controls(radius, n_samples)
         super().__init__(children=[self._top, self.view, self._bottom, self._status_html],
@@ -350,7 +358,7 @@ class ClickWidget(W.VBox):
         clicker = factory(pts, nrm)
         display_v, display_f = display_mesh(verts, faces, max_faces=40000)
         transfer = C.transfer_weights(pts, display_v)
-        radius = float(np.linalg.norm(display_v, axis=1).max())
+        centre, radius = bounding_sphere(display_v)
         # everything is checked and built: commit
         self.obj, self.obj_points, self.clicker = obj, pts, clicker
         self.obj_normals = nrm
@@ -358,7 +366,8 @@ class ClickWidget(W.VBox):
         self._reset_click_cache()
         self.grasps = None
         self.current = 0
-        self.scene = Scene(radius=1.3 * radius)
+        self.scene = Scene()
+        self.scene.frame(centre, radius)  # the camera looks at the object's bounding sphere and fills the view
         self._paint()
         self.view.show(self.scene)
         self._update_browser()
@@ -566,7 +575,7 @@ class ClickWidget(W.VBox):
         self.current = 0
         self._show_current(refresh=False)
         # zoom out enough to see most of the hands; the object (the camera's target) stays the focus
-        hand_r = float(np.linalg.norm(verts.reshape(-1, 3), axis=1).max())
+        hand_r = float(np.linalg.norm(verts.reshape(-1, 3) - self.scene.target, axis=1).max())
         if 0.8 * hand_r > self.scene.radius:
             self.scene.set_camera(radius=0.8 * hand_r)
         self.view.refresh()

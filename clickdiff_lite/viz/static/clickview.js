@@ -8,6 +8,7 @@
 //              a view applies every command whose id is above the last id it applied (a new uid: start over)
 //   pick_path  meshcat path of the object mesh that clicks are raycast against (e.g. "/clickdiff/object")
 //   height     viewer height, px
+//   show_controls  show meshcat's own dat.GUI panel ("Open Controls"); hidden when false (the default)
 // Model trait written here:
 //   last_click {seq, hit, point: [x,y,z] (object frame, m), face, distance (m), pixel: [x,y], size: [w,h]}
 //              a press and release that moved less than MOVE_TOL px (an orbit drag moves more)
@@ -49,7 +50,7 @@ function visibleInScene(obj) {
 }
 
 export function createView(el, opts) {
-  // opts: {height, getScene(), getPickPath(), onClick(msg)}
+  // opts: {height, showControls, getScene(), getPickPath(), onClick(msg)}
   const { Viewer, THREE } = loadMeshCat();
   const outer = document.createElement("div");
   outer.className = "clickdiff-view";
@@ -75,7 +76,13 @@ export function createView(el, opts) {
     const height = h === undefined ? pane.clientHeight : h;
     if (width > 0 && height > 0) setSize(width, height);
   };
-  if (viewer.gui) viewer.gui.domElement.style.zIndex = "1";
+  // meshcat's dat.GUI panel sits in the view's top-right corner (appended to the pane's parent): hidden unless asked
+  function showControls(show) {
+    if (!viewer.gui) return;
+    viewer.gui.domElement.style.zIndex = "1";
+    viewer.gui.domElement.style.display = show ? "" : "none";
+  }
+  showControls(!!opts.showControls);
 
   let alive = true;
   const loop = () => {
@@ -164,7 +171,7 @@ export function createView(el, opts) {
   pane.addEventListener("pointerup", onUp, true);
 
   sync();
-  const handle = { viewer, THREE, pane, sync, pick, state };
+  const handle = { viewer, THREE, pane, sync, pick, state, showControls };
   el.__clickdiff = handle;
   (globalThis.__clickdiffViews = globalThis.__clickdiffViews || []).push(handle);
 
@@ -189,6 +196,7 @@ export function createView(el, opts) {
 function render({ model, el }) {
   const view = createView(el, {
     height: model.get("height"),
+    showControls: model.get("show_controls"),
     getScene: () => model.get("_scene"),
     getPickPath: () => model.get("pick_path"),
     onClick: (msg) => {
@@ -202,11 +210,14 @@ function render({ model, el }) {
   const onHeight = () => {
     view.pane.parentElement.style.height = model.get("height") + "px";
   };
+  const onControls = () => view.showControls(!!model.get("show_controls"));
   model.on("change:_scene", onScene);
   model.on("change:height", onHeight);
+  model.on("change:show_controls", onControls);
   return () => {
     model.off("change:_scene", onScene);
     model.off("change:height", onHeight);
+    model.off("change:show_controls", onControls);
     view.dispose();
   };
 }
