@@ -18,6 +18,14 @@ NaN per grasp and skipped by the mean (``nanmean``, as ARCTIC does).
 ``evaluate_grasps``      all of the above in one dict whose keys name the SR mode
 =======================  ============================================================================
 
+The code each metric follows (re-derived from reading it, never copied): MPJPE / MRRPE / CDev - ARCTIC,
+zc-alexfan/arctic ``src/utils/eval_modules.py`` (``eval_mpjpe_ra``, ``eval_cdev``) and ``common/metrics.py``
+(``compute_mrrpe``, ``contact_deviation``); penetration depth and contact ratio - GraspTTA, hwjiang1510/GraspTTA
+``metric/penetration.py`` / ``metric/contactutils.py``; intersection volume - HALO, korrawe/halo
+``halo/utils/intersection.py`` (``intersection_eval``); diversity entropy / cluster size - korrawe/halo
+``halo/evaluate_cluster.py`` (``diversity``); simulation displacement - hwjiang1510/GraspTTA ``metric/simulate.py``
+(:mod:`clickdiff_lite.simulation`). The Success Rate is the paper's own (no public code): our reading is stated.
+
 Object arguments (``obj``) may be: an SDF with ``.query(points) -> signed distance`` (negative inside,
 ``objects.SDFGrid``), any callable with that signature, a ``trimesh.Trimesh`` (exact signed distance), or
 object points ``(N,3)`` / ``(B,N,3)`` (unsigned distance to the nearest point: no inside test, so deep
@@ -56,6 +64,7 @@ __all__ = [
     "format_metrics",
     "SR_MODES",
     "CONTACT_RATIO_TOL",
+    "CONTACT_RATIO_MODES",
 ]
 
 #: Success-Rate modes: "precision" = |A∩B| / |A| (our reading of the paper's sentence), "iou" = |A∩B| / |A∪B|.
@@ -251,9 +260,23 @@ def success_rate(pred_hand_vertices, gt_hand_vertices, obj, *, mode: str = "prec
     return _reduce(per * 100.0, reduction)
 
 
-def contact_ratio(hand_vertices, obj, *, tol: float = CONTACT_RATIO_TOL) -> float:
-    """% of grasps with at least one hand vertex inside the object or within ``tol`` (5 mm, GraspTTA) of it."""
-    return float(contact_vertices(hand_vertices, obj, tol).any(1).double().mean() * 100.0)
+#: Contact-ratio conventions: "graspTTA" (a vertex inside or within 5 mm) | "penetration" (HALO / ContactGen:
+#: a vertex inside the object).
+CONTACT_RATIO_MODES = ("grasptta", "penetration")
+
+
+def contact_ratio(hand_vertices, obj, *, tol: float = CONTACT_RATIO_TOL, mode: str = "grasptta") -> float:
+    """% of grasps in contact with the object, two conventions that differ a lot on the same hands (25 % vs 64 %
+    in one check), so a table must say which:
+
+    - ``mode="grasptta"`` (default; hwjiang1510/GraspTTA ``metric/contactutils.py``): at least one hand vertex
+      inside the object or within ``tol`` (5 mm) of it;
+    - ``mode="penetration"`` (HALO / ContactGen's evaluation): at least one hand vertex inside the object.
+    """
+    if mode not in CONTACT_RATIO_MODES:
+        raise InputError(f"mode must be one of {CONTACT_RATIO_MODES}, got {mode!r}.")
+    return float(contact_vertices(hand_vertices, obj, tol if mode == "grasptta" else 0.0).any(1).double().mean()
+                 * 100.0)
 
 
 # ----------------------------------------------------------------------------------------- penetration

@@ -104,6 +104,13 @@ def test_penetration_depth_and_contact_ratio():
     # grasp 0 penetrates, grasp 1 is 1 cm away (> 5 mm): 50 %
     assert metrics.contact_ratio(h, sdf) == pytest.approx(50.0)
     assert metrics.contact_ratio(h, sdf, tol=0.02) == pytest.approx(100.0)
+    # HALO / ContactGen count only the hands that penetrate: grasp 0 (2 mm in) -> 50 %; a hand 3 mm *outside*
+    # counts for GraspTTA (within 5 mm) but not for them
+    near = torch.tensor([[[0.0, 0, 0.053], [0, 0, 0.1]]], dtype=torch.float64)
+    assert metrics.contact_ratio(h, sdf, mode="penetration") == pytest.approx(50.0)
+    assert metrics.contact_ratio(near, sdf) == 100.0 and metrics.contact_ratio(near, sdf, mode="penetration") == 0.0
+    with pytest.raises(InputError, match="grasptta"):
+        metrics.contact_ratio(h, sdf, mode="halo")
 
 
 def _box_mesh(lo, hi):
