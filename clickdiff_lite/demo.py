@@ -28,10 +28,10 @@ Metrics (all per grasp, then the mean over grasps):
   ground-truth contact vertices to their object points; here the "contacts" are the clicks
   (:func:`clickdiff_lite.metrics.click_deviation`, also what the click widget's status line reports).
 - **penetration** (mm, %, cm^3): deepest hand vertex inside the object (SDF grid,
-  :func:`clickdiff_lite.metrics.penetration_depth`) and the share of hand vertices inside it; with ``volume=True``
-  (``--volume``) also the hand/object intersection volume on 2 mm voxels
-  (:func:`clickdiff_lite.metrics.intersection_volume`; several CPU seconds per grasp, so off by default; NaN
-  for a grasp with more than 20 % of its vertices inside the object, which is not grasping it).
+  :func:`clickdiff_lite.metrics.penetration_depth`) and the share of hand vertices inside it, and the hand/object
+  intersection volume on 1 mm voxels against the object's mesh (:func:`clickdiff_lite.metrics.intersection_volume`,
+  HALO's definition, ~20-40 ms per grasp; ``volume=False`` / ``--no-volume`` leaves it out; NaN for a grasp with
+  more than 20 % of its vertices inside the object, which is not grasping it).
 - **contact ratio** (%): grasps with a hand vertex inside or within 5 mm of the object
   (:func:`clickdiff_lite.metrics.contact_ratio`).
 - **diversity** (mm): mean pairwise joint distance between the grasps (:func:`clickdiff_lite.metrics.diversity`).
@@ -64,7 +64,7 @@ TRAIN_COMMAND = "bash tools/train_bundled.sh synthetic"
 CLICK_RADIUS = 0.01
 #: Voxel size of the intersection volume (m), and the share of hand vertices inside the object (%) above which
 #: a grasp's volume is not computed (reported as NaN: such a hand is inside the object, not grasping it).
-VOLUME_PITCH = 0.002
+VOLUME_PITCH = 0.001
 MAX_INSIDE_FOR_VOLUME = 20.0
 #: Vertical offset of the index (+) and middle (-) clicks from the thumb's height (m).
 FINGER_SPACING = 0.012
@@ -127,11 +127,11 @@ def load_demo_model(checkpoint=None, device: str = "cpu"):
 
 
 # ------------------------------------------------------------------------------------------------ metrics
-def grasp_report(vertices, joints, mesh, clicks, hand, *, sdf=None, volume: bool = False) -> dict:
+def grasp_report(vertices, joints, mesh, clicks, hand, *, sdf=None, volume: bool = True) -> dict:
     """The demo's numbers for S grasps of one object (see the module docstring): a dict of floats (means over
     grasps) and ``per_grasp`` lists. vertices (S, 778, 3), joints (S, 21, 3) metres, object frame; clicks: what
     :func:`clickdiff_lite.metrics.click_deviation` takes (:class:`~clickdiff_lite.contact.Click` objects). ``volume``:
-    also the intersection volume (seconds of CPU per grasp; NaN when not computed)."""
+    also the intersection volume (against ``mesh``, exact voxel inside tests; NaN when not computed)."""
     import torch
 
     from . import metrics
@@ -146,7 +146,7 @@ def grasp_report(vertices, joints, mesh, clicks, hand, *, sdf=None, volume: bool
     depth = metrics.penetration_depth(v, sdf, reduction="none")
     # intersection volume (voxels at VOLUME_PITCH inside both meshes); its cost grows with the overlap, so a hand
     # that is mostly inside the object (a failed grasp: the depth already says so) is not voxelised
-    vol = np.array([metrics.intersection_volume(v[s:s + 1], hand.faces_closed, sdf, pitch=VOLUME_PITCH)
+    vol = np.array([metrics.intersection_volume(v[s:s + 1], hand.faces_closed, mesh, pitch=VOLUME_PITCH)
                     if volume and inside[s] <= MAX_INSIDE_FOR_VOLUME else float("nan") for s in range(len(v))])
     out = {
         "n_grasps": int(len(v)),
@@ -239,7 +239,7 @@ def _figures(mesh, pts, scm, clicks, verts, hand, title: str, out_dir: Path) -> 
 
 def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, samples: int = DEFAULT_SAMPLES,
              seed: int = 0, *, checkpoint=None, clicks: Optional[Sequence] = None, n_points: int = 2048,
-             steps: Optional[int] = None, volume: bool = False, progress: Optional[bool] = None, model=None,
+             steps: Optional[int] = None, volume: bool = True, progress: Optional[bool] = None, model=None,
              check_size: bool = True) -> DemoResult:
     """Run the demo (module docstring) and write its files into ``out_dir``. Returns :class:`DemoResult`.
 
@@ -323,6 +323,7 @@ def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, sample
 
 # ------------------------------------------------------------------------------------------------ the command
 def configure_parser(p) -> None:
+    import argparse
     """Flags of ``clickdiff-lite demo``."""
     from . import cli_types as T
 
@@ -336,8 +337,9 @@ def configure_parser(p) -> None:
                    help="ClickDiff checkpoint folder or a name under data_samples/checkpoints/ (default: the bundled "
                         f"'{CHECKPOINT_NAME}')")
     p.add_argument("--steps", type=T.positive_int, default=None, help="DDIM steps (default: ClickDiff's default)")
-    p.add_argument("--volume", action="store_true",
-                   help="also compute the hand/object intersection volume (several CPU seconds per grasp)")
+    p.add_argument("--no-volume", dest="volume", action="store_false",
+                   help="leave out the hand/object intersection volume (1 mm voxels, ~30 ms per grasp)")
+    p.add_argument("--volume", dest="volume", action="store_true", help=argparse.SUPPRESS)  # the old opt-in
     p.add_argument("--threads", type=T.threads, default=None, help="torch CPU threads (default: torch's)")
     p.add_argument("--any-size", action="store_true",
                    help="accept a mesh whose size is implausible in metres (default: refuse, e.g. a mesh in mm)")

@@ -433,8 +433,9 @@ CALIBRATION_SHIFTS = (0.002, 0.005, 0.010)
 def calibration_rows(metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs, seed: int = 0, *,
                      volume: bool = True) -> dict[str, dict]:
     """What the numbers mean: the ground-truth grasps moved by 2 / 5 / 10 mm in a random direction (one direction
-    per grasp, seeded), and another real grasp of the same object (the next test grasp of that object, cyclic,
-    moved into this grasp's object frame), each scored like a generated grasp."""
+    per grasp, seeded), and another real grasp of the same object (the next grasp of that object in the split,
+    cyclic, moved into this grasp's object frame; the grasp itself only for an object with one grasp), each
+    scored like a generated grasp."""
     g = torch.Generator().manual_seed(int(seed))
     v = metric_samples.hand_vertices[rows]
     j = metric_samples.hand_joints[rows]
@@ -444,12 +445,16 @@ def calibration_rows(metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs, seed:
     for shift in CALIBRATION_SHIFTS:
         r = score((v + shift * d)[:, None], (j + shift * d)[:, None], metric_samples, rows, sdfs, volume=volume)
         out[f"Ground truth moved {shift * 1000:.0f} mm (calibration)"] = r
-    names = [metric_samples.object_names[int(i)] for i in rows]
+    # the other grasp: the next test grasp of the same object in the whole split (cyclic), so that it is another
+    # grasp even when only one grasp per object is scored
+    all_names = list(metric_samples.object_names)
+    by_name: dict[str, list[int]] = {}
+    for k, n in enumerate(all_names):
+        by_name.setdefault(n, []).append(k)
     other = torch.empty(len(rows), dtype=torch.long)
-    for name in set(names):
-        js = [k for k, n in enumerate(names) if n == name]
-        for a, b in zip(js, js[1:] + js[:1]):
-            other[a] = rows[b]
+    for a, r in enumerate(rows.tolist()):
+        same = by_name[all_names[r]]
+        other[a] = same[(same.index(r) + 1) % len(same)]
     R, t = sdfs.rotmat, sdfs.transl
 
     def to_this(x, src, dst):  # posed = local @ R + t: from src's object frame into dst's

@@ -93,7 +93,11 @@ def test_demo_writes_the_view_the_pictures_and_the_numbers(tiny_checkpoint, hand
     assert z["mano"].shape == (2, 61) and z["vertices"].shape == (2, 778, 3) and z["scm"].shape == (2048, 5)
     assert list(z["click_fingers"]) == [0, 1, 2]
     rep = json.loads((out / "metrics.json").read_text(), parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
-    assert rep["intersection_volume_cm3"] is None  # not computed without --volume
+    # the intersection volume is computed by default (1 mm voxels against the mesh); NaN (None) only for a hand
+    # that is mostly inside the object
+    pg = rep["per_grasp"]
+    assert len(pg["intersection_volume_cm3"]) == 2 and rep["volume_pitch_mm"] == 1.0
+    assert all((v is None) == (ins > 20.0) for v, ins in zip(pg["intersection_volume_cm3"], pg["inside_vertices_pct"]))
     assert rep["n_grasps"] == 2 and rep["object"] == "mug" and rep["steps"] == 3
     # the printed click deviation is the distance from each click to its finger's fingertip region
     clicks = [dict(point=p, finger=int(f)) for p, f in zip(z["click_points"], z["click_fingers"])]

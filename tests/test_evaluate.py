@@ -137,6 +137,20 @@ def test_calibration_rows_order_the_shifts(samples, sdfs):
     assert "Another real grasp of the same object (calibration)" in cal
 
 
+def test_calibration_other_grasp_is_another_grasp_even_with_one_row_per_object(hand):
+    """'Another real grasp' comes from the whole split: with one scored grasp per object it is still a different
+    grasp of that object (not the grasp itself, which would score MPJPE 0 and SR 100)."""
+    from clickdiff_lite.evaluate import calibration_rows
+
+    two = toy_samples(hand, s=4, n=N, seed=3, n_objects=2)  # 2 objects x 2 grasps
+    radius = dict(zip(two.object_names, two.meta["radius"]))
+    sd = ObjectSDFs(two.object_names, lambda n: SphereSDF(radius[n]))
+    rows = select_conditions(two.object_names, 1)
+    assert len(rows) == 2
+    other = calibration_rows(two, rows, sd)["Another real grasp of the same object (calibration)"]
+    assert other["mpjpe_mm"] > 1.0 and other["sr_iou_pct"] < 100.0
+
+
 def test_map_quality_scores_the_truth_perfectly():
     from clickdiff_lite.evaluate import map_quality
 
