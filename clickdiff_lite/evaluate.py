@@ -72,6 +72,7 @@ METRIC_KEYS = {
     "diversity_mm": "Diversity, mean pairwise joint dist. (mm)",
     "diversity_entropy_nats": "Diversity, k-means entropy (HALO) (nats)",
     "diversity_cluster_cm": "Diversity, cluster size (HALO) (cm)",
+    "sim_displacement_cm": "Simulation displacement (GraspTTA) (cm)",
 }
 
 
@@ -331,21 +332,30 @@ def _closed_hand_faces() -> np.ndarray:
 _FACES_CLOSED: Optional[np.ndarray] = None
 
 
+def _open_hand_faces() -> np.ndarray:
+    """The hand's own faces (``HandModel.faces``: the simulation splits the hand by its skinning segments)."""
+    from .hand import load_hand
+
+    return np.asarray(load_hand().faces)
+
+
 def score(vertices: torch.Tensor, joints: torch.Tensor, metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs,
-          *, volume: bool = True, faces_closed=None) -> dict[str, Any]:
+          *, volume: bool = True, faces_closed=None, simulate: bool = False) -> dict[str, Any]:
     """Metrics of generated grasps (R, K, ...) against the ground truth of ``metric_samples[rows]``: means over all
     R*K grasps, plus ``per_object``. Units as in the literature (:data:`METRIC_KEYS`): MPJPE / CDev in mm,
     penetration depth in cm, intersection volume in cm^3 (``volume``; 1 mm voxels, :func:`~clickdiff_lite.metrics.
     intersection_volume` on the object's mesh when ``sdfs`` has meshes, else its SDF); CDev on the object's mesh
     vertices when it has meshes (the paper's / ARCTIC's setting) and on the ``metric_points`` surface samples
     (``cdev_samples_mm``); both contact ratios; diversity three ways (:func:`~clickdiff_lite.metrics.diversity`:
-    the pairwise distance per condition; HALO's entropy and cluster size over all R*K grasps pooled)."""
+    the pairwise distance per condition; HALO's entropy and cluster size over all R*K grasps pooled); with
+    ``simulate`` (needs meshes) the simulation displacement in cm (:func:`clickdiff_lite.simulation.
+    simulation_displacements`, GraspTTA's protocol; NaN for a run MuJoCo flags as unstable, skipped by the mean)."""
     from .metrics import (CONTACT_RATIO_TOL, cdev, contact_vertices, diversity, intersection_volume, mpjpe,
                           penetration_depth, success_rate)
 
     R, K = vertices.shape[:2]
     keys = ("mpjpe_mm", "cdev_mm", "cdev_samples_mm", "sr_precision_pct", "sr_iou_pct", "penetration_cm",
-            "volume_cm3", "inside_pct", "contact", "contact_pen")
+            "volume_cm3", "inside_pct", "contact", "contact_pen", "sim_displacement_cm")
     per: dict[str, list] = {k: [] for k in keys}
     names = [metric_samples.object_names[int(i)] for i in rows]
     by_obj: dict[str, list[int]] = {}
@@ -381,6 +391,16 @@ def score(vertices: torch.Tensor, joints: torch.Tensor, metric_samples, rows: to
                     obj.grid, obj.R[b:b + 1], obj.t[b:b + 1]), reduction="none")[0] for b in range(len(pv))])
         else:
             m["volume_cm3"] = torch.full((len(pv),), float("nan"), dtype=torch.float64)
+        m["sim_displacement_cm"] = torch.full((len(pv),), float("nan"), dtype=torch.float64)
+        if simulate:
+            from .simulation import simulation_displacements
+
+            mesh = sdfs.mesh(name)
+            if mesh is None:
+                raise InputError("simulate=True needs the objects' meshes (ObjectSDFs.from_meshes / for_samples).")
+            m["sim_displacement_cm"] = torch.as_tensor(simulation_displacements(
+                pv.double().numpy(), _open_hand_faces(), mesh, obj_rotmat=sdfs.rotmat[r].double().numpy(),
+                obj_transl=sdfs.transl[r].double().numpy()), dtype=torch.float64)
         # contact ratio (metrics.contact_ratio) per grasp, for the per-object means: GraspTTA's (a vertex inside
         # or within 5 mm) and HALO / ContactGen's (a vertex inside: the hands that penetrate)
         m["contact"] = contact_vertices(pv, obj, CONTACT_RATIO_TOL).any(1).double() * 100.0
@@ -431,7 +451,7 @@ CALIBRATION_SHIFTS = (0.002, 0.005, 0.010)
 
 
 def calibration_rows(metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs, seed: int = 0, *,
-                     volume: bool = True) -> dict[str, dict]:
+                     volume: bool = True, simulate: bool = False) -> dict[str, dict]:
     """What the numbers mean: the ground-truth grasps moved by 2 / 5 / 10 mm in a random direction (one direction
     per grasp, seeded), and another real grasp of the same object (the next grasp of that object in the split,
     cyclic, moved into this grasp's object frame; the grasp itself only for an object with one grasp), each
@@ -443,7 +463,8 @@ def calibration_rows(metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs, seed:
     d = torch.randn(len(rows), 1, 3, generator=g)
     d = d / d.norm(dim=-1, keepdim=True)
     for shift in CALIBRATION_SHIFTS:
-        r = score((v + shift * d)[:, None], (j + shift * d)[:, None], metric_samples, rows, sdfs, volume=volume)
+        r = score((v + shift * d)[:, None], (j + shift * d)[:, None], metric_samples, rows, sdfs, volume=volume,
+                  simulate=simulate)
         out[f"Ground truth moved {shift * 1000:.0f} mm (calibration)"] = r
     # the other grasp: the next test grasp of the same object in the whole split (cyclic), so that it is another
     # grasp even when only one grasp per object is scored
@@ -464,7 +485,8 @@ def calibration_rows(metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs, seed:
     ov = to_this(metric_samples.hand_vertices[other], other, rows)
     oj = to_this(metric_samples.hand_joints[other], other, rows)
     out["Another real grasp of the same object (calibration)"] = score(ov[:, None], oj[:, None], metric_samples,
-                                                                       rows, sdfs, volume=volume)
+                                                                       rows, sdfs, volume=volume,
+                                                                       simulate=simulate)
     return out
 
 
@@ -526,12 +548,14 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
                                 "grasps in the same order; clear the features cache (cache_dir()/features).")
         cond = by_n[n]
         mano, v, j, seconds, heats = generate_for_conditions(model, cond, rows, cfg, progress, return_maps=True)
-        results[name] = {**score(v, j, metric, rows, sdfs, volume=cfg.volume), "seconds": seconds,
+        results[name] = {**score(v, j, metric, rows, sdfs, volume=cfg.volume, simulate=cfg.simulate),
+                         "seconds": seconds,
                          "condition": model.condition}
         if cfg.refine:
             _, rv, rj, rs = refine_for_conditions(model, mano, metric, rows, progress=progress)
             results[f"{name} + refinement (beyond the paper)"] = {**score(rv, rj, metric, rows, sdfs,
-                                                                         volume=cfg.volume),
+                                                                         volume=cfg.volume,
+                                                                         simulate=cfg.simulate),
                                                                    "seconds": seconds + rs,
                                                                    "condition": model.condition}
         if cfg.diagnostics and model.semantic is not None and not diagnosed:
@@ -543,7 +567,8 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
             for label, given in (("Contact module given the GT map (diagnostic)", gt_maps),
                                  ("Contact module given the SCM-derived map (diagnostic)", scm_maps)):
                 _, dv, dj, ds = generate_for_conditions(model, cond, rows, cfg, progress, contact_maps=given)
-                results[label] = {**score(dv, dj, metric, rows, sdfs, volume=cfg.volume), "seconds": ds,
+                results[label] = {**score(dv, dj, metric, rows, sdfs, volume=cfg.volume, simulate=cfg.simulate),
+                                  "seconds": ds,
                                   "condition": "given map"}
             gt_rows = gt_maps[rows][:, None]
             maps[f"{name}: semantic module's map"] = map_quality(heats, gt_rows)
@@ -551,7 +576,7 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
                                                                                        gt_rows)
             maps["Ground-truth map"] = map_quality(gt_rows, gt_rows)
     if cfg.calibration:
-        results.update(calibration_rows(metric, rows, sdfs, cfg.seed, volume=cfg.volume))
+        results.update(calibration_rows(metric, rows, sdfs, cfg.seed, volume=cfg.volume, simulate=cfg.simulate))
     from .models.dual import DEFAULT_DDIM_STEPS
 
     steps = cfg.steps or (DEFAULT_DDIM_STEPS if cfg.sampler == "ddim" else "T")
@@ -774,8 +799,9 @@ def calibration_report(data: str = "synthetic", split: str = "test", *, cfg: Eva
     sdfs = ObjectSDFs.for_samples(data, split, metric, root)
     rows = select_conditions(metric.object_names, cfg.max_per_object)
     gt = score(metric.hand_vertices[rows][:, None], metric.hand_joints[rows][:, None], metric, rows, sdfs,
-               volume=cfg.volume)
-    methods = {"Ground truth": gt, **calibration_rows(metric, rows, sdfs, cfg.seed, volume=cfg.volume)}
+               volume=cfg.volume, simulate=cfg.simulate)
+    methods = {"Ground truth": gt, **calibration_rows(metric, rows, sdfs, cfg.seed, volume=cfg.volume,
+                                                      simulate=cfg.simulate)}
     notes = [f"{len(rows)} ground-truth test grasps on {len(set(metric.object_names[int(i)] for i in rows))} "
              f"objects; each row scores these hands against the ground truth like a generated grasp."]
     return EvalReport(data=data, split=split, methods=methods, config=asdict(cfg), notes=notes)
@@ -791,9 +817,10 @@ def _main(argv=None) -> int:
     ap.add_argument("folder", nargs="?", help="curves: the checkpoint folder")
     ap.add_argument("--data", default="synthetic", choices=["synthetic", "grab"])
     ap.add_argument("--split", default="test", choices=["train", "val", "test"])
+    ap.add_argument("--simulate", action="store_true", help="calibration: with the simulation displacement")
     a = ap.parse_args(argv)
     if a.what == "calibration":
-        print(format_table(calibration_report(a.data, a.split)))
+        print(format_table(calibration_report(a.data, a.split, cfg=EvalConfig(simulate=a.simulate))))
         return 0
     if a.folder is None:
         raise SystemExit("curves needs the checkpoint folder: python -m clickdiff_lite.evaluate curves DIR")

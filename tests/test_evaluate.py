@@ -220,3 +220,21 @@ def test_score_with_meshes_reports_literature_units(samples):
     assert off["volume_cm3"] == 0.0 and off["contact_ratio_pen_pct"] == 0.0
     no_vol = score(v, j, samples, rows, sd, volume=False)
     assert np.isnan(no_vol["volume_cm3"])
+
+
+def test_score_reports_the_simulation_displacement(samples, tmp_path, monkeypatch):
+    """simulate=True adds GraspTTA's simulation displacement (cm) per grasp: the ground truth holds its sphere
+    better than the same hands moved 5 cm away, where the sphere falls freely (~10.7 cm in 35 steps)."""
+    pytest.importorskip("mujoco")
+    pytest.importorskip("coacd")
+    monkeypatch.setenv("CLICKDIFF_CACHE_DIR", str(tmp_path))
+    radius = dict(zip(samples.object_names, samples.meta["radius"]))
+    spheres = {n: trimesh.creation.icosphere(subdivisions=2, radius=r) for n, r in radius.items()}
+    sd = ObjectSDFs.from_meshes(samples.object_names, spheres.__getitem__)
+    rows = torch.arange(2)
+    v, j = samples.hand_vertices[:2, None], samples.hand_joints[:2, None]
+    held = score(v, j, samples, rows, sd, volume=False, simulate=True)
+    away = score(v + torch.tensor([0.0, 0.0, 0.3]), j, samples, rows, sd, volume=False, simulate=True)
+    assert away["sim_displacement_cm"] == pytest.approx(10.72, abs=0.3)
+    assert held["sim_displacement_cm"] < away["sim_displacement_cm"]
+    assert np.isnan(score(v, j, samples, rows, sd, volume=False)["sim_displacement_cm"])  # off by default
