@@ -60,6 +60,10 @@ DEFAULT_SAMPLES = 4
 #: Where the demo's model comes from, and how it is made.
 CHECKPOINT_NAME = "synthetic"
 TRAIN_COMMAND = "bash tools/train_bundled.sh synthetic"
+#: How the demo generates (beyond the paper, labelled in its output): best-of-K candidates per grasp with the strict
+#: refinement (:meth:`clickdiff_lite.refine.RefineConfig.strict`), which keeps the fingers out of thin walls. It
+#: costs about K times one sample; ``ClickDiff.generate``'s own default is K = 1 with the default refinement (fast).
+DEMO_BEST_OF = 4
 #: Click radius of the default clicks (m), about a finger pad.
 CLICK_RADIUS = 0.01
 #: Voxel size of the intersection volume (m), and the share of hand vertices inside the object (%) above which
@@ -197,6 +201,16 @@ def _json_safe(x):
     return x
 
 
+def demo_generate_kwargs(best_of: int = DEMO_BEST_OF) -> dict:
+    """The keyword arguments the demo adds to ``ClickDiff.generate_from_clicks``: ``best_of`` candidates with the
+    strict refinement when ``best_of > 1``, else nothing (generate's defaults)."""
+    from .refine import RefineConfig
+
+    if isinstance(best_of, bool) or not isinstance(best_of, (int, np.integer)) or best_of < 1:
+        raise InputError(f"best_of must be a positive int (candidates per grasp), got {best_of!r}.")
+    return dict(best_of=int(best_of), refine=RefineConfig.strict()) if best_of > 1 else {}
+
+
 # ------------------------------------------------------------------------------------------------ the job
 @dataclass
 class DemoResult:
@@ -240,7 +254,7 @@ def _figures(mesh, pts, scm, clicks, verts, hand, title: str, out_dir: Path) -> 
 def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, samples: int = DEFAULT_SAMPLES,
              seed: int = 0, *, checkpoint=None, clicks: Optional[Sequence] = None, n_points: int = 2048,
              steps: Optional[int] = None, volume: bool = True, progress: Optional[bool] = None, model=None,
-             check_size: bool = True) -> DemoResult:
+             check_size: bool = True, best_of: int = DEMO_BEST_OF) -> DemoResult:
     """Run the demo (module docstring) and write its files into ``out_dir``. Returns :class:`DemoResult`.
 
     Args:
@@ -250,7 +264,9 @@ def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, sample
             ``data_samples/checkpoints/`` or a folder; ``model``: an already loaded ClickDiff instead.
         clicks: :class:`~clickdiff_lite.contact.Click` objects (e.g. a widget's ``clicks``) or tuples
             ``(point (3,) or index, finger[, radius])``; default :func:`default_clicks`.
-        steps: DDIM steps (default: ClickDiff's). volume: also the intersection volume (slower).
+        steps: DDIM steps (default: ClickDiff's). volume: also the intersection volume (~30 ms a grasp).
+        best_of: candidates per grasp (:data:`DEMO_BEST_OF`, with the strict refinement; 1: ``generate``'s
+            defaults, the default refinement, about K times faster).
         progress: ClickDiff.generate's (None: a progress bar only when the samples are generated in chunks).
         check_size: refuse a mesh whose size is implausible in metres (``clickdiff_lite.objects.check_object_size``).
     """
@@ -272,7 +288,7 @@ def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, sample
     clicks = list(clicks) if clicks is not None else default_clicks(pts)
     t1 = time.perf_counter()
     grasps = model.generate_from_clicks(pts, clicks, int(samples), normals=nrm, seed=int(seed), steps=steps,
-                                        progress=progress, check_size=check_size)
+                                        progress=progress, check_size=check_size, **demo_generate_kwargs(best_of))
     timings["generate_s"] = time.perf_counter() - t1
     info = grasps.info
     clicked = [Click.from_dict(d, k=k) for k, d in enumerate(info["clicks"])]
@@ -291,7 +307,9 @@ def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, sample
     report.update(object=name, samples=int(samples), seed=int(seed), hand=hand_kind,
                   checkpoint=dict(getattr(model, "sources", {})), sampler=info.get("sampler"),
                   steps=info.get("steps"), n_points=int(n_points), n_points_model=info.get("n_points_model"),
-                  clicks=[c.to_dict() for c in clicked])
+                  clicks=[c.to_dict() for c in clicked], best_of=int(best_of),
+                  refinement=("strict, best of %d candidates (beyond the paper)" % best_of if best_of > 1 else
+                              "default (beyond the paper)" if info.get("refined", True) else "none"))
 
     t1 = time.perf_counter()
     out = Path(out_dir)
@@ -337,6 +355,9 @@ def configure_parser(p) -> None:
                    help="ClickDiff checkpoint folder or a name under data_samples/checkpoints/ (default: the bundled "
                         f"'{CHECKPOINT_NAME}')")
     p.add_argument("--steps", type=T.positive_int, default=None, help="DDIM steps (default: ClickDiff's default)")
+    p.add_argument("--best-of", type=T.n_samples, default=DEMO_BEST_OF,
+                   help=f"candidates per grasp, the best kept after the strict refinement (default {DEMO_BEST_OF}; "
+                        "1: one sample each, generate's default refinement, faster)")
     p.add_argument("--no-volume", dest="volume", action="store_false",
                    help="leave out the hand/object intersection volume (1 mm voxels, ~30 ms per grasp)")
     p.add_argument("--volume", dest="volume", action="store_true", help=argparse.SUPPRESS)  # the old opt-in
@@ -352,13 +373,14 @@ def main(args) -> int:
     if args.threads:
         torch.set_num_threads(int(args.threads))
     r = run_demo(args.out, args.object, args.samples, args.seed, checkpoint=args.checkpoint, steps=args.steps,
-                 volume=args.volume, check_size=not getattr(args, "any_size", False))
+                 volume=args.volume, check_size=not getattr(args, "any_size", False),
+                 best_of=getattr(args, "best_of", DEMO_BEST_OF))
     rep = r.report
     print(f"clickdiff-lite demo: {rep['samples']} grasps of the {r.object_name} from {len(r.clicks)} clicks "
           f"({', '.join(c.finger_name for c in r.clicks)}), {rep['hand']}")
     print(f"  model: {rep['checkpoint'].get('semantic', '?')} + {rep['checkpoint'].get('contact', '?')}")
     print(f"  sampler: {rep['sampler']} {rep['steps']} steps on {rep['n_points_model']} of {rep['n_points']} "
-          f"object points, seed {rep['seed']}")
+          f"object points, seed {rep['seed']}; refinement: {rep['refinement']}")
     print(format_report(rep))
     print("wrote:")
     for key in ("html", "png", "grasps_png", "npz", "metrics"):

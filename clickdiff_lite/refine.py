@@ -33,7 +33,7 @@ No contact-map attraction term: it added nothing and cost 4x in the experiments 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Callable, Optional
 
 import numpy as np
@@ -103,6 +103,16 @@ class RefineConfig:
             v = getattr(self, f.name)
             if f.name not in ("steps", "settle_steps") and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise InputError(f"RefineConfig.{f.name} must be a finite number >= 0, got {v!r}.")
+
+    @classmethod
+    def strict(cls, **overrides) -> "RefineConfig":
+        """The defaults with a firm penetration term (``w_pen`` 4, ``pen_margin`` 1 mm): the skin is kept a millimetre
+        off the surface, which keeps finger segments out of thin walls (a mug's 3 mm) at the cost of some click
+        distance. Meant with best-of-K (``generate(best_of=4)``), which picks the samples whose grasp mode allows
+        both; the demo's setting. Measured (bundled synthetic checkpoint, mug, 3 default clicks, 8 grasps x seeds
+        0-2): defaults with K = 1: 1.3 mm to the clicks, worst click 3.9 mm, 6.3 % of hand vertices inside; w_pen 5 and
+        the 1 mm margin with K = 1: 9.1 / 19.3 mm / 2.3 %; strict with K = 4: 4.3 / 10.1 mm / 1.7 %."""
+        return replace(cls(w_pen=4.0, pen_margin=0.001), **overrides)
 
     @classmethod
     def coerce(cls, refine) -> Optional["RefineConfig"]:

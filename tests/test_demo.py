@@ -173,8 +173,9 @@ def test_bundled_checkpoint_beats_the_mirrored_clicks(bundled_demo):
 @pytest.fixture(scope="module")
 def click_following():
     """Issue 12's acceptance run: the bundled synthetic checkpoint on the mug, the demo's 3 default clicks, 8 grasps
-    for each of seeds 0, 1, 2 with generate's defaults (refined). Returns per seed (dev (8, 3) mm, inside %)."""
-    from clickdiff_lite.demo import default_clicks, load_demo_model
+    for each of seeds 0, 1, 2 with the demo's defaults (best of 4 with the strict refinement,
+    ``demo.demo_generate_kwargs``). Returns per seed (dev (8, 3) mm, inside %)."""
+    from clickdiff_lite.demo import default_clicks, demo_generate_kwargs, load_demo_model
     from clickdiff_lite.objects import load_object, sample_points, sdf_grid
 
     _bundled_or_skip()
@@ -185,7 +186,8 @@ def click_following():
     for seed in (0, 1, 2):
         pts, nrm = sample_points(mesh, 2048, seed=seed)
         clicks = default_clicks(pts)
-        g = model.generate_from_clicks(pts, clicks, 8, normals=nrm, seed=seed, progress=False)
+        g = model.generate_from_clicks(pts, clicks, 8, normals=nrm, seed=seed, progress=False,
+                                       **demo_generate_kwargs())
         with torch.no_grad():
             inside = float((grid.query(g.vertices.float()) < 0).float().mean() * 100.0)
         runs.append((click_deviation(g.vertices, clicks, load_hand().scm_labels), inside))
@@ -200,16 +202,14 @@ FOLLOW_MEAN_MM, FOLLOW_CLICK_MM, INSIDE_PCT = 6.0, 15.0, 2.0
 def test_bundled_checkpoint_follows_the_clicks(click_following):
     mean = float(np.mean([d.mean() for d, _ in click_following]))
     worst_click = float(max(d.mean(0).max() for d, _ in click_following))
-    print(f"\nmug, 3 clicks, 8 grasps x 3 seeds (refined): {mean:.1f} mm mean, worst click {worst_click:.1f} mm "
-          f"(2026-12-16: 1.3 and 3.9)")
+    print(f"\nmug, 3 clicks, 8 grasps x 3 seeds (demo: best of 4, strict refinement): {mean:.1f} mm mean, worst "
+          f"click {worst_click:.1f} mm (2026-12-16: 4.3 and 10.1)")
     assert mean <= FOLLOW_MEAN_MM and worst_click <= FOLLOW_CLICK_MM
 
 
-@pytest.mark.xfail(reason="issue 12's bar of <= 2 % of hand vertices inside the mug is not met yet: 6.34 % with the "
-                          "2026-12-16 checkpoint (the fingertips on the clicks, other finger segments through the "
-                          "3 mm wall); refinement trades click distance for penetration, a better model is needed",
-                   strict=False)
 def test_bundled_checkpoint_grasps_stay_out_of_the_mug(click_following):
+    """Met with the demo's best-of-4 and the strict refinement (1.7 %); generate's K = 1 default gives 6.3 %: the
+    fingertips on the clicks and other finger segments through the 3 mm wall."""
     inside = float(np.mean([i for _, i in click_following]))
-    print(f"\n{inside:.2f} % of hand vertices inside the mug")
+    print(f"\n{inside:.2f} % of hand vertices inside the mug (2026-12-16: 1.72)")
     assert inside <= INSIDE_PCT
