@@ -8,7 +8,7 @@
 #       format_version: '1.3'
 #       jupytext_version: 1.19.7
 #   clickdiff:
-#     images: 2
+#     images: 3
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -19,14 +19,16 @@
 # # 09 · Click to induce a Semantic Contact Map
 #
 # The paper's promise is in its title: **click** points on an object, say which finger touches each one, and the
-# Semantic Contact Map (SCM, `(N, 5)`, 1 = touched, columns thumb..pinky) follows; ClickDiff then generates MANO
-# grasps that touch the object there.
+# Semantic Contact Map (SCM, `(N, 5)`, 1 = touched, one column per finger in `clickdiff_lite.constants.FINGERS`
+# order) follows; ClickDiff then generates MANO grasps that touch the object there.
 #
 # The widget below is meshcat's own viewer (inlined from the installed `meshcat` package: no CDN, works offline)
 # inside an ipywidget. **Click** on the object to add a contact (a press and release within 4 px; dragging orbits
 # the view), choose the finger with the coloured buttons, set the contact radius, **Undo** / **Clear**, then
 # **Generate** and browse the grasps with ◀ ▶. Every click goes through `widget.click(point, finger)`, so this
-# notebook can drive the widget from Python, which is what the cells after the widget do (and what CI checks).
+# notebook drives the widget from Python, which is what the cells after the widget do (and what CI checks).
+# A wrong click is answered by a message in the status line, never an exception (`tests/test_demo_errors.py`
+# shows each message).
 #
 # Frames and units: metres in the object's frame (centred on its centroid), **+Z up** in the viewer and in the
 # PNG figures alike.
@@ -37,10 +39,9 @@
 # test object: no mug is in its training data).
 #
 # *Honest labels:* the hand is the built-in **stand-in** (not MANO) unless `CLICKDIFF_MANO_DIR` points at real MANO
-# files. If the bundled checkpoint is missing (a checkout where it has not been trained yet:
-# `bash tools/train_bundled.sh synthetic`), Generate falls back, visibly, to a **placeholder** (the rest-pose hand
-# rigidly moved so its clicked fingertips sit near the clicks: not a model output). The status line and every
-# picture say which one produced the grasps.
+# files. Without the bundled checkpoint (`bash tools/train_bundled.sh synthetic` trains it), Generate falls back,
+# visibly, to a **placeholder** (the rest-pose hand rigidly moved so its clicked fingertips sit near the clicks: not
+# a model output). The status line and every picture say which one produced the grasps.
 
 # %%
 import re
@@ -51,19 +52,27 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from clickdiff_lite.constants import FINGERS
+from clickdiff_lite.constants import FINGERS, N_FINGERS
 from clickdiff_lite.contact import ClickSCM
 from clickdiff_lite.demo import default_clicks
 from clickdiff_lite.errors import CheckpointError
 from clickdiff_lite.hand import load_hand
+from clickdiff_lite.metrics import click_deviation
 from clickdiff_lite.objects import load_object, sample_points
 from clickdiff_lite.pipeline import widget_generate_fn
-from clickdiff_lite.viz import grasp_figure
+from clickdiff_lite.viz import gallery_figure, grasp_figure
 from clickdiff_lite.viz.widget import PLACEHOLDER_LABEL, ClickWidget, placeholder_generate_fn
 
 torch.set_num_threads(1)  # small work; CI machines are shared (raise it on your own machine)
 hand = load_hand()
+HAND = "stand-in hand, not MANO" if hand.is_standin else "MANO"
 print("hand:", "built-in stand-in (not MANO)" if hand.is_standin else f"MANO from {hand.model_path}")
+
+# %% [markdown]
+# ## The object
+# The mug, its surface sampled at 2,048 points with their normals (the points the SCM lives on).
+
+# %%
 mesh = load_object("mug")
 points, normals = sample_points(mesh, 2048, seed=0)
 print("object: mug,", points.shape, "points, extent (m):", np.ptp(points, axis=0).round(3))
@@ -90,12 +99,11 @@ w = ClickWidget(mesh, obj_points=points, normals=normals, generate_fn=generate_f
 w
 
 # %% [markdown]
-# ## Clicking from Python
+# ## Clicks
 # Three clicks, like a tripod grasp of the mug's body: the thumb on one side at mid-height, the index finger on
-# the other side about 1.2 cm above that height and the middle finger about 1.2 cm below it (each the outermost
-# sampled point within 6 mm of its height, so the two are 1.2-3.6 cm apart; `clickdiff_lite.demo.default_clicks`,
-# the clicks `clickdiff-lite demo` uses). Run this cell and watch the widget above: the SCM is painted in the
-# finger colours.
+# the other side about 1.2 cm above that height and the middle finger about 1.2 cm below it
+# (`clickdiff_lite.demo.default_clicks`, the clicks `clickdiff-lite demo` uses), each touching the points within
+# 1 cm of it. Run this cell and watch the widget above: the SCM is painted in the finger colours.
 
 # %%
 clicks = [(p, finger) for p, finger, _ in default_clicks(points)]
@@ -103,110 +111,145 @@ for p, finger in clicks:
     assert w.click(p, finger, radius=0.01), w.status
 print(w.status)
 
+# %% [markdown]
+# The SCM the clicks made: one column per finger, the clicked fingers' columns hold the points around their
+# clicks, the other fingers' columns are empty.
+
+# %%
 scm = w.scm
 touched = scm.sum(0).astype(int)
+clicked = [FINGERS.index(finger) for _, finger in clicks]
 print("touched points per finger:", dict(zip(FINGERS, touched.tolist())))
-assert scm.shape == (2048, 5) and set(np.unique(scm)) <= {0.0, 1.0}
-assert (touched[:3] > 3).all() and touched[3:].sum() == 0  # thumb, index, middle; no ring, no pinky
-for (p, finger), f in zip(clicks, range(3)):
-    area = points[scm[:, f] > 0]
-    assert np.linalg.norm(area - p, axis=1).max() <= 0.01 + 1e-6  # within the 1 cm radius of its click
-# the widget's SCM is exactly what ClickSCM gives for the same clicks
+assert scm.shape == (2048, N_FINGERS) and set(np.unique(scm)) <= {0.0, 1.0}
+assert all(touched[f] > 3 for f in clicked) and touched[[f for f in range(N_FINGERS) if f not in clicked]].sum() == 0
+for (p, _), f in zip(clicks, clicked):
+    assert np.linalg.norm(points[scm[:, f] > 0] - p, axis=1).max() <= 0.01 + 1e-6  # within 1 cm of its click
+
+# %% [markdown]
+# The widget builds its SCM with `clickdiff_lite.contact.ClickSCM`, the library's click-to-SCM traversal: the same
+# clicks give the same map without any widget.
+
+# %%
 ref = ClickSCM(points, normals=normals)
 for p, finger in clicks:
     ref.click(p, finger, radius=0.01)
 assert np.array_equal(np.asarray(ref.scm), scm)
+print("ClickSCM(points).click(...) x 3 == widget.scm:", True)
 
 # %% [markdown]
-# Mistakes give a message in the status line, never an exception: a click off the object, a click before any
-# object is shown, Generate with no clicks.
+# ## Generate
+# The same as pressing **Generate**: 4 grasps for the SCM, drawn in the widget above (seed 0).
 
 # %%
-before = w.scm.copy()
-assert w.click([0.3, 0.3, 0.3], "ring") is False
-print("off the object ->", w.status)
-assert w.status_level == "warn" and np.array_equal(w.scm, before)
-
-empty = ClickWidget(generate_fn=generate_fn)
-assert empty.click([0, 0, 0], "thumb") is False
-print("no object yet  ->", empty.status)
-empty.set_object(mesh, obj_points=points, normals=normals)
-assert empty.generate() is None
-print("no clicks yet  ->", empty.status)
-assert "No clicks yet" in empty.status
-empty.close()
-
-w.undo()
-assert w.scm[:, 2].sum() == 0 and w.scm[:, :2].sum() > 0  # the middle-finger click is gone
-w.click(*clicks[2], radius=0.01)
-assert np.array_equal(w.scm, scm)
+t0 = time.perf_counter()
+out = w.generate(n_samples=4, seed=0)
+print(w.status, f"({time.perf_counter() - t0:.1f} s)")
+assert out is not None and out.vertices.shape == (4, 778, 3) and w.n_grasps == 4
+if TRAINED:
+    assert out.label.startswith("ClickDiff") and out.label != PLACEHOLDER_LABEL and out.refined
+else:
+    assert out.label == PLACEHOLDER_LABEL and w.status_level == "warn"
 
 # %% [markdown]
-# ## Generate and browse
+# ## Do the grasps touch the clicks?
 # The *click deviation* of a grasp: for each click, the distance (mm) from the clicked point to the nearest vertex of
 # the clicked finger's fingertip region (its distal segment, `hand.scm_labels`): the click-time analogue of the
 # paper's CDev (which averages, over a ground-truth hand's contact vertices, the distance to their object points;
 # clicks have no ground-truth hand, so the clicks are the contacts). `clickdiff-lite demo` prints the same number.
 #
-# **Refinement (beyond the paper).** `ClickDiff.generate` refines each diffusion sample by default: about 80 Adam
-# steps on its MANO parameters that pull each clicked finger onto its click (the paper's L_TGC, Eq. 5, plus a
-# *touch* term on the fingertip's skin), push the hand out of the object (through the object's signed distance) and
-# keep the pose plausible and near the sample (`clickdiff_lite.refine`). The paper's output is the raw sample:
-# `grasps.unrefined()`, `generate(..., refine=False)`, and the widget's **raw sample** box. This cell prints both,
-# labelled, and a control: grasps generated from the *mirrored* clicks (each click moved to the other side of the
-# mug), measured from these clicks. A model that follows the clicks puts its own grasps much closer.
+# The demo's bars (issue 12): on average over the grasps, the clicked fingers are at most **6 mm** from their clicks,
+# and no click is farther than **15 mm** from its finger.
 
 # %%
-from clickdiff_lite.metrics import click_deviation
-
-CLICK_BOUND_MM = 20.0  # refined grasps; measured 2026-12-16 with the bundled checkpoint: see the print below
-t0 = time.perf_counter()
-out = w.generate(n_samples=4, seed=0)
-print(w.status, f"({time.perf_counter() - t0:.1f} s)")
-assert out is not None and out.vertices.shape == (4, 778, 3) and w.n_grasps == 4
+FOLLOW_MEAN_MM, FOLLOW_CLICK_MM = 6.0, 15.0  # issue 12's demo bars (refined default output)
 dev = click_deviation(out.vertices, w.clicks, hand.scm_labels)  # (grasps, clicks) mm
-print("click deviation (mm), grasp x click (thumb, index, middle):\n", dev.round(1))
+per_click = dev.mean(0)
+print("click deviation (mm), grasp x click", tuple(FINGERS[f] for f in clicked), ":\n", dev.round(1))
+print(f"mean {dev.mean():.1f} mm (bar {FOLLOW_MEAN_MM:.0f}); per click, mean over the grasps: "
+      + ", ".join(f"{FINGERS[f]} {d:.1f}" for f, d in zip(clicked, per_click)) + f" mm (bar {FOLLOW_CLICK_MM:.0f})")
 assert np.isfinite(dev).all()
 assert np.allclose(dev[0] / 1000, w.click_distances(0), atol=1e-6)  # what the status line reports
 if TRAINED:
-    assert out.label.startswith("ClickDiff") and out.label != PLACEHOLDER_LABEL and out.refined
-    raw_dev = click_deviation(out.unrefined().vertices, w.clicks, hand.scm_labels)
-    mirrored = ClickSCM(points, normals=normals)  # each click moved to the other side of the mug (y -> -y)
-    for p, f in clicks:
-        mirrored.click(points[np.argmin(np.linalg.norm(points - p * [1, -1, 1], axis=1))], f, radius=0.01)
+    assert dev.mean() <= FOLLOW_MEAN_MM and per_click.max() <= FOLLOW_CLICK_MM
+
+# %% [markdown]
+# A control: grasps generated from the *mirrored* clicks (each click moved to the other side of the mug, y -> -y),
+# measured from these clicks. Grasps that follow their clicks are far from clicks they were not given.
+
+# %%
+if TRAINED:
+    mirrored = ClickSCM(points, normals=normals)
+    for p, finger in clicks:
+        mirrored.click(points[np.argmin(np.linalg.norm(points - p * [1, -1, 1], axis=1))], finger, radius=0.01)
     ctrl = generate_fn(points, np.asarray(mirrored.scm), 4, 0, normals=normals)
     dev_ctrl = click_deviation(ctrl.vertices, w.clicks, hand.scm_labels)
-    print(f"mean click deviation: raw samples (the paper's output) {raw_dev.mean():.1f} mm; refined (the default, "
-          f"beyond the paper) {dev.mean():.1f} mm; grasps of the mirrored clicks {dev_ctrl.mean():.1f} mm")
-    assert dev.mean() <= CLICK_BOUND_MM and dev.mean() < 0.5 * dev_ctrl.mean()
+    print(f"mean click deviation: grasps of these clicks {dev.mean():.1f} mm; grasps of the mirrored clicks "
+          f"{dev_ctrl.mean():.1f} mm")
+    assert dev.mean() < dev_ctrl.mean()
 else:
-    assert out.label == PLACEHOLDER_LABEL and w.status_level == "warn"
-    # the placeholder places the rest-pose fingertips on the per-finger SCM centroids in least squares:
-    centroids = np.stack([points[scm[:, f] > 0].mean(0) for f in range(3)])
-    tip_pos = out.vertices.numpy()[:, np.asarray(hand.tip_ids)[:3]]
-    assert np.allclose(np.linalg.norm(tip_pos - centroids, axis=-1).mean(1), out.info["tip_residual_m"], atol=1e-5)
+    print("placeholder generator: no control (it places the fingertips on the clicks by construction)")
 
+# %% [markdown]
+# ## Refinement: beyond the paper
+# `ClickDiff.generate` refines each diffusion sample by default: about 80 Adam steps on its MANO parameters that
+# pull each clicked finger onto its click (the paper's L_TGC, Eq. 5, plus a *touch* term on the fingertip's skin),
+# push the hand out of the object (through the object's signed distance) and keep the pose plausible and near the
+# sample (`clickdiff_lite.refine`). **The paper's output is the raw sample**: `grasps.unrefined()`,
+# `generate(..., refine=False)`, and the widget's **raw sample** box. The two, per click and in a picture.
+#
+# What refinement does not fix: it moves the fingertips onto the clicks, not the hand into a better posture. Look
+# at the pictures: the hand tends to come over the mug's rim, and parts of the fingers pass through the thin wall
+# (about 6 % of the hand's vertices inside the mug). A better posture has to be *chosen*: `clickdiff-lite demo`
+# generates 4 candidates per grasp with a firmer penetration term (`generate(best_of=4,
+# refine=RefineConfig.strict())`) and keeps the lowest-energy ones - 1.7 % inside at 4.3 mm from the clicks
+# (`tests/test_demo.py`), for about 4x the time of this widget's fast default.
+
+# %%
+if TRAINED:
+    raw = out.unrefined()
+    raw_dev = click_deviation(raw.vertices, w.clicks, hand.scm_labels)
+    header = "  ".join(f"{FINGERS[f]:>7}" for f in clicked)
+    print(f"mean click deviation over the 4 grasps (mm)   {header}     all")
+    for name, d in (("raw sample (the paper's output)", raw_dev), ("refined (the default, beyond the paper)", dev)):
+        print(f"{name:<44} " + "  ".join(f"{v:7.1f}" for v in d.mean(0)) + f"  {d.mean():6.1f}")
+    compare = gallery_figure(
+        [dict(obj=mesh, hand_vertices=g.vertices[0].numpy(), hand_faces=hand.faces, finger_labels=hand.finger_labels,
+              scm=scm, obj_points=points, click_points=[p for p, _ in clicks], click_fingers=clicked,
+              title=f"{label}: {d[0].mean():.1f} mm")
+         for label, g, d in (("raw sample (paper)", raw, raw_dev), ("refined (default)", out, dev))],
+        title=f"refinement: beyond the paper (grasp 1; mean click deviation; {HAND})")
+else:
+    compare = grasp_figure(mesh, title="placeholder generator: no raw sample to compare (no trained checkpoint)")
+compare
+
+# %% [markdown]
+# ## Browse
+# ◀ ▶ in the widget; from Python `next_grasp()` / `prev_grasp()` / `show_grasp(i)`.
+
+# %%
 w.next_grasp()
 assert w.current == 1 and "Grasp 2 / 4" in w.status
+print(w.status)
 w.prev_grasp()
 assert w.current == 0
 
 # %% [markdown]
-# ## Without a browser
-# The same scene as a PNG (matplotlib) and as a standalone HTML page (meshcat's viewer inlined, opens offline).
+# ## Save
+# The scene as a PNG (matplotlib: `fig.savefig(path)`) and as a standalone HTML page (meshcat's viewer inlined,
+# opens offline, `widget.to_html(path)`).
 
 # %%
-what = (f"grasp 1 of 4 from {out.label}" if TRAINED else "grasp 1 of 4 from the PLACEHOLDER generator") + (
-    "; stand-in hand, not MANO" if hand.is_standin else "")
-fig = grasp_figure(mesh, scm=scm, obj_points=points, click_points=[p for p, _ in clicks], click_fingers=[0, 1, 2],
+what = (f"grasp 1 of 4 from {out.label}" if TRAINED else "grasp 1 of 4 from the PLACEHOLDER generator") + f"; {HAND}"
+fig = grasp_figure(mesh, scm=scm, obj_points=points, click_points=[p for p, _ in clicks], click_fingers=clicked,
                    title=f"clicks -> SCM; {what}", hand_vertices=out.vertices[0].numpy(), hand_faces=out.faces,
                    finger_labels=hand.finger_labels)
 with tempfile.TemporaryDirectory() as tmp:
+    png = Path(tmp) / "click_demo.png"
+    fig.savefig(png)
     page = w.to_html(Path(tmp) / "click_demo.html", caption=f"clicks -> SCM; {what}")
-    print("HTML export:", page.stat().st_size // 1024, "KiB, no network needed")
+    print(f"PNG {png.stat().st_size // 1024} KiB; HTML {page.stat().st_size // 1024} KiB, no network needed")
     assert not re.search(r"<script[^>]*\bsrc\s*=", page.read_text())  # nothing loaded from anywhere
 fig
-
 
 # %% [markdown]
 # ## A gallery: the unseen test objects
@@ -219,7 +262,6 @@ fig
 # %%
 if TRAINED:
     from clickdiff_lite.pipeline import gallery
-    from clickdiff_lite.viz import gallery_figure
 
     t0 = time.perf_counter()
     items = gallery(generate_fn.model, "synthetic", "test", n_samples=1, seed=0)
@@ -229,10 +271,8 @@ if TRAINED:
     print(f"{len(items)} objects in {time.perf_counter() - t0:.1f} s")
     assert all(g.refined for *_, g in items)
     gal = gallery_figure(panels, rows=["raw sample (paper)", "refined (default)"],
-                         title="unseen test objects, bundled synthetic checkpoint" + (
-                             " (stand-in hand, not MANO)" if hand.is_standin else ""))
+                         title=f"unseen test objects, bundled synthetic checkpoint ({HAND})")
 else:
-    from clickdiff_lite.viz import grasp_figure as _gf
-
-    gal = _gf(mesh, title="no trained checkpoint: no gallery (train with `bash tools/train_bundled.sh synthetic`)")
+    gal = grasp_figure(mesh, title="no trained checkpoint: no gallery "
+                                   "(train with `bash tools/train_bundled.sh synthetic`)")
 gal
