@@ -8,7 +8,7 @@
 #       format_version: '1.3'
 #       jupytext_version: 1.19.7
 #   clickdiff:
-#     images: 3
+#     images: 4
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -54,11 +54,11 @@ import torch
 
 from clickdiff_lite.constants import FINGERS, N_FINGERS
 from clickdiff_lite.contact import ClickSCM
-from clickdiff_lite.demo import default_clicks
+from clickdiff_lite.demo import default_clicks, demo_generate_kwargs
 from clickdiff_lite.errors import CheckpointError
 from clickdiff_lite.hand import load_hand
 from clickdiff_lite.metrics import click_deviation
-from clickdiff_lite.objects import load_object, sample_points
+from clickdiff_lite.objects import load_object, sample_points, sdf_grid
 from clickdiff_lite.pipeline import widget_generate_fn
 from clickdiff_lite.viz import gallery_figure, grasp_figure
 from clickdiff_lite.viz.widget import PLACEHOLDER_LABEL, ClickWidget, placeholder_generate_fn
@@ -82,7 +82,8 @@ assert points.shape == (2048, 3) and np.abs(points.mean(0)).max() < 0.01  # cent
 # ## The widget
 # `generate_fn(obj_points (N,3), scm (N,5), n_samples, seed) -> Grasps` (`clickdiff_lite.grasps`: `vertices` (S,778,3),
 # the hand's faces and labels, a `label`) is pluggable: `clickdiff_lite.pipeline.widget_generate_fn()` loads the
-# bundled ClickDiff checkpoint; without one, the placeholder (labelled).
+# bundled ClickDiff checkpoint (generate's fast default: one refined sample per grasp); without one, the
+# placeholder (labelled).
 
 # %%
 # NBVAL_IGNORE_OUTPUT
@@ -197,12 +198,9 @@ else:
 # sample (`clickdiff_lite.refine`). **The paper's output is the raw sample**: `grasps.unrefined()`,
 # `generate(..., refine=False)`, and the widget's **raw sample** box. The two, per click and in a picture.
 #
-# What refinement does not fix: it moves the fingertips onto the clicks, not the hand into a better posture. Look
-# at the pictures: the hand tends to come over the mug's rim, and parts of the fingers pass through the thin wall
-# (about 6 % of the hand's vertices inside the mug). A better posture has to be *chosen*: `clickdiff-lite demo`
-# generates 4 candidates per grasp with a firmer penetration term (`generate(best_of=4,
-# refine=RefineConfig.strict())`) and keeps the lowest-energy ones - 1.7 % inside at 4.3 mm from the clicks
-# (`tests/test_demo.py`), for about 4x the time of this widget's fast default.
+# What refinement alone does not fix: it moves the fingertips onto the clicks, not the hand into a better posture;
+# with one sample per grasp the hand tends to come over the mug's rim and parts of the fingers pass through the
+# thin wall (about 6 % of the hand's vertices inside the mug). The next section chooses a better one.
 
 # %%
 if TRAINED:
@@ -221,6 +219,35 @@ if TRAINED:
 else:
     compare = grasp_figure(mesh, title="placeholder generator: no raw sample to compare (no trained checkpoint)")
 compare
+
+# %% [markdown]
+# ## Choosing a better posture: best of 4 (beyond the paper)
+# `clickdiff-lite demo` generates 4 candidates per grasp, refines them with a firmer penetration term
+# (`RefineConfig.strict()`: the skin kept 1 mm off the surface) and keeps the lowest-energy ones
+# (`generate(best_of=4, ...)`, `clickdiff_lite.demo.demo_generate_kwargs`). Over 8 grasps x 3 seeds that is 4.3 mm
+# from the clicks and 1.7 % of the hand inside the mug (`tests/test_demo.py`), for about 4x the time of one sample.
+# The same clicks, the same seed:
+
+# %%
+if TRAINED:
+    best = generate_fn.model.generate(points, scm, 4, seed=0, normals=normals, **demo_generate_kwargs())
+    grid = sdf_grid(mesh)
+    with torch.no_grad():
+        inside = {name: float((grid.query(g.vertices.float()) < 0).float().mean() * 100)
+                  for name, g in (("one sample (default)", out), ("best of 4, strict", best))}
+    best_dev = click_deviation(best.vertices, w.clicks, hand.scm_labels)
+    for name, g, d in (("one sample (default)", out, dev), ("best of 4, strict", best, best_dev)):
+        print(f"{name:<22} {d.mean():5.1f} mm from the clicks, {inside[name]:4.1f} % of the hand inside the mug")
+    assert inside["best of 4, strict"] < inside["one sample (default)"]
+    chosen = gallery_figure(
+        [dict(obj=mesh, hand_vertices=g.vertices[0].numpy(), hand_faces=hand.faces, finger_labels=hand.finger_labels,
+              scm=scm, obj_points=points, click_points=[p for p, _ in clicks], click_fingers=clicked,
+              title=f"{name}: {inside[name]:.1f} % inside")
+         for name, g in (("one sample (default)", out), ("best of 4, strict", best))],
+        title=f"grasp 1, one sample vs the best of 4 (beyond the paper; {HAND})")
+else:
+    chosen = grasp_figure(mesh, title="placeholder generator: no candidates to choose from (no trained checkpoint)")
+chosen
 
 # %% [markdown]
 # ## Browse
