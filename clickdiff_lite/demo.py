@@ -341,8 +341,9 @@ def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, sample
 
 # ------------------------------------------------------------------------------------------------ the command
 def configure_parser(p) -> None:
-    import argparse
     """Flags of ``clickdiff-lite demo``."""
+    import argparse
+
     from . import cli_types as T
 
     p.add_argument("--out", default="clickdiff_demo", type=T.out_dir, help="output folder (default: ./clickdiff_demo)")
