@@ -115,3 +115,19 @@ def test_missing_checkpoint_names_the_files_and_the_training_command(tmp_path):
     assert isinstance(err.value, ClickDiffError)
     assert str(folder / "semantic_scm.pt") in msg and str(folder / "contact.pt") in msg  # what is missing
     assert "clickdiff-lite train --module semantic" in msg and "clickdiff-lite train --module contact" in msg  # fix
+
+
+def test_demo_best_of_is_checked_and_labelled():
+    """The demo's best-of setting: K > 1 adds best_of and the strict refinement, K = 1 is generate's default, a bad
+    K is an InputError that names it."""
+    from clickdiff_lite.demo import demo_generate_kwargs
+    from clickdiff_lite.errors import InputError
+    from clickdiff_lite.refine import RefineConfig
+
+    kw = demo_generate_kwargs(4)
+    assert kw["best_of"] == 4 and kw["refine"] == RefineConfig.strict()
+    assert kw["refine"].w_pen > RefineConfig().w_pen and kw["refine"].pen_margin > 0
+    assert demo_generate_kwargs(1) == {}
+    for bad in (0, -2, 2.5, True):
+        with pytest.raises(InputError, match="best_of"):
+            demo_generate_kwargs(bad)
