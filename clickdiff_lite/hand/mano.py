@@ -107,7 +107,8 @@ class HandModel(nn.Module):
     fanned shut (outward winding, for inside/volume tests); ``finger_labels``, ``segment_labels``, ``scm_labels``
     (778,) int64 from the skinning weights (``parts.labels_from_weights``); ``tip_ids`` (5,); ``parents`` (16,);
     ``wrist_ring`` (16,) boundary vertex ids in winding order; ``weights`` (778, 16); ``rest_vertices`` (778, 3) and
-    ``rest_joints`` (21, 3) at zero params; ``side``; ``is_standin``; ``model_path`` (the .pkl file).
+    ``rest_joints`` (21, 3) at zero params; ``hands_mean`` (45,) the file's mean finger pose; ``side``; ``is_standin``;
+    ``model_path`` (the .pkl file).
     """
 
     def __init__(self, mano: nn.Module, data: dict, side: str, model_path: Path, is_standin: bool):
@@ -118,6 +119,9 @@ class HandModel(nn.Module):
         self.is_standin = bool(is_standin)
         self.faces = np.asarray(data["f"], dtype=np.int64)
         self.weights = _dense(data["weights"])
+        #: (45,) the model file's mean finger pose (axis-angle): what a ``flat_hand_mean=False`` pose (ARCTIC's
+        #: convention, :mod:`clickdiff_lite.data.arctic`) is relative to; ours is absolute (``flat_hand_mean=True``).
+        self.hands_mean = _dense(data["hands_mean"]).reshape(-1)
         self.finger_labels, self.segment_labels, self.scm_labels = labels_from_weights(self.weights)
         self.tip_ids = np.asarray(TIP_VERTEX_IDS, dtype=np.int64)
         self.parents = np.asarray(MANO_PARENTS, dtype=np.int64)
