@@ -114,6 +114,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         last = res.history[-1] if res.history else {}
         print(f"done in {res.seconds:.0f} s: steps {res.start_step} -> {res.end_step}; last logged loss "
               f"{last.get('loss', float('nan')):.4f} at step {last.get('step', 0)}; checkpoint {res.checkpoint}")
+    if args.export and res.checkpoint is None and int(os.environ.get("RANK", "0")) > 0:
+        return 0  # torchrun: rank 0 writes the checkpoint and exports it
     if args.export:
         command = "clickdiff-lite " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv else ""
         path = export_checkpoint(res.checkpoint, args.export,

@@ -23,7 +23,8 @@ What it does, in order, each step ``k``:
 A resume first compares the saved config with the requested one (:func:`check_resume_config`); while a run writes
 ``out_dir``, rank 0 holds the folder's :class:`RunLock` (``<out_dir>/.lock``).
 
-Multi-process data parallel: launch with ``torchrun --nproc_per_node=P -m clickdiff_lite.train ...``; the loop
+Multi-process data parallel: launch with ``torchrun --nproc_per_node=P -m clickdiff_lite.cli train ...`` (as
+``tools/full_run.sh`` does with ``GPUS=P``); the loop
 reads ``WORLD_SIZE``/``RANK``/``LOCAL_RANK``, initialises ``torch.distributed`` (NCCL on CUDA, gloo on CPU) and
 wraps the module in ``DistributedDataParallel``. The global batch is the same as with one process, so P processes
 follow the single-process trajectory up to floating-point reduction order.

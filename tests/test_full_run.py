@@ -1,0 +1,37 @@
+"""tools/full_run.sh, the paper-size GRAB run, at a tiny size on the CPU (SMOKE=1): the same commands (train the
+three modules resumably, export, evaluate), so the script a GPU user launches is the one CI runs. A second run
+trains nothing (it resumes at the last step) and re-exports; an ARCTIC run says what is missing."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.skipif(shutil.which("bash") is None, reason="needs bash")
+def test_full_run_smoke(tmp_path, grab_subset):
+    env = dict(os.environ, SMOKE="1", OUT=str(tmp_path / "ck"), RUNS=str(tmp_path / "runs"), PY=sys.executable,
+               CLICKDIFF_GRAB_DIR=str(grab_subset))
+    r = subprocess.run(["bash", "tools/full_run.sh", "grab"], cwd=ROOT, env=env, capture_output=True, text=True,
+                       timeout=900)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    for name in ("semantic_scm", "contact", "contact_none"):
+        assert (tmp_path / "ck" / f"{name}.pt").stat().st_size > 10_000
+    rep = json.loads((tmp_path / "ck" / "eval_test.json").read_text())
+    assert "ClickDiff (SCM, dual)" in rep["methods"] and "penetration_cm" in rep["methods"]["ClickDiff (SCM, dual)"]
+    again = subprocess.run(["bash", "tools/full_run.sh", "grab"], cwd=ROOT, env=env, capture_output=True, text=True,
+                           timeout=900)
+    assert again.returncode == 0 and again.stdout.count("nothing to train:") == 3, again.stdout[-2000:]
+
+
+def test_full_run_arctic_says_what_is_missing():
+    r = subprocess.run(["bash", "tools/full_run.sh", "arctic"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2 and "bimanual" in r.stderr and "clickdiff_lite.data.arctic" in r.stderr
