@@ -37,6 +37,7 @@ the chunk, so a table is reproducible.
 """
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
@@ -319,24 +320,14 @@ def refine_for_conditions(model, mano: torch.Tensor, metric_samples, rows: torch
     return refined, h.vertices.cpu().reshape(R, K, -1, 3), h.joints.cpu().reshape(R, K, -1, 3), seconds
 
 
-def _closed_hand_faces() -> np.ndarray:
-    """The sealed hand surface (``HandModel.faces_closed``) of the hand the samples were posed with."""
-    global _FACES_CLOSED
-    if _FACES_CLOSED is None:
-        from .hand import load_hand
-
-        _FACES_CLOSED = np.asarray(load_hand().faces_closed)
-    return _FACES_CLOSED
-
-
-_FACES_CLOSED: Optional[np.ndarray] = None
-
-
-def _open_hand_faces() -> np.ndarray:
-    """The hand's own faces (``HandModel.faces``: the simulation splits the hand by its skinning segments)."""
+@functools.lru_cache(maxsize=1)
+def _hand_topology() -> tuple[np.ndarray, np.ndarray]:
+    """(faces, faces_closed) of the hand the samples were posed with (``load_hand()``, read once): the simulation
+    splits the open surface by its skinning segments, the intersection volume needs the sealed one."""
     from .hand import load_hand
 
-    return np.asarray(load_hand().faces)
+    hand = load_hand()
+    return np.asarray(hand.faces), np.asarray(hand.faces_closed)
 
 
 def score(vertices: torch.Tensor, joints: torch.Tensor, metric_samples, rows: torch.Tensor, sdfs: ObjectSDFs,
@@ -350,8 +341,7 @@ def score(vertices: torch.Tensor, joints: torch.Tensor, metric_samples, rows: to
     the pairwise distance per condition; HALO's entropy and cluster size over all R*K grasps pooled); with
     ``simulate`` (needs meshes) the simulation displacement in cm (:func:`clickdiff_lite.simulation.
     simulation_displacements`, GraspTTA's protocol; NaN for a run MuJoCo flags as unstable, skipped by the mean)."""
-    from .metrics import (CONTACT_RATIO_TOL, cdev, contact_vertices, diversity, intersection_volume, mpjpe,
-                          penetration_depth, success_rate)
+    from .metrics import CONTACT_RATIO_TOL, cdev, diversity, intersection_volume, mpjpe, success_rate
 
     R, K = vertices.shape[:2]
     keys = ("mpjpe_mm", "cdev_mm", "cdev_samples_mm", "sr_precision_pct", "sr_iou_pct", "penetration_cm",
@@ -362,7 +352,7 @@ def score(vertices: torch.Tensor, joints: torch.Tensor, metric_samples, rows: to
     for j, n in enumerate(names):
         by_obj.setdefault(n, []).append(j)
     per_object = {}
-    fc = _closed_hand_faces() if faces_closed is None and volume else faces_closed
+    fc = _hand_topology()[1] if faces_closed is None and volume else faces_closed
     for name, js in by_obj.items():
         js_t = torch.tensor(js)
         r = rows[js_t].repeat_interleave(K)
@@ -372,7 +362,9 @@ def score(vertices: torch.Tensor, joints: torch.Tensor, metric_samples, rows: to
         obj = sdfs.for_rows(r)
         sample_cdev = cdev(pv, gv, metric_samples.obj_points[r], reduction="none")
         mesh_pts = sdfs.posed_vertices(r)
-        depth = penetration_depth(pv, obj, reduction="none")
+        with torch.no_grad():
+            sd = obj.query(pv).double()  # (B, V) signed distance, m: depth, inside share, contact ratios
+        depth = (-sd).amax(1).clamp_min(0.0) * 1000.0  # mm, as metrics.penetration_depth
         m = {
             "mpjpe_mm": mpjpe(pj, gj, reduction="none"),
             "cdev_mm": sample_cdev if mesh_pts is None else cdev(pv, gv, mesh_pts, reduction="none"),
@@ -380,7 +372,7 @@ def score(vertices: torch.Tensor, joints: torch.Tensor, metric_samples, rows: to
             "sr_precision_pct": success_rate(pv, gv, obj, mode="precision", reduction="none"),
             "sr_iou_pct": success_rate(pv, gv, obj, mode="iou", reduction="none"),
             "penetration_cm": torch.as_tensor(depth, dtype=torch.float64) / 10.0,
-            "inside_pct": (obj.query(pv) < 0).double().mean(1) * 100.0,
+            "inside_pct": (sd < 0).double().mean(1) * 100.0,
         }
         if volume:
             mesh = sdfs.mesh(name)
@@ -399,12 +391,12 @@ def score(vertices: torch.Tensor, joints: torch.Tensor, metric_samples, rows: to
             if mesh is None:
                 raise InputError("simulate=True needs the objects' meshes (ObjectSDFs.from_meshes / for_samples).")
             m["sim_displacement_cm"] = torch.as_tensor(simulation_displacements(
-                pv.double().numpy(), _open_hand_faces(), mesh, obj_rotmat=sdfs.rotmat[r].double().numpy(),
+                pv.double().numpy(), _hand_topology()[0], mesh, obj_rotmat=sdfs.rotmat[r].double().numpy(),
                 obj_transl=sdfs.transl[r].double().numpy()), dtype=torch.float64)
         # contact ratio (metrics.contact_ratio) per grasp, for the per-object means: GraspTTA's (a vertex inside
         # or within 5 mm) and HALO / ContactGen's (a vertex inside: the hands that penetrate)
-        m["contact"] = contact_vertices(pv, obj, CONTACT_RATIO_TOL).any(1).double() * 100.0
-        m["contact_pen"] = (torch.as_tensor(depth) > 0).double() * 100.0
+        m["contact"] = (sd < CONTACT_RATIO_TOL).any(1).double() * 100.0  # metrics.contact_ratio, per grasp
+        m["contact_pen"] = (sd < 0).any(1).double() * 100.0
         for k, v in m.items():
             per[k].append(torch.as_tensor(v, dtype=torch.float64).reshape(-1))
         per_object[name] = {k: float(torch.nanmean(torch.as_tensor(v, dtype=torch.float64))) for k, v in m.items()}

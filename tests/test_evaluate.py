@@ -191,7 +191,7 @@ def test_score_with_meshes_reports_literature_units(samples):
     frame (the posed hand mapped back), penetration depth in cm, both contact ratios and CDev on the mesh vertices
     beside the sample-based one (issue 13)."""
     from clickdiff_lite import metrics
-    from clickdiff_lite.evaluate import _closed_hand_faces
+    from clickdiff_lite.evaluate import _hand_topology
 
     radius = dict(zip(samples.object_names, samples.meta["radius"]))
     spheres = {n: trimesh.creation.icosphere(subdivisions=4, radius=r) for n, r in radius.items()}
@@ -205,7 +205,7 @@ def test_score_with_meshes_reports_literature_units(samples):
     push = 0.012 * centre_ward / centre_ward.norm(dim=-1, keepdim=True)  # 12 mm towards the sphere's centre
     v, j = (samples.hand_vertices + push)[:, None], (samples.hand_joints + push)[:, None]
     m = score(v, j, samples, rows, sd)
-    fc = _closed_hand_faces()
+    fc = _hand_topology()[1]
     want = np.mean([metrics.intersection_volume(sd.to_local(rows[i:i + 1], v[i]), fc, spheres[samples.object_names[i]])
                     for i in range(S)])
     assert m["volume_cm3"] == pytest.approx(want, rel=1e-9) and m["volume_cm3"] > 0.5
