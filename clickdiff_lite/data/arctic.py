@@ -38,6 +38,7 @@ import numpy as np
 
 from ..constants import BETAS, GLOBAL_ORIENT, HAND_POSE, N_MANO, TRANSL
 from ..errors import DataError, InputError
+from ..hand.rotations import axis_angle_to_rotmat
 
 __all__ = ["ArcticSequence", "read_sequence", "object_template", "object_vertices", "arctic_to_params",
            "ARCTIC_OBJECTS", "ARTICULATION_AXIS"]
@@ -132,23 +133,11 @@ def arctic_to_params(rot, pose, trans, shape, hands_mean) -> np.ndarray:
         raise InputError(f"expected rot (T,3), pose (T,45), trans (T,3), hands_mean (45,); got {rot.shape}, "
                          f"{pose.shape}, {trans.shape}, {hm.shape}.")
     betas = np.asarray(shape, dtype=np.float64)
-    betas = np.broadcast_to(betas.reshape(-1, 10)[:1] if betas.ndim == 1 else betas, (T, 10)) if betas.size else \
-        np.zeros((T, 10))
+    if betas.shape not in ((10,), (T, 10)):
+        raise InputError(f"shape (betas) must be (10,) or (T, 10) = ({T}, 10), got {betas.shape}.")
     out = np.zeros((T, N_MANO))
-    out[:, GLOBAL_ORIENT], out[:, HAND_POSE], out[:, TRANSL], out[:, BETAS] = rot, pose + hm, trans, betas
+    out[:, GLOBAL_ORIENT], out[:, HAND_POSE], out[:, TRANSL], out[:, BETAS] = rot, pose + hm, trans, betas  # (10,) broadcasts
     return out
-
-
-def _rotmats(aa: np.ndarray) -> np.ndarray:
-    """(T, 3) axis-angle -> (T, 3, 3) rotation matrices (Rodrigues; active, column vectors)."""
-    aa = np.asarray(aa, dtype=np.float64).reshape(-1, 3)
-    theta = np.linalg.norm(aa, axis=1)
-    k = np.where(theta[:, None] > 1e-12, aa / np.maximum(theta[:, None], 1e-12), 0.0)
-    K = np.zeros((len(aa), 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-    K = K - K.transpose(0, 2, 1)
-    s, c = np.sin(theta)[:, None, None], np.cos(theta)[:, None, None]
-    return np.eye(3)[None] + s * K + (1 - c) * (K @ K)
 
 
 def object_template(root, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -185,8 +174,8 @@ def object_vertices(root, name: str, articulation, obj_rot, obj_trans, *, templa
     if not (len(a) == len(rot) == len(t)):
         raise InputError(f"articulation, obj_rot and obj_trans need the same number of frames, got {len(a)}, "
                          f"{len(rot)}, {len(t)}.")
-    A = _rotmats(a[:, None] * np.asarray(ARTICULATION_AXIS)[None])      # (T, 3, 3)
-    R = _rotmats(rot)
+    A = axis_angle_to_rotmat(a[:, None] * np.asarray(ARTICULATION_AXIS)[None])      # (T, 3, 3)
+    R = axis_angle_to_rotmat(rot)
     moving = parts == 1
     local = np.broadcast_to(v, (len(a),) + v.shape).copy()
     local[:, moving] = np.einsum("tij,vj->tvi", A, v[moving])
