@@ -98,7 +98,8 @@ def _reduce(per: torch.Tensor, reduction: str):
 
 # ---------------------------------------------------------------------------------------- pose errors
 def mpjpe(pred_joints, gt_joints, *, reduction: str = "mean"):
-    """Mean Per-Joint Position Error (mm): mean over the 21 joints of ``||(p_j - p_0) - (g_j - g_0)||``.
+    """Mean Per-Joint Position Error (mm): mean over the 21 joints of ``||(p_j - p_0) - (g_j - g_0)||``
+    (root-aligned, as zc-alexfan/arctic ``src/utils/eval_modules.py`` ``eval_mpjpe_ra``).
 
     Args: pred_joints, gt_joints (B, 21, 3) metres (16 MANO joints + 5 tips; joint 0 = wrist = root).
     Returns: float mm (``reduction="mean"``) or (B,) tensor.
@@ -126,7 +127,8 @@ def object_root(obj_points) -> torch.Tensor:
 
 
 def mrrpe(pred_a, pred_b, gt_a, gt_b, *, reduction: str = "mean"):
-    """Mean Relative-Root Position Error (paper Eq. MRRPE_{a->b}) in mm.
+    """Mean Relative-Root Position Error (paper Eq. 13) in mm (zc-alexfan/arctic ``common/metrics.py``
+    ``compute_mrrpe``).
 
     ``|| (J^a - J^b) - (Ĵ^a - Ĵ^b) ||`` with roots J (B, 3) in metres: a hand root is joint 0
     (``hand_root(joints)``), the object root its centroid (``object_root(points)``). Use it hand-hand
@@ -142,7 +144,8 @@ def mrrpe(pred_a, pred_b, gt_a, gt_b, *, reduction: str = "mean"):
 # ------------------------------------------------------------------------------------- contact metrics
 def cdev(pred_hand_vertices, gt_hand_vertices, obj_points, *, pred_obj_points=None, tau: float = TAU_CONTACT,
          reduction: str = "mean"):
-    """Contact Deviation (paper section 5.1, CDev; ARCTIC ``cdev/ho``) in mm.
+    """Contact Deviation (paper Sec. 5.1, Eq. 14; ARCTIC ``cdev/ho``: zc-alexfan/arctic ``common/metrics.py``
+    ``contact_deviation``) in mm.
 
     Ground-truth pairs: every GT hand vertex h_i closer than ``tau`` (3 mm) to the object, paired with its
     nearest object point o_i. CDev = mean over those pairs of ``||ĥ_i - ô_i||``: the predicted vertex with
@@ -281,7 +284,8 @@ def contact_ratio(hand_vertices, obj, *, tol: float = CONTACT_RATIO_TOL, mode: s
 
 # ----------------------------------------------------------------------------------------- penetration
 def penetration_depth(hand_vertices, sdf, *, reduction: str = "mean"):
-    """Maximum penetration depth (mm): ``max(0, -min_v sdf(v))`` over the hand vertices (0 if none inside).
+    """Maximum penetration depth (mm): ``max(0, -min_v sdf(v))`` over the hand vertices (0 if none inside), as
+    hwjiang1510/GraspTTA ``metric/penetration.py`` (the deepest hand vertex inside the object).
 
     ``sdf``: an object SDF (``.query``), callable or mesh, negative inside (see the module docstring).
     """
