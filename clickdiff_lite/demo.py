@@ -1,13 +1,15 @@
-"""``clickdiff-lite demo``: the README's main job. Clicks on a built-in object -> ClickDiff grasps -> HTML + PNG.
+"""``clickdiff-lite demo``: the README's main job. Clicks on an object -> ClickDiff grasps -> HTML + PNG + files.
 
 What it does (:func:`run_demo`):
 
 1. loads the bundled ClickDiff checkpoint (``data_samples/checkpoints/synthetic``: ``semantic_scm.pt`` and
    ``contact.pt``; any other folder with ``checkpoint=``). No checkpoint is an error that names the missing file
    and the command that trains it; there is no silent fallback.
-2. samples ``n_points`` surface points of the object (a library name such as ``"mug"``, or a mesh file, centred),
-3. places the default clicks (:func:`default_clicks`: a tripod, thumb on one side of the object, index and middle
-   fingers on the other) and turns them into a Semantic Contact Map with :class:`clickdiff_lite.contact.ClickSCM`,
+2. samples ``n_points`` surface points of the object (a library name such as ``"mug"``, or any mesh file in
+   metres, centred: its size is checked, its watertightness reported, its SDF grid built once and cached),
+3. places the clicks (a clicks file, :func:`clickdiff_lite.io.load_clicks`, whose object is the default object; else
+   :func:`default_clicks`: a tripod, thumb on one side of the object, index and middle fingers on the other) and
+   turns them into a Semantic Contact Map with :class:`clickdiff_lite.contact.ClickSCM`,
 4. generates ``samples`` grasps with :meth:`ClickDiff.generate_from_clicks` (Dual Generation Framework, paper
    Eq. 4; DDIM, seeded),
 5. measures them (:func:`grasp_report`) and writes into ``out``:
@@ -17,8 +19,13 @@ What it does (:func:`run_demo`):
    ``demo.png``           grasp 1 from three views, the SCM painted on the object, the clicks as dots
    ``demo_grasps.png``    every grasp, one panel each
    ``grasps.npz``         MANO parameters (S, 61), vertices (S, 778, 3), joints, contact maps (S, N), object
-                          points (N, 3), SCM (N, 5), click points / fingers / radii
-   ``metrics.json``       the numbers printed
+                          points (N, 3), SCM (N, 5), click points / fingers / radii (:meth:`Grasps.save
+                          <clickdiff_lite.grasps.Grasps.save>`, with ``hand_<k>.obj`` / ``.ply``, ``object.ply``
+                          and ``grasps.json``)
+   ``clicks.json``        the clicks (:func:`clickdiff_lite.io.save_clicks`; ``--clicks`` reads it back), with
+                          ``clicks.scm.npz``, the SCM they made
+   ``metrics.json``       the numbers printed, and the object mesh's facts (``mesh``: vertices, faces, watertight,
+                          size, file hash)
 
 Metrics (all per grasp, then the mean over grasps):
 
@@ -48,6 +55,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from .errors import CheckpointError, InputError
+from .grasps import json_safe
 
 log = logging.getLogger(__name__)
 
@@ -135,14 +143,16 @@ def grasp_report(vertices, joints, mesh, clicks, hand, *, sdf=None, volume: bool
     """The demo's numbers for S grasps of one object (see the module docstring): a dict of floats (means over
     grasps) and ``per_grasp`` lists. vertices (S, 778, 3), joints (S, 21, 3) metres, object frame; clicks: what
     :func:`clickdiff_lite.metrics.click_deviation` takes (:class:`~clickdiff_lite.contact.Click` objects). ``volume``:
-    also the intersection volume (against ``mesh``, exact voxel inside tests; NaN when not computed)."""
+    also the intersection volume (against ``mesh``, exact voxel inside tests; NaN when not computed). ``joints``
+    may be None (a generator without joints: the diversity is then NaN); ``hand`` needs ``scm_labels`` (and
+    ``faces_closed`` for the volume)."""
     import torch
 
     from . import metrics
     from .objects import sdf_grid
 
     v = torch.as_tensor(np.asarray(vertices), dtype=torch.float32)
-    j = torch.as_tensor(np.asarray(joints), dtype=torch.float32)
+    j = None if joints is None else torch.as_tensor(np.asarray(joints), dtype=torch.float32)
     sdf = sdf if sdf is not None else sdf_grid(mesh)
     dev = metrics.click_deviation(v, clicks, hand.scm_labels)
     with torch.no_grad():
@@ -161,7 +171,7 @@ def grasp_report(vertices, joints, mesh, clicks, hand, *, sdf=None, volume: bool
         "volume_pitch_mm": VOLUME_PITCH * 1000.0,
         "inside_vertices_pct": float(inside.mean()),
         "contact_ratio_pct": metrics.contact_ratio(v, sdf),
-        "diversity_mm": metrics.diversity(j) if len(v) > 1 else float("nan"),
+        "diversity_mm": metrics.diversity(j) if j is not None and len(v) > 1 else float("nan"),
         "per_grasp": {
             "click_deviation_mm": dev.round(2).tolist(),
             "penetration_depth_mm": [round(float(x), 2) for x in depth],
@@ -188,17 +198,6 @@ def format_report(r: dict) -> str:
     if np.isfinite(r.get("diversity_mm", float("nan"))):
         lines.append(f"  diversity: {r['diversity_mm']:.1f} mm mean pairwise joint distance")
     return "\n".join(lines)
-
-
-def _json_safe(x):
-    """NaN / inf -> None (strict JSON), recursively."""
-    if isinstance(x, dict):
-        return {k: _json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, float) and not np.isfinite(x):
-        return None
-    return x
 
 
 def demo_generate_kwargs(best_of: int = DEMO_BEST_OF) -> dict:
@@ -251,28 +250,34 @@ def _figures(mesh, pts, scm, clicks, verts, hand, title: str, out_dir: Path) -> 
     return png, all_png
 
 
-def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, samples: int = DEFAULT_SAMPLES,
+def run_demo(out_dir="clickdiff_demo", object_name: Optional[str] = None, samples: int = DEFAULT_SAMPLES,
              seed: int = 0, *, checkpoint=None, clicks: Optional[Sequence] = None, n_points: int = 2048,
              steps: Optional[int] = None, volume: bool = True, progress: Optional[bool] = None, model=None,
              check_size: bool = True, best_of: int = DEMO_BEST_OF) -> DemoResult:
     """Run the demo (module docstring) and write its files into ``out_dir``. Returns :class:`DemoResult`.
 
     Args:
-        object_name: a library object (``clickdiff_lite.objects.list_objects()``) or a mesh file (centred).
+        object_name: a library object (``clickdiff_lite.objects.list_objects()``) or a mesh file (centred); None:
+            the clicks file's object, else :data:`DEFAULT_OBJECT`.
         samples: grasps to generate (>= 1). seed: the point sampling, the model's point subset and all noise.
         checkpoint: None (bundled ``data_samples/checkpoints/synthetic``), a name under
             ``data_samples/checkpoints/`` or a folder; ``model``: an already loaded ClickDiff instead.
         clicks: :class:`~clickdiff_lite.contact.Click` objects (e.g. a widget's ``clicks``) or tuples
-            ``(point (3,) or index, finger[, radius])``; default :func:`default_clicks`.
+            ``(point (3,) or index, finger[, radius])``, or a clicks file (a path, or a
+            :class:`~clickdiff_lite.io.ClickFile`); default :func:`default_clicks`.
         steps: DDIM steps (default: ClickDiff's). volume: also the intersection volume (~30 ms a grasp).
         best_of: candidates per grasp (:data:`DEMO_BEST_OF`, with the strict refinement; 1: ``generate``'s
             defaults, the default refinement, about K times faster).
         progress: ClickDiff.generate's (None: a progress bar only when the samples are generated in chunks).
         check_size: refuse a mesh whose size is implausible in metres (``clickdiff_lite.objects.check_object_size``).
     """
-    from ._io import atomic_save_npz, atomic_write_text
+    import os
+
+    from ._io import atomic_write_text
     from .contact.clicks import Click
+    from .io import ClickFile, load_clicks, save_clicks
     from .objects import load_object, sample_points, sdf_grid
+    from .objects.io import mesh_summary
     from .viz import show_grasp
 
     t0 = time.perf_counter()
@@ -282,8 +287,20 @@ def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, sample
     model = model if model is not None else load_demo_model(checkpoint)
     hand = model.hand()
     timings["load_model_s"] = time.perf_counter() - t0
+    click_file = load_clicks(clicks) if isinstance(clicks, (str, os.PathLike)) else clicks
+    if isinstance(click_file, ClickFile):
+        object_name = click_file.object if object_name is None else object_name
+        clicks = click_file.clicks
+    object_name = DEFAULT_OBJECT if object_name is None else object_name
     mesh = load_object(object_name, center=True, check_size=check_size)
     name = str(mesh.metadata.get("name", object_name))
+    facts = mesh_summary(mesh)
+    if not facts["watertight"]:
+        log.warning("the mesh %s is not watertight: inside tests (penetration, volume) are approximate there",
+                    facts["source"] or name)
+    if isinstance(click_file, ClickFile) and click_file.object_matches(mesh) is False:
+        log.warning("the clicks in %s were made on another version of %s (its SHA-256 differs): they are snapped "
+                    "to this mesh's surface", click_file.path, facts["source"])
     pts, nrm = sample_points(mesh, n_points, seed=seed)
     clicks = list(clicks) if clicks is not None else default_clicks(pts)
     t1 = time.perf_counter()
@@ -307,7 +324,7 @@ def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, sample
     report.update(object=name, samples=int(samples), seed=int(seed), hand=hand_kind,
                   checkpoint=dict(getattr(model, "sources", {})), sampler=info.get("sampler"),
                   steps=info.get("steps"), n_points=int(n_points), n_points_model=info.get("n_points_model"),
-                  clicks=[c.to_dict() for c in clicked], best_of=int(best_of),
+                  clicks=[c.to_dict() for c in clicked], best_of=int(best_of), mesh=facts,
                   refinement=("strict, best of %d candidates (beyond the paper)" % best_of if best_of > 1 else
                               "default (beyond the paper)" if info.get("refined", True) else "none"))
 
@@ -322,20 +339,18 @@ def run_demo(out_dir="clickdiff_demo", object_name: str = DEFAULT_OBJECT, sample
     html = scene.to_html(out / "demo.html", title=f"clickdiff_lite demo: {name}",
                          caption=f"{title}. Grasp 1 of {len(verts)} shown; tick hands/1.. in the Scene menu "
                                  "for the others.")
-    npz = atomic_save_npz(out / "grasps.npz", mano=grasps.mano.numpy(), vertices=verts,
-                          joints=grasps.joints.numpy(), contact_maps=grasps.contact_maps.numpy(),
-                          obj_points=np.asarray(pts), obj_normals=np.asarray(nrm),
-                          scm=scm if scm is not None else np.zeros((len(pts), 5), np.float32),
-                          click_points=np.stack([np.asarray(c.point) for c in clicked]),
-                          click_fingers=np.array([c.finger for c in clicked]),
-                          click_radii=np.array([c.radius for c in clicked]), hand_faces=np.asarray(hand.faces))
+    saved = grasps.save(out, mesh=mesh, metrics=report, clicks=clicked, extra=dict(
+        obj_normals=np.asarray(nrm), click_points=np.stack([np.asarray(c.point) for c in clicked]),
+        click_fingers=np.array([c.finger for c in clicked]), click_radii=np.array([c.radius for c in clicked]),
+        hand_faces=np.asarray(hand.faces)))
+    clicks_json = save_clicks(out / "clicks.json", clicked, mesh, scm=scm, obj_points=pts)
     timings["write_s"] = time.perf_counter() - t1
     seconds = time.perf_counter() - t0
     report["seconds"] = round(seconds, 2)
     report["timings_s"] = {k: round(v, 2) for k, v in timings.items()}
-    metrics_path = atomic_write_text(out / "metrics.json", json.dumps(_json_safe(report), indent=2) + "\n")
-    files = {"html": Path(html), "png": Path(png), "grasps_png": Path(all_png), "npz": Path(npz),
-             "metrics": Path(metrics_path)}
+    metrics_path = atomic_write_text(out / "metrics.json", json.dumps(json_safe(report), indent=2) + "\n")
+    files = {"html": Path(html), "png": Path(png), "grasps_png": Path(all_png), "npz": saved["npz"],
+             "grasps_json": saved["json"], "clicks": Path(clicks_json), "metrics": Path(metrics_path)}
     return DemoResult(out, files, report, grasps, clicked, name, seconds, timings)
 
 
@@ -347,8 +362,12 @@ def configure_parser(p) -> None:
     from . import cli_types as T
 
     p.add_argument("--out", default="clickdiff_demo", type=T.out_dir, help="output folder (default: ./clickdiff_demo)")
-    p.add_argument("--object", default=DEFAULT_OBJECT, type=T.object_arg,
-                   help=f"library object (see `clickdiff-lite info`) or a mesh file (default: {DEFAULT_OBJECT})")
+    p.add_argument("--object", default=None, type=T.object_arg,
+                   help="library object (see `clickdiff-lite info`) or a mesh file in metres (default: the --clicks "
+                        f"file's object, else {DEFAULT_OBJECT})")
+    p.add_argument("--clicks", default=None, metavar="FILE",
+                   help="a clicks file (JSON, written by the click widget's Save, clickdiff_lite.io.save_clicks or an "
+                        "earlier demo's clicks.json; default: a tripod grip)")
     p.add_argument("--samples", type=T.n_samples, default=DEFAULT_SAMPLES,
                    help=f"grasps to generate (default {DEFAULT_SAMPLES}, at most {T.MAX_SAMPLES})")
     p.add_argument("--seed", type=T.seed, default=0, help="seed of the point sampling and the diffusion noise (default 0)")
@@ -375,16 +394,20 @@ def main(args) -> int:
         torch.set_num_threads(int(args.threads))
     r = run_demo(args.out, args.object, args.samples, args.seed, checkpoint=args.checkpoint, steps=args.steps,
                  volume=args.volume, check_size=not getattr(args, "any_size", False),
-                 best_of=getattr(args, "best_of", DEMO_BEST_OF))
+                 best_of=getattr(args, "best_of", DEMO_BEST_OF), clicks=getattr(args, "clicks", None))
     rep = r.report
     print(f"clickdiff-lite demo: {rep['samples']} grasps of the {r.object_name} from {len(r.clicks)} clicks "
           f"({', '.join(c.finger_name for c in r.clicks)}), {rep['hand']}")
+    m = rep["mesh"]
+    where = m["source"] if m["sha256"] else f"{r.object_name} (library)"
+    print(f"  object: {where}, {m['vertices']} vertices, {m['faces']} faces, {m['diagonal_m'] * 100:.1f} cm across, "
+          + ("watertight" if m["watertight"] else "NOT watertight (inside tests approximate)"))
     print(f"  model: {rep['checkpoint'].get('semantic', '?')} + {rep['checkpoint'].get('contact', '?')}")
     print(f"  sampler: {rep['sampler']} {rep['steps']} steps on {rep['n_points_model']} of {rep['n_points']} "
           f"object points, seed {rep['seed']}; refinement: {rep['refinement']}")
     print(format_report(rep))
     print("wrote:")
-    for key in ("html", "png", "grasps_png", "npz", "metrics"):
+    for key in ("html", "png", "grasps_png", "npz", "grasps_json", "clicks", "metrics"):
         print(f"  {r.files[key]}")
     print(f"done in {r.seconds:.1f} s (model {r.timings['load_model_s']:.1f} s, generate {r.timings['generate_s']:.1f} s, "
           f"metrics {r.timings['metrics_s']:.1f} s, files {r.timings['write_s']:.1f} s)")

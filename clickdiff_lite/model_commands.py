@@ -6,8 +6,8 @@ command line share one code path::
 
     clickdiff-lite train --module semantic|contact --preset quick|paper --data synthetic|grab
                          [--condition scm|bm|gm|none] [--steps K] [--out RUN_DIR] [--export FILE.pt]
-    clickdiff-lite sample [--checkpoint DIR] (--object NAME --click I:FINGER ... | --data synthetic --index I)
-                          [--n 8] [--steps K] [--out DIR]
+    clickdiff-lite sample [--checkpoint DIR] (--object NAME --click I:FINGER ... | --clicks FILE [--object NAME]
+                           | --data synthetic --index I) [--n 8] [--steps K] [--out DIR]
     clickdiff-lite eval --data synthetic|grab --split test [--json FILE]
 """
 from __future__ import annotations
@@ -134,7 +134,11 @@ def configure_sample(p: argparse.ArgumentParser) -> None:
     p.add_argument("--baseline", action="store_true", help="use the unconditioned baseline (contact_none.pt)")
     p.add_argument("--any-size", action="store_true",
                    help="accept an object whose size is implausible in metres (default: refuse, e.g. a mesh in mm)")
-    p.add_argument("--object", default=None, type=T.object_arg, help="a library object name (with --click)")
+    p.add_argument("--object", default=None, type=T.object_arg,
+                   help="a library object name or a mesh file (with --click or --clicks; default: the --clicks file's)")
+    p.add_argument("--clicks", default=None, metavar="FILE",
+                   help="a clicks file (JSON: the click widget's Save, clickdiff_lite.io.save_clicks, a demo's "
+                        "clicks.json); --click adds more")
     p.add_argument("--click", action="append", default=[], type=T.click,
                    help="INDEX:FINGER[:RADIUS] or X,Y,Z:FINGER[:RADIUS] (metres; finger 0-4 or thumb..pinky); repeat")
     p.add_argument("--data", default=None, choices=["synthetic", "grab"], help="or: take a test grasp's SCM")
@@ -187,16 +191,25 @@ def cmd_sample(args: argparse.Namespace) -> int:
             from .objects import load_object
 
             mesh = load_object(name)
-    elif args.object is not None:
+    elif args.object is not None or getattr(args, "clicks", None):
         from .objects import load_object
 
+        clicks = [_parse_click(c) for c in args.click]
         name = args.object
-        mesh = load_object(name, check_size=not args.any_size)
-        if not args.click and not args.baseline:
-            raise InputError("--object needs at least one --click INDEX:FINGER (or use --data synthetic --index I).")
+        if getattr(args, "clicks", None):
+            from .io import load_clicks
+
+            cf = load_clicks(args.clicks)
+            clicks = cf.clicks + clicks
+            name = cf.object if name is None else name
+        # clicks files hold points in the centred object's frame (load_object(center=True), as the demo and widget)
+        mesh = load_object(name, check_size=not args.any_size, center=bool(getattr(args, "clicks", None)))
+        if not clicks and not args.baseline:
+            raise InputError("--object needs at least one --click INDEX:FINGER or a --clicks FILE (or use --data "
+                             "synthetic --index I).")
         t0 = time.perf_counter()
-        if args.click:
-            g = model.generate_from_clicks(mesh, [_parse_click(c) for c in args.click], args.n,
+        if clicks:
+            g = model.generate_from_clicks(mesh, clicks, args.n,
                                            n_points=args.n_points, sampler=args.sampler, steps=args.steps,
                                            seed=args.seed, check_size=not args.any_size)
         else:
@@ -210,29 +223,28 @@ def cmd_sample(args: argparse.Namespace) -> int:
     seconds = time.perf_counter() - t0
     print(f"{len(g)} grasps of {name} in {seconds:.2f} s ({g.info['sampler']}, {g.info['steps']} steps, "
           f"model N={g.info['n_points_model']}, hand: {g.info['hand']})")
+    numbers = {"seconds": round(seconds, 3)}
     if mesh is not None:
         from .metrics import contact_ratio, penetration_depth
         from .objects import sdf_grid
 
         sdf = sdf_grid(mesh)
-        print(f"contact ratio {contact_ratio(g.vertices, sdf):.0f} %, mean max penetration "
-              f"{penetration_depth(g.vertices, sdf):.1f} mm")
+        numbers.update(contact_ratio_pct=contact_ratio(g.vertices, sdf),
+                       penetration_depth_mm=float(penetration_depth(g.vertices, sdf)))
+        print(f"contact ratio {numbers['contact_ratio_pct']:.0f} %, mean max penetration "
+              f"{numbers['penetration_depth_mm']:.1f} mm")
     if args.out:
-        from ._io import atomic_save_npz
         from .viz.figures import grasp_figure, save_png
 
         out = Path(args.out)
-        maps = g.contact_maps.numpy() if g.contact_maps is not None else np.zeros((0, len(g.obj_points)))
-        atomic_save_npz(out / "grasps.npz", mano=g.mano.numpy(), vertices=g.vertices.numpy(),
-                        joints=g.joints.numpy(), contact_maps=maps, obj_points=g.obj_points.numpy(),
-                        scm=(g.scm.numpy() if g.scm is not None else np.zeros((0, 5))))
+        g.save(out, mesh=mesh, metrics=numbers, clicks=g.info.get("clicks"))  # + hand_<k>.obj/.ply, object, json
         hand = model.hand()
         fig = grasp_figure(mesh if mesh is not None else g.obj_points.numpy(), g.vertices[0].numpy(), hand.faces,
                            obj_points=g.obj_points.numpy(), scm=None if g.scm is None else g.scm.numpy(),
                            finger_labels=np.asarray(hand.finger_labels),
                            title=f"ClickDiff grasp of {name} ({g.info['hand']})")
         save_png(fig, out / "grasps.png")
-        print(f"wrote {out / 'grasps.npz'} and {out / 'grasps.png'}")
+        print(f"wrote {out / 'grasps.npz'} (with hand_<k>.obj / .ply, grasps.json) and {out / 'grasps.png'}")
     return 0
 
 

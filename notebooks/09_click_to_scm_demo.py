@@ -44,6 +44,7 @@
 # a model output). The status line and every picture say which one produced the grasps.
 
 # %%
+import json
 import re
 import tempfile
 import time
@@ -277,6 +278,40 @@ with tempfile.TemporaryDirectory() as tmp:
     print(f"PNG {png.stat().st_size // 1024} KiB; HTML {page.stat().st_size // 1024} KiB, no network needed")
     assert not re.search(r"<script[^>]*\bsrc\s*=", page.read_text())  # nothing loaded from anywhere
 fig
+
+# %% [markdown]
+# ## Keep the grasp and the clicks
+# The file row under the viewer. **Save grasp** writes the grasp shown with `Grasps.save(folder)`: `grasps.npz`
+# (MANO params (S, 61) with their layout written in the file, vertices, joints, contact map, SCM), the hand as
+# `hand_0.obj` and `hand_0.ply` (object frame, metres: any mesh tool opens them), the object as `object.ply` and
+# `grasps.json` with the grasp's metrics (click deviation, penetration against the object's signed distance) and
+# the clicks. **Save clicks** writes the clicks as JSON (`clickdiff_lite.io.save_clicks`: the object's name, or its
+# mesh file and SHA-256, and each click's point, finger, hand and radius) with the SCM beside them
+# (`clicks.scm.npz`); **Load clicks** reads them back, and so do `clickdiff-lite demo --clicks FILE` and
+# `clickdiff-lite sample --clicks FILE`. The box on the left holds the file name; from Python, pass the path.
+
+# %%
+from clickdiff_lite.grasps import Grasps
+from clickdiff_lite.io import load_clicks
+
+with tempfile.TemporaryDirectory() as tmp:
+    files = w.save_grasp(Path(tmp) / "mug_grasp")  # the grasp shown (grasp 1)
+    print(w.status)
+    print("files:", ", ".join(sorted(p.name for p in files.values())))
+    kept = Grasps.load(files["npz"])
+    assert torch.equal(kept.vertices, w.shown_grasps.vertices[:1]) and torch.equal(kept.mano, w.shown_grasps.mano[:1])
+    print("Grasps.load(grasps.npz): the same vertices and MANO params, bit for bit; layout:",
+          str(np.load(files["npz"])["mano_layout"]).split(" | ")[0], "| ...")
+
+    saved = w.save_clicks(Path(tmp) / "mug_clicks.json")
+    back = load_clicks(saved)
+    assert back.clicks == w.clicks and back.object == "mug" and np.array_equal(back.scm, w.scm)
+    doc = json.loads(saved.read_text())
+    print(f"{saved.name}: object {doc['object']}, {len(doc['clicks'])} clicks, the first {doc['clicks'][0]}; "
+          f"SCM in {doc['scm_file']}")
+    w.clear()
+    assert w.load_clicks(saved) and np.array_equal(w.scm, scm)  # the same clicks, the same SCM
+    print(w.status)
 
 # %% [markdown]
 # ## A gallery: the unseen test objects

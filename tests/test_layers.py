@@ -21,7 +21,7 @@ LAYERS = {
     # 2: contact maps, SCMs and what is computed from them
     "contact": 2, "tgc": 2, "metrics": 2, "refine": 2,
     # 3: datasets
-    "data": 3,
+    "data": 3, "io": 3,
     # 4: what ClickDiff is: the losses, the networks, the diffusion process, the two modules; the generic loop
     "losses": 4, "models": 4, "train": 4,
     # 5: how it is run and measured

@@ -3,12 +3,14 @@
 =============================  =====================================================================================
 ``finger_index``               finger id 0..4 from an int or a name (case-insensitive): the library's finger parser
                                (defined in ``constants``, the base layer, so the command line's checks can use it)
-``Click``                      one click: the snapped object point, the finger, the radius (m), the snap distance;
-                               ``Click.coerce`` (tuples, dicts), ``to_dict`` / ``from_dict`` (the JSON form)
+``Click``                      one click: the snapped object point, the finger, the radius (m), the snap distance,
+                               the hand; ``Click.coerce`` (tuples, dicts), ``to_dict`` / ``from_dict`` (the JSON
+                               form; files of clicks: ``clickdiff_lite.io.save_clicks`` / ``load_clicks``)
 ``ClickSCM``                   an SCM from clicks: geodesic areas on a kNN graph of the object's points
 ``clicks_from_scm``            one click per touching finger of an SCM (the centroid of its touched points)
 ``per_finger_iou``             (5,) IoU of two SCMs' finger columns
 ``click_radius_from_area``     radius of a flat disc holding n points of a given area each
+``point_normals``              normals estimated from points alone (kNN PCA, turned away from the centroid)
 =============================  =====================================================================================
 
 A real-grasp check of the round trip SCM -> clicks -> SCM on GRAB frames is
@@ -26,8 +28,8 @@ import torch
 from ..constants import FINGERS, N_FINGERS, finger_index
 from ..errors import InputError
 
-__all__ = ["finger_index", "Click", "CLICK_RADIUS", "ClickSCM", "clicks_from_scm", "per_finger_iou",
-           "click_radius_from_area"]
+__all__ = ["finger_index", "Click", "CLICK_RADIUS", "HANDS", "ClickSCM", "clicks_from_scm", "per_finger_iou",
+           "click_radius_from_area", "point_normals"]
 
 
 def _pca_normals(pts: np.ndarray, nbr: np.ndarray) -> np.ndarray:
@@ -39,16 +41,32 @@ def _pca_normals(pts: np.ndarray, nbr: np.ndarray) -> np.ndarray:
     return vec[:, :, 0]
 
 
+def point_normals(points, k: int = 30) -> np.ndarray:
+    """(N, 3) float32 unit normals estimated from points alone (no mesh): the least-variance direction of each
+    point's ``k`` nearest neighbours, turned away from the points' centroid (outward on a convex-ish object; a
+    concave patch may point inward). For point sets that come without normals (the official packed frames)."""
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(points.detach().cpu() if isinstance(points, torch.Tensor) else points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or len(p) < 3:
+        raise InputError(f"point_normals needs (N, 3) points with N >= 3, got shape {p.shape}.")
+    nbr = np.asarray(cKDTree(p).query(p, k=min(int(k), len(p)))[1]).reshape(len(p), -1)
+    n = _pca_normals(p, nbr)
+    n *= np.where(((p - p.mean(0)) * n).sum(1, keepdims=True) < 0, -1.0, 1.0)
+    return n.astype(np.float32)
+
+
 @dataclass(frozen=True)
 class Click:
     """One click, the library's one click type (the widget, ``ClickDiff.generate_from_clicks``, the demo, files).
 
     ``index``: the object point it snapped to, in the points it was made on (-1: given by location only, not
     snapped yet); ``finger`` 0..4; ``radius`` m (the geodesic radius of the touched area); ``point`` (x, y, z) m, its
-    location in the object frame; ``snap_distance`` m, how far the clicked location was from that point.
+    location in the object frame; ``snap_distance`` m, how far the clicked location was from that point; ``hand``
+    "right" (default) or "left", the hand whose finger it is (bimanual SCM columns: right thumb..pinky, then left).
 
     Other forms convert with :meth:`coerce` (a tuple ``(point_or_index, finger[, radius])``, a dict); the JSON form is
-    :meth:`to_dict` / :meth:`from_dict`.
+    :meth:`to_dict` / :meth:`from_dict`; a file of clicks is :func:`clickdiff_lite.io.save_clicks`.
     """
 
     index: int
@@ -56,22 +74,29 @@ class Click:
     radius: float
     point: tuple[float, float, float]
     snap_distance: float = 0.0
+    hand: str = "right"
+
+    def __post_init__(self):
+        if self.hand not in HANDS:
+            raise InputError(f"a click's hand must be one of {HANDS}, got {self.hand!r}.")
 
     @property
     def finger_name(self) -> str:
         return FINGERS[self.finger]
 
     def to_dict(self) -> dict:
-        """The JSON form: ``{"point": [x, y, z], "finger": "thumb", "radius": r, "index": i, "snap_distance": d}``
-        (plain floats, ints and the finger's name); :meth:`from_dict` reads it back."""
+        """The JSON form: ``{"point": [x, y, z], "finger": "thumb", "radius": r, "index": i, "snap_distance": d,
+        "hand": "right"}`` (plain floats, ints and names); :meth:`from_dict` reads it back exactly (JSON writes a
+        float's shortest repr, which reads back to the same float)."""
         return {"point": [float(v) for v in self.point], "finger": self.finger_name, "radius": float(self.radius),
-                "index": int(self.index), "snap_distance": float(self.snap_distance)}
+                "index": int(self.index), "snap_distance": float(self.snap_distance), "hand": self.hand}
 
     @classmethod
     def from_dict(cls, d, *, k: int = 0) -> "Click":
         """A click from its :meth:`to_dict` form: ``point`` (3 floats, m) and ``finger`` (a name or 0..4,
         :func:`finger_index`) required; ``radius`` (default :data:`CLICK_RADIUS`), ``index`` (default -1) and
-        ``snap_distance`` (default 0) optional. ``k`` numbers the click in error messages."""
+        ``snap_distance`` (default 0) and ``hand`` (default "right") optional. ``k`` numbers the click in error
+        messages."""
         try:
             point, finger = d["point"], d["finger"]
         except (KeyError, TypeError):
@@ -79,7 +104,7 @@ class Click:
                              f"{_short(d)}.") from None
         return cls(index=_index(d.get("index", -1), k), finger=_finger(finger, k),
                    radius=_radius(d.get("radius", CLICK_RADIUS), k), point=_point(point, k),
-                   snap_distance=float(d.get("snap_distance", 0.0)))
+                   snap_distance=float(d.get("snap_distance", 0.0)), hand=_hand(d.get("hand", "right"), k))
 
     @classmethod
     def coerce(cls, c, points=None, *, k: int = 0) -> "Click":
@@ -110,6 +135,14 @@ class Click:
 
 #: Default click radius (m): about a finger pad.
 CLICK_RADIUS = 0.01
+#: The hands a click may belong to (bimanual order: right, then left).
+HANDS = ("right", "left")
+
+
+def _hand(h, k: int) -> str:
+    if h not in HANDS:
+        raise InputError(f"click {k}: hand must be one of {HANDS}, got {_short(h)}.")
+    return h
 
 
 def _short(x, n: int = 80) -> str:

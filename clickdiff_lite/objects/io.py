@@ -94,3 +94,30 @@ def load_object(name_or_path: str | os.PathLike, center: bool = False, process: 
         mesh.apply_translation(-c)
         mesh.metadata["centroid_offset"] = c.tolist()
     return mesh
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """SHA-256 hex digest of a file's bytes (what a clicks file records of the mesh its clicks were made on)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def mesh_summary(mesh: trimesh.Trimesh) -> dict:
+    """What a user's mesh is, for the demo's report and the widget's status line: ``name``, ``source`` (a file
+    path, or "clickdiff_lite library"), ``sha256`` (of the file; None for a library object), ``vertices``,
+    ``faces``, ``watertight`` (closed and consistently wound: inside / penetration tests are exact only then; an
+    open mesh's SDF signs are propagated from its surface, :mod:`clickdiff_lite.objects.sdf`), ``diagonal_m`` (the
+    bounding-box diagonal, metres, :func:`check_object_size`) and ``centroid_offset`` (the shift applied by
+    ``load_object(center=True)``, None when not centred)."""
+    source = str(mesh.metadata.get("source", ""))
+    is_file = bool(source) and Path(source).is_file()
+    return {"name": str(mesh.metadata.get("name", "")), "source": source or None,
+            "sha256": file_sha256(source) if is_file else None, "vertices": int(len(mesh.vertices)),
+            "faces": int(len(mesh.faces)), "watertight": bool(mesh.is_watertight),
+            "diagonal_m": round(check_object_size(mesh.vertices, check=False), 5),
+            "centroid_offset": mesh.metadata.get("centroid_offset")}

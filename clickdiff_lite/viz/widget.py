@@ -10,7 +10,10 @@ Two layers:
   The camera frames the object (its bounding sphere fills the view: :meth:`Scene.frame`), and meshcat's own
   "Open Controls" panel (dat.GUI: scene tree, save/load) is hidden unless ``show_controls`` is True.
 * :class:`ClickWidget` (an ipywidgets VBox): the view plus controls (finger selector in the finger colours,
-  contact radius, undo, clear, number of samples, Generate, previous/next grasp, a status line).
+  contact radius, undo, clear, number of samples, Generate, previous/next grasp, a file row: Save clicks / Load
+  clicks (JSON, :func:`clickdiff_lite.io.save_clicks`, the SCM npz beside it) and Save grasp (the shown grasp as
+  :meth:`Grasps.save <clickdiff_lite.grasps.Grasps.save>` writes it, with its metrics), a status line).
+  :meth:`ClickWidget.load_mesh` shows any mesh file (size checked, watertightness reported, SDF built and cached).
 
 Everything a click does goes through :meth:`ClickWidget.click`, so notebooks, tests and users without a
 JavaScript front end get the same behaviour. Mistakes (a click off the object, a click before an object is
@@ -215,13 +218,14 @@ class ClickWidget(W.VBox):
         self._finger = 0
         self._n_generated = 0
         self._transfer = None
+        self._sdf = None
         self._reset_click_cache()
         self.scene = Scene()
         self.view = MeshcatView(self.scene, height=height, pick_path=self.scene.path(OBJECT_NAME),
                                 show_controls=bool(show_controls))
         self.view.observe(self._on_last_click, names="last_click")
         self._build_controls(radius, n_samples)
-        super().__init__(children=[self._top, self.view, self._bottom, self._status_html],
+        super().__init__(children=[self._top, self.view, self._bottom, self._files, self._status_html],
                          layout=W.Layout(width="100%"))
         self._update_browser()
         if obj is not None:
@@ -263,6 +267,16 @@ class ClickWidget(W.VBox):
         self._raw.observe(lambda _c: self._redraw_hands(), names="value")
         self._bottom = W.HBox([self._n, self._gen, self._prev, self._which, self._next, self._all, self._raw],
                               layout=W.Layout(flex_flow="row wrap", align_items="center"))
+        self._path = W.Text(value="clicks.json", description="file", layout=W.Layout(width="320px"),
+                            tooltip="clicks file (JSON) for Save / Load clicks; Save grasp writes a folder named after it")
+        self._save_clicks = W.Button(description="Save clicks", icon="save", layout=W.Layout(width="110px"))
+        self._load_clicks = W.Button(description="Load clicks", icon="folder-open", layout=W.Layout(width="110px"))
+        self._save_grasp = W.Button(description="Save grasp", icon="download", layout=W.Layout(width="110px"))
+        self._save_clicks.on_click(lambda _b: self.save_clicks())
+        self._load_clicks.on_click(lambda _b: self.load_clicks())
+        self._save_grasp.on_click(lambda _b: self.save_grasp())
+        self._files = W.HBox([self._path, self._save_clicks, self._load_clicks, self._save_grasp],
+                             layout=W.Layout(flex_flow="row wrap", align_items="center"))
         self._status_html = W.HTML(value="")
         self._set_finger(0)
 
@@ -362,6 +376,7 @@ class ClickWidget(W.VBox):
         # everything is checked and built: commit
         self.obj, self.obj_points, self.clicker = obj, pts, clicker
         self.obj_normals = nrm
+        self._sdf = None
         self._display_v, self._display_f, self._transfer = display_v, display_f, transfer
         self._reset_click_cache()
         self.grasps = None
@@ -371,7 +386,46 @@ class ClickWidget(W.VBox):
         self._paint()
         self.view.show(self.scene)
         self._update_browser()
-        self._say(f"Object shown ({len(pts)} points). Pick a finger, then click on the object.", "info")
+        closed = bool(getattr(obj, "is_watertight", True))
+        self._say(f"Object shown ({len(pts)} points" + ("" if closed else "; the mesh is NOT watertight: penetration "
+                  "numbers are approximate") + "). Pick a finger, then click on the object.", "info" if closed else "warn")
+
+    def load_mesh(self, name_or_path, *, check_size: bool = True, build_sdf: bool = True) -> dict:
+        """Show a library object or any mesh file (metres; centred on its centroid, as ``clickdiff-lite demo`` does,
+        so clicks files and grasps of both share a frame): ``objects.load_object(name_or_path, center=True)``, then
+        :meth:`set_object`. ``check_size``: refuse a mesh whose size is implausible in metres (an
+        :class:`InputError` that says to divide by 1000 for millimetres); ``build_sdf``: build its signed distance
+        grid now (cached in memory and on disk, ``objects.sdf_grid``; Save grasp measures penetration with it).
+        Returns the mesh's facts (:func:`clickdiff_lite.objects.io.mesh_summary`: vertices, faces, watertight,
+        size, file hash); the status line reports them. Errors (a missing file, a mesh in mm) raise, and the widget
+        keeps its previous object."""
+        from ..objects import load_object
+        from ..objects.io import mesh_summary
+
+        mesh = load_object(name_or_path, center=True, check_size=check_size)
+        self.set_object(mesh, check_size=check_size)
+        facts = mesh_summary(mesh)
+        if build_sdf:
+            _ = self.sdf
+        closed = facts["watertight"]
+        self._say(f"{facts['name']}: {facts['vertices']} vertices, {facts['faces']} faces, "
+                  f"{facts['diagonal_m'] * 100:.1f} cm across, " + ("watertight" if closed else
+                  "NOT watertight (penetration numbers approximate)") + ("; SDF ready" if build_sdf else "")
+                  + f"; {len(self.obj_points)} points. Pick a finger, then click on the object.",
+                  "info" if closed else "warn")
+        return facts
+
+    @property
+    def sdf(self):
+        """The shown object's signed distance grid (``objects.sdf_grid``: negative inside, metres), built at first
+        use and cached; None before an object is shown."""
+        if self.obj is None:
+            return None
+        if self._sdf is None:
+            from ..objects import sdf_grid
+
+            self._sdf = sdf_grid(self.obj)
+        return self._sdf
 
     def _paint(self) -> None:
         """Repaint the object with the current SCM and update the click markers: only the markers of clicks added
@@ -680,6 +734,103 @@ class ClickWidget(W.VBox):
         tag = (f' <span style="color:#9a6700;font-size:11px">{html.escape(label)}</span>' if label else "")
         self._which.value = (f"<b>grasp {self.current + 1} / {n}</b>{tag}" if n else "<i>no grasps yet</i>")
         self._prev.disabled = self._next.disabled = n < 2
+
+    # ------------------------------------------------------------------ files
+    @property
+    def file_path(self) -> str:
+        """The path in the file box (Save / Load clicks; Save grasp writes the folder ``<stem>_grasp`` beside it)."""
+        return self._path.value
+
+    @file_path.setter
+    def file_path(self, value) -> None:
+        self._path.value = str(value)
+
+    def save_clicks(self, path=None):
+        """Write the clicks (and ``<stem>.scm.npz``, the SCM they make) to ``path`` (default: the file box), with
+        the object's name or mesh file + SHA-256 (:func:`clickdiff_lite.io.save_clicks`). Returns the path, or
+        None with a status message (no object, no clicks, a write error)."""
+        from ..io import save_clicks
+
+        path = self.file_path if path is None else str(path)
+        if self.clicker is None or not self._raw_clicks():
+            self._say("No clicks to save: click on the object first.", "warn")
+            return None
+        try:
+            out = save_clicks(path, self.clicks, self.obj, scm=self.scm, obj_points=self.obj_points)
+        except (ClickDiffError, OSError) as e:
+            self._say(f"Save clicks failed: {e}", "error")
+            return None
+        self._say(f"Saved {len(self.clicks)} clicks to {out} (and the SCM to {out.stem}.scm.npz).", "ok")
+        return out
+
+    def load_clicks(self, path=None) -> bool:
+        """Replace the clicks by those of a clicks file (default: the file box): each is applied to the shown
+        object at its point (snapped, so a file made on another sampling of the same object works). Returns True
+        when every click applied; the status line says how many did, and warns when the file was made on another
+        object or another version of the mesh file."""
+        from ..io import load_clicks
+
+        path = self.file_path if path is None else str(path)
+        if self.clicker is None:
+            self._say("No object is shown yet: call widget.set_object(mesh) (or load_mesh(path)) before loading "
+                      "clicks.", "warn")
+            return False
+        try:
+            cf = load_clicks(path)
+        except ClickDiffError as e:
+            self._say(f"Load clicks failed: {e}", "error")
+            return False
+        self.clicker.clear()
+        applied = 0
+        for c in cf.clicks:
+            try:
+                self.clicker.click(np.asarray(c.point, dtype=np.float64), c.finger, radius=c.radius)
+                applied += 1
+            except (ClickDiffError, ValueError) as e:
+                log.info("click from %s not applied: %s", path, e)
+        self._scm_changed()
+        name = str(getattr(self.obj, "metadata", {}).get("name", ""))
+        same = cf.object_matches(self.obj)
+        other = (same is False) or (same is None and cf.name != name)
+        note = (f" They were made on {cf.object}, not on the object shown ({name or 'unnamed'})." if other else "")
+        ok = applied == len(cf.clicks)
+        self._say(f"Loaded {applied} of {len(cf.clicks)} clicks from {path}" + ("" if ok else " (the others are off "
+                  "this object's surface)") + f".{note} {self._scm_summary()}", "ok" if ok and not other else "warn")
+        return ok
+
+    def save_grasp(self, folder=None, which: int | None = None):
+        """Write the shown grasp (``which``: another index of :attr:`shown_grasps`) into ``folder`` (default
+        ``<file box stem>_grasp``) with :meth:`Grasps.save <clickdiff_lite.grasps.Grasps.save>`: its MANO params
+        (npz), hand mesh (.obj, .ply), the object mesh and ``grasps.json`` with its metrics
+        (:func:`clickdiff_lite.demo.grasp_report`: click deviation, penetration against the object's SDF, contact)
+        and the clicks; the clicks file (``clicks.json`` and its SCM npz) goes into the same folder. Returns
+        ``{what: Path}``, or None with a status message."""
+        from types import SimpleNamespace
+
+        from ..demo import grasp_report
+        from ..io import save_clicks
+
+        if self.grasps is None:
+            self._say("No grasp to save: press Generate first.", "warn")
+            return None
+        i = self.current if which is None else int(which) % self.n_grasps
+        folder = Path(str(Path(self.file_path).with_suffix("")) + "_grasp") if folder is None else Path(folder)
+        try:
+            g = self.shown_grasps.select([i])
+            lab = g.scm_labels if g.scm_labels is not None else g.finger_labels
+            report = grasp_report(g.vertices, g.joints, self.obj, self.clicks, SimpleNamespace(scm_labels=lab),
+                                  sdf=self.sdf, volume=False)
+            report.update(grasp_index=i, raw_sample=bool(self._raw.value), label=g.label)
+            files = g.save(folder, mesh=self.obj, metrics=report, clicks=self.clicks)
+            files["clicks"] = save_clicks(folder / "clicks.json", self.clicks, self.obj, scm=self.scm,
+                                          obj_points=self.obj_points)
+        except (ClickDiffError, OSError) as e:
+            self._say(f"Save grasp failed: {e}", "error")
+            return None
+        self._say(f"Saved grasp {i + 1} to {folder}: grasps.npz, hand_0.obj / .ply, object.ply, grasps.json "
+                  f"(click deviation {report['click_deviation_mm']:.1f} mm, deepest penetration "
+                  f"{report['penetration_depth_mm']:.1f} mm), clicks.json.", "ok")
+        return files
 
     # ------------------------------------------------------------------ misc
     def to_html(self, path=None, **kw):
