@@ -4,6 +4,7 @@ Subcommands (each is a thin wrapper over a library function, so notebooks and th
 
     clickdiff-lite info                      versions, the hand model in use, the data folders found
     clickdiff-lite demo [--out DIR]          the main job: clicks on a built-in object -> grasps (HTML + PNG)
+                        [--object my.ply --clicks my_clicks.json]   ... or on your own mesh, your saved clicks
     clickdiff-lite make-data [...]           synthesise the bundled dataset into data_samples/
     clickdiff-lite train --module semantic|contact --preset quick|paper --data synthetic|grab
     clickdiff-lite sample [...]              generate grasps for an object and an SCM
@@ -105,10 +106,26 @@ def _configure_make_data(p: argparse.ArgumentParser) -> None:
                         "a grasps.npz of another spec in --out")
     p.add_argument("--datasheet-only", action="store_true",
                    help="only rewrite the datasheet (README.md + gallery) from an existing grasps.npz")
+    from .data.synthetic_bimanual import BimanualSpec
+
+    b = BimanualSpec()
+    g = p.add_argument_group("two-handed data (--bimanual)")
+    g.add_argument("--bimanual", action="store_true",
+                   help=f"two-handed grasps on the articulated objects instead (default --out ./{DEFAULT_BIMANUAL_OUT}; "
+                        "the bundled data_samples/synthetic_bimanual with --force); --per-*-object and --workers "
+                        "do not apply, objects run one after the other")
+    g.add_argument("--angles-per-object", type=T.positive_int, default=b.angles_per_object,
+                   help=f"articulation angles per object (default {b.angles_per_object})")
+    g.add_argument("--pairs-per-angle", type=T.positive_int, default=b.pairs_per_angle,
+                   help=f"two-hand pairs per angle (default {b.pairs_per_angle})")
+    g.add_argument("--attempts-per-hand", type=T.positive_int, default=b.attempts_per_hand,
+                   help=f"single-hand attempts per hand and angle (default {b.attempts_per_hand})")
 
 
 #: Where ``make-data`` writes without ``--out`` (relative to the working folder; never the bundled data).
 DEFAULT_MAKE_DATA_OUT = "runs/synthetic_data"
+#: The same for ``make-data --bimanual``.
+DEFAULT_BIMANUAL_OUT = "runs/synthetic_bimanual_data"
 
 
 def _make_data_target(args: argparse.Namespace, spec):
@@ -142,6 +159,8 @@ def cmd_make_data(args: argparse.Namespace) -> int:
     default; the bundled ``data_samples/synthetic`` only with ``--force`` (nothing is replaced silently)."""
     from .data.bundle import FILE_NAME, BundleSpec, make_bundle
 
+    if getattr(args, "bimanual", False):
+        return _make_bimanual_data(args)
     spec = None if args.datasheet_only else BundleSpec(
         per_train_object=args.per_train_object, per_test_object=args.per_test_object, seed=args.seed,
         objects_train=tuple(args.objects_train or ()), objects_test=tuple(args.objects_test or ()))
@@ -153,6 +172,41 @@ def cmd_make_data(args: argparse.Namespace) -> int:
 
     sheet = write_datasheet(out / FILE_NAME)
     print(f"wrote {sheet}")
+    return 0
+
+
+def _make_bimanual_data(args: argparse.Namespace) -> int:
+    """``make-data --bimanual``: the two-handed dataset (:mod:`.data.synthetic_bimanual`) and its datasheet, with the
+    same rules as the one-hand data (the bundled folder only with --force, another spec's file only with --force)."""
+    from pathlib import Path
+
+    from .data.synthetic_bimanual import (FILE_NAME, BimanualSpec, default_dir, make_bimanual_bundle,
+                                          read_bimanual_bundle, write_bimanual_datasheet)
+    from .errors import InputError
+
+    bundled = default_dir()
+    out = Path(args.out) if args.out else (bundled if args.force else Path(DEFAULT_BIMANUAL_OUT))
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out} is a file; give a folder (grasps.npz and its README.md are written into it).")
+    existing = out / FILE_NAME
+    if out.resolve() == bundled.resolve() and not args.force:
+        raise InputError(f"make-data --bimanual would write into the bundled dataset {existing}: pass --force to "
+                         f"regenerate it, or --out FOLDER (default ./{DEFAULT_BIMANUAL_OUT}) for your own.")
+    spec = BimanualSpec(angles_per_object=args.angles_per_object, pairs_per_angle=args.pairs_per_angle,
+                        attempts_per_hand=args.attempts_per_hand, seed=args.seed,
+                        objects_train=tuple(args.objects_train or ()), objects_test=tuple(args.objects_test or ()))
+    if args.datasheet_only:
+        if not existing.is_file():
+            raise InputError(f"--datasheet-only needs an existing {existing}; run without it to make the data.")
+    else:
+        if existing.is_file() and not args.force:
+            old = read_bimanual_bundle(existing)["meta"]
+            if old.get("key") != spec.resolved().key():
+                raise InputError(f"{existing} holds another two-handed dataset (spec key {old.get('key')}; this "
+                                 f"command's is {spec.resolved().key()}): pass --force to replace it, or choose "
+                                 "another --out.")
+        print(f"wrote {make_bimanual_bundle(spec, out)}")
+    print(f"wrote {write_bimanual_datasheet(existing)}")
     return 0
 
 
@@ -187,7 +241,8 @@ command("eval", "evaluate ClickDiff (SCM) against the unconditioned model on a t
 
 # ----------------------------------------------------------------------------------------------------------- demo
 def cmd_demo(args: argparse.Namespace) -> int:
-    """Clicks on a built-in object -> ClickDiff grasps -> HTML + PNG + metrics (:mod:`.demo`)."""
+    """Clicks (default or ``--clicks FILE``) on a built-in object or a mesh file -> ClickDiff grasps -> HTML + PNG +
+    grasp and click files + metrics (:mod:`.demo`)."""
     from .demo import main
 
     return main(args)
@@ -200,7 +255,8 @@ def _configure_demo(p: argparse.ArgumentParser) -> None:
 
 
 cmd_demo.configure = _configure_demo
-command("demo", "the main job: clicks on a built-in object -> ClickDiff grasps (HTML view, PNG, metrics)")(cmd_demo)
+command("demo", "the main job: clicks on a built-in object or your mesh -> ClickDiff grasps (HTML view, PNG, "
+                "grasp files, metrics)")(cmd_demo)
 
 
 # ----------------------------------------------------------------------------------------------------------- main

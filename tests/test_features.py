@@ -114,7 +114,7 @@ def test_cache_is_reused_and_keyed(bundle, hand, monkeypatch):
 
 def test_errors_name_the_problem(tmp_path, bundle, hand):
     with pytest.raises(InputError, match="source must be one of"):
-        load_samples("arctic", "train")
+        load_samples("kinect", "train")  # "arctic" is a source now (tests/test_arctic.py)
     with pytest.raises(InputError, match="split must be one of"):
         load_samples("synthetic", "training", root=bundle)
     with pytest.raises(DataError, match=r"no synthetic grasp file under .*nowhere.*make-data"):

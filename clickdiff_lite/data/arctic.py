@@ -24,13 +24,28 @@ Conventions converted here:
 
 The ``.npy`` files of dicts are pickles: they are read with a restricted unpickler that builds numpy arrays and
 plain containers only (a crafted file cannot run code; :class:`~clickdiff_lite.errors.DataError` names it).
+
+**Two-handed samples** (``load_samples("arctic", split, n_points=600, root=...)``, :func:`arctic_records` feeding
+:mod:`clickdiff_lite.data.bimanual`):
+
+* *Split by subject* (:data:`SUBJECT_SPLIT`): test = s10, train = s01, s02, s04-s09 (the split generation papers use,
+  e.g. Text2HOI; ClickDiff's own ARCTIC split is not published). s03 is absent from the public release (ARCTIC keeps
+  it for its leaderboard). There is no validation subject: ``subjects=`` picks any subjects for any split.
+* *Frames* (:class:`ArcticSelection`): every ``frame_step``-th frame of a sequence in which one or both hands touch
+  the object (``hands="any"``; "both", "right", "left" are stricter): a hand touches when one of its vertices lies
+  within ``contact_tol`` (5 mm) of a dense seeded surface sample of the posed object (``dense_points``); at most
+  ``max_per_sequence`` frames per sequence, evenly spaced among the kept ones.
+* *Object frame*: each kept frame is re-expressed in the object's canonical frame (the template's axes, articulated
+  part at the frame's angle), centred on the area-weighted surface centroid ``c(a)`` of the mesh at that angle:
+  ``x_obj = R^T (x_world - t) - c(a)``; both hands' parameters move with it
+  (:func:`clickdiff_lite.data.bimanual.transform_params`, through each side's own hand model).
 """
 from __future__ import annotations
 
 import io
 import json
 import pickle
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Optional
 
@@ -41,7 +56,8 @@ from ..errors import DataError, InputError
 from ..hand.rotations import axis_angle_to_rotmat
 
 __all__ = ["ArcticSequence", "read_sequence", "object_template", "object_vertices", "arctic_to_params",
-           "ARCTIC_OBJECTS", "ARTICULATION_AXIS"]
+           "ARCTIC_OBJECTS", "ARTICULATION_AXIS", "SUBJECT_SPLIT", "ArcticSelection", "arctic_shape",
+           "list_sequences", "arctic_records"]
 
 #: The 11 ARCTIC objects (``common/object_tensors.py``).
 ARCTIC_OBJECTS = ("capsulemachine", "box", "ketchup", "laptop", "microwave", "mixer", "notebook", "espressomachine",
@@ -213,3 +229,156 @@ def read_sequence(root, seq_path: str, *, hands_mean: Optional[dict] = None) -> 
     return ArcticSequence(right=params["right"], left=params["left"], articulation=obj[:, 0],
                           obj_rot=obj[:, 1:4], obj_trans=obj[:, 4:7] * _MM, object_name=name,
                           seq_path=str(seq_path), fitting_err=err)
+
+
+# ------------------------------------------------------------------------------------------- two-handed samples
+#: Subjects of each split (module docstring). s03 is withheld by ARCTIC; there is no validation subject.
+SUBJECT_SPLIT = {"train": ("s01", "s02", "s04", "s05", "s06", "s07", "s08", "s09"), "val": (), "test": ("s10",)}
+
+
+@dataclass(frozen=True)
+class ArcticSelection:
+    """Which ARCTIC frames become two-handed samples (module docstring).
+
+    Attributes:
+        frame_step: every this many frames of a sequence are considered.
+        hands: "any" (one or both hands touch), "both", "right" or "left" (that hand touches; the other may too).
+        contact_tol: a hand touches when one of its vertices is within this (m) of the object's dense sample.
+        dense_points: surface points of that sample (seeded, area-weighted, moved with the articulation).
+        max_per_sequence: cap of kept frames per sequence (evenly spaced among them), None = no cap.
+    """
+
+    frame_step: int = 10
+    hands: str = "any"
+    contact_tol: float = 0.005
+    dense_points: int = 4096
+    max_per_sequence: Optional[int] = None
+
+    def __post_init__(self):
+        if self.hands not in ("any", "both", "right", "left"):
+            raise InputError(f"ArcticSelection.hands must be 'any', 'both', 'right' or 'left', got {self.hands!r}.")
+        if int(self.frame_step) < 1 or not self.contact_tol > 0 or int(self.dense_points) < 1:
+            raise InputError(f"ArcticSelection needs frame_step >= 1, contact_tol > 0 (m), dense_points >= 1; got "
+                             f"{self.frame_step}, {self.contact_tol}, {self.dense_points}.")
+
+
+def arctic_shape(root, name: str, *, template=None):
+    """ARCTIC object ``name`` as an :class:`~clickdiff_lite.objects.articulated.ArticulatedMesh` (metres): the
+    articulated part (parts_ids 1) turns about the axis (0, 0, -1) through the template origin, as in
+    :func:`object_vertices`; any angle is accepted (ARCTIC's angles are whatever the capture measured)."""
+    from ..objects.articulated import ArticulatedMesh
+
+    v, f, parts = template if template is not None else object_template(root, name)
+    return ArticulatedMesh(str(name), v, f, parts, (0.0, 0.0, 0.0), ARTICULATION_AXIS, (-4 * np.pi, 4 * np.pi),
+                           f"ARCTIC {name}", "arctic")
+
+
+def _arctic_root(root) -> Path:
+    if root is None:
+        from ..paths import arctic_dir
+
+        root = arctic_dir()
+        if root is None:
+            raise DataError("no ARCTIC folder: set CLICKDIFF_ARCTIC_DIR to your arctic_data/data folder (it holds "
+                            "raw_seqs/ and meta/) or pass root=...; ARCTIC is licensed and never downloaded here.")
+    root = Path(root).expanduser()
+    if not (root / "raw_seqs").is_dir():
+        raise DataError(f"{root} has no raw_seqs/ folder; expected ARCTIC's layout <root>/raw_seqs/<subject>/<seq>."
+                        "{mano,object}.npy and <root>/meta/object_vtemplates/<object>/ (the arctic_data/data folder).")
+    return root
+
+
+def list_sequences(root, subjects) -> list[str]:
+    """``"<subject>/<seq>"`` of every ``.mano.npy`` under ``<root>/raw_seqs/<subject>/`` (sorted)."""
+    root = Path(root)
+    out = []
+    for s in subjects:
+        folder = root / "raw_seqs" / s
+        if folder.is_dir():
+            out += [f"{s}/{p.name[:-len('.mano.npy')]}" for p in sorted(folder.glob("*.mano.npy"))]
+    return out
+
+
+def arctic_records(split: str, root=None, *, selection: ArcticSelection = ArcticSelection(), subjects=None,
+                   hands=None, progress: Optional[bool] = None):
+    """The ARCTIC frames of ``split`` as :class:`~clickdiff_lite.data.bimanual.BimanualRecords` (module docstring):
+    both hands' parameters (S, 2, 61) in the object frame of each kept frame, its articulation, the object name,
+    frame names ``"<subject>/<seq>/<frame>"``. ``subjects`` overrides :data:`SUBJECT_SPLIT`; ``hands`` = (right,
+    left) hand models (default ``load_hand``)."""
+    import hashlib
+
+    import torch
+    from tqdm.auto import tqdm
+
+    from ..contact import contact_distance
+    from .bimanual import BimanualRecords, posed_points, surface_barycentric, transform_params, wrist_rest
+
+    if split not in SUBJECT_SPLIT:
+        raise InputError(f"split must be one of {tuple(SUBJECT_SPLIT)}, got {split!r}.")
+    subs = tuple(subjects) if subjects is not None else SUBJECT_SPLIT[split]
+    if not subs:
+        raise InputError(f"the ARCTIC subject split has no '{split}' subjects (train = {SUBJECT_SPLIT['train']}, "
+                         f"test = {SUBJECT_SPLIT['test']}; s03 is not public): use 'train' or 'test', or pass "
+                         "subjects=(...) to choose them.")
+    root = _arctic_root(root)
+    seqs = list_sequences(root, subs)
+    if not seqs:
+        raise DataError(f"no ARCTIC sequences of subjects {subs} under {root / 'raw_seqs'} (expected "
+                        f"<subject>/<seq>.mano.npy and .object.npy; s03 is not in the public release).")
+    if hands is None:
+        from ..hand import load_hand
+
+        hands = (load_hand("right"), load_hand("left"))
+    hm = {"right": hands[0].hands_mean, "left": hands[1].hands_mean}
+    shapes, dense, h = {}, {}, hashlib.sha1()
+    names, obj_names, angles, params, touching = [], [], [], [], []
+    for seq_path in tqdm(seqs, desc=f"ARCTIC {split}", unit="sequence", disable=None if progress is None else not progress):
+        seq = read_sequence(root, seq_path, hands_mean=hm)
+        base = root / "raw_seqs" / seq_path
+        for suffix in (".mano.npy", ".object.npy"):
+            h.update(hashlib.sha1(base.with_name(base.name + suffix).read_bytes()).hexdigest().encode())
+        name = seq.object_name
+        if name not in shapes:
+            shapes[name] = arctic_shape(root, name)
+            tpl = root / "meta" / "object_vtemplates" / name
+            for f in ("mesh.obj", "parts.json"):
+                h.update(hashlib.sha1((tpl / f).read_bytes()).hexdigest().encode())
+            dense[name] = surface_barycentric(shapes[name].faces, shapes[name].base_vertices,
+                                              int(selection.dense_points), 0)
+        shape = shapes[name]
+        idx = np.arange(0, seq.n_frames, int(selection.frame_step))
+        R = axis_angle_to_rotmat(seq.obj_rot[idx])                                      # (k, 3, 3)
+        c = np.stack([shape.centroid(float(a)) for a in seq.articulation[idx]])          # (k, 3)
+        Q = torch.as_tensor(np.transpose(R, (0, 2, 1)), dtype=torch.float32)
+        shift = torch.as_tensor(-np.einsum("kji,kj->ki", R, seq.obj_trans[idx]) - c, dtype=torch.float32)
+        local, touch = [], []
+        pts = torch.as_tensor(np.stack([posed_points(shape.vertices(float(a)), shape.faces, *dense[name])[0]
+                                        for a in seq.articulation[idx]]), dtype=torch.float32)
+        with torch.no_grad():
+            for side, hand in zip(("right", "left"), hands):
+                world = torch.as_tensor(getattr(seq, side)[idx], dtype=torch.float32)
+                p = transform_params(world, Q, shift, wrist_rest(hand, world[:, BETAS]))
+                local.append(p.numpy())
+                touch.append((contact_distance(pts, hand(p).vertices.float()).amin(1) < selection.contact_tol).numpy())
+        right, left = touch
+        keep = {"any": right | left, "both": right & left, "right": right, "left": left}[selection.hands]
+        k_idx = np.nonzero(keep)[0]
+        if selection.max_per_sequence is not None and len(k_idx) > selection.max_per_sequence:
+            k_idx = k_idx[np.linspace(0, len(k_idx) - 1, int(selection.max_per_sequence)).round().astype(int)]
+        if len(k_idx) == 0:
+            continue
+        params.append(np.stack([local[0][k_idx], local[1][k_idx]], 1))
+        angles.append(seq.articulation[idx][k_idx])
+        touching += np.stack([right[k_idx], left[k_idx]], 1).tolist()
+        obj_names += [name] * len(k_idx)
+        names += [f"{seq_path}/{int(t)}" for t in idx[k_idx]]
+    if not names:
+        raise DataError(f"no frame of the ARCTIC '{split}' sequences ({len(seqs)} under {root / 'raw_seqs'}, subjects "
+                        f"{subs}) passes the frame selection {selection} (no hand within {selection.contact_tol} m of "
+                        "the object): check the units (object translation in mm, hands in m) or loosen the selection.")
+    h.update(json.dumps({"selection": asdict(selection), "subjects": subs}, sort_keys=True).encode())
+    return BimanualRecords(
+        source="arctic", split=split, object_names=obj_names, articulation=np.concatenate(angles),
+        params=np.concatenate(params).astype(np.float32), shape=lambda n: shapes[n], data_key=h.hexdigest(),
+        meta={"root": str(root), "frame_names": names, "subjects": list(subs), "selection": asdict(selection),
+              "sequences": seqs, "hands_touching": touching})

@@ -319,7 +319,7 @@ def features_cache_path(records: GraspRecords, config: FeatureConfig, hand) -> P
 
 def load_samples(source: str = "synthetic", split: str = "train", n_points: int = 2048, root=None, *,
                  hand=None, config: FeatureConfig | None = None, progress: bool | None = None,
-                 cache: bool = True) -> GraspSamples:
+                 cache: bool = True, **source_options) -> GraspSamples:
     """Training samples of a data source, computed once and cached on disk (module docstring).
 
     Args:
@@ -338,9 +338,24 @@ def load_samples(source: str = "synthetic", split: str = "train", n_points: int 
         ``n_points``, ``hand_is_standin`` and source facts (GRAB: ``frame_names``).
     Raises:
         InputError: unknown source or split. DataError: missing or malformed data (the message names the path).
+
+    Two-handed sources, "arctic" and "synthetic-bimanual" (N = 600 in the paper's ARCTIC runs), return
+    :class:`~clickdiff_lite.data.bimanual.BimanualSamples` instead (:func:`~clickdiff_lite.data.bimanual.
+    load_bimanual_samples`); for them ``hand`` is a (right, left) pair and ``source_options`` go to the source
+    (ARCTIC: ``selection``, ``subjects``; synthetic-bimanual: ``domain``).
     """
+    from .bimanual import BIMANUAL_SOURCES
+
+    if source in BIMANUAL_SOURCES:
+        from .bimanual import load_bimanual_samples
+
+        return load_bimanual_samples(source, split, n_points, root, hands=hand, config=config, progress=progress,
+                                     cache=cache, **source_options)
+    if source_options:
+        raise InputError(f"load_samples({source!r}) takes no options {sorted(source_options)} (they are for the "
+                         f"two-handed sources {BIMANUAL_SOURCES}).")
     if source not in SOURCES:
-        raise InputError(f"source must be one of {SOURCES}, got {source!r}.")
+        raise InputError(f"source must be one of {SOURCES + BIMANUAL_SOURCES}, got {source!r}.")
     if split not in SPLITS:
         raise InputError(f"split must be one of {SPLITS}, got {split!r}.")
     config = replace(config or FeatureConfig(), n_points=n_points) if n_points is not None else (config or FeatureConfig())

@@ -11,11 +11,13 @@ sdf_grid(mesh, resolution=128, padding=0.025) -> SDFGrid     signed distance, NE
 SDFGrid.query(points (...,3) torch) -> (...,)      trilinear, differentiable; .to(device); .save/.load
 signed_distance(mesh, points (M,3)) -> (M,)        exact-near-surface signed distance without a grid
 render_gallery(names, path) -> Path                matplotlib PNG of library objects
+list_articulated(split=None), articulated_object(name) -> ArticulatedMesh   two-part hinged objects (ARCTIC-like)
 ```
 Library frame: metres, Z up, origin at the area-weighted surface centroid (``mesh.centroid``).
 """
 from __future__ import annotations
 
+from .articulated import ArticulatedMesh, articulated_object, list_articulated
 from .io import MESH_SUFFIXES, SIZE_RANGE, check_object_size, load_object
 from .library import FAMILIES, TEST_OBJECTS, TRAIN_OBJECTS, ObjectInfo, list_objects, object_info
 from .sampling import sample_points
@@ -32,5 +34,5 @@ def render_gallery(names=None, path="object_gallery.png", **kwargs):
 __all__ = [
     "list_objects", "load_object", "object_info", "ObjectInfo", "TRAIN_OBJECTS", "TEST_OBJECTS", "FAMILIES",
     "MESH_SUFFIXES", "sample_points", "sdf_grid", "SDFGrid", "signed_distance", "DEFAULT_RESOLUTION", "DEFAULT_PADDING",
-    "render_gallery",
+    "render_gallery", "ArticulatedMesh", "articulated_object", "list_articulated",
 ]
