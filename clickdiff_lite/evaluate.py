@@ -41,7 +41,7 @@ import functools
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Optional
 
@@ -89,7 +89,9 @@ class EvalConfig:
     SCM-derived one, against the ground truth). calibration: what a number means (the ground truth moved 2 / 5 /
     10 mm in a random direction; another real grasp of the same object). volume: the intersection volume
     (1 mm voxels, ~40 ms a grasp). simulate: the simulation displacement (:mod:`clickdiff_lite.simulation`,
-    GraspTTA's protocol; seconds a grasp, so off unless asked for: ``clickdiff-lite eval --full``)."""
+    GraspTTA's protocol; seconds a grasp, so off unless asked for: ``clickdiff-lite eval --full``). mode: the dual
+    loop's mode (None: :data:`~clickdiff_lite.models.dual.DEFAULT_MODE`, "mean-map"); paper_sampler: also score the
+    SCM-conditioned model with the paper's interleaved loop (Eq. 4), raw, when ``mode`` is not already that."""
 
     n_per_condition: int = 4
     max_per_object: Optional[int] = 30
@@ -103,6 +105,8 @@ class EvalConfig:
     calibration: bool = True
     volume: bool = True
     simulate: bool = False
+    mode: Optional[str] = None
+    paper_sampler: bool = True
 
     def __post_init__(self):
         if self.n_per_condition < 1 or self.batch < 1:
@@ -279,8 +283,9 @@ def generate_for_conditions(model, cond_samples, rows: torch.Tensor, cfg: EvalCo
             cond = model.semantic.condition_from_batch({f: getattr(cond_samples, f)[rep]
                                                         for f in ("scm", "binary", "gaussian")})
         g = torch.Generator().manual_seed(cfg.seed + k)
+        mode = {} if cfg.mode is None else {"mode": cfg.mode}
         heat, params = model.sample_batch(pts, cond, sampler=cfg.sampler, steps=cfg.steps, generator=g,
-                                          contact_map=None if contact_maps is None else contact_maps[rep])
+                                          contact_map=None if contact_maps is None else contact_maps[rep], **mode)
         manos.append(params.cpu().reshape(len(r), K, -1))
         heats.append(None if heat is None else heat.cpu().reshape(len(r), K, -1))
     seconds = time.perf_counter() - t0
@@ -519,6 +524,7 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
              cfg: EvalConfig = EvalConfig(), root=None, progress: bool = True, reference: bool = True) -> EvalReport:
     """Evaluate ``methods`` (default :func:`default_methods`) on ``split`` of ``data`` and return the report."""
     from .data import load_samples
+    from .models.dual import DEFAULT_DDIM_STEPS, DEFAULT_MODE
 
     if data not in ("synthetic", "grab"):
         raise InputError(f"data must be 'synthetic' or 'grab', got {data!r}.")
@@ -550,6 +556,15 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
                                                                          simulate=cfg.simulate),
                                                                    "seconds": seconds + rs,
                                                                    "condition": model.condition}
+        paper_mode = "interleaved"
+        if cfg.paper_sampler and model.semantic is not None and (cfg.mode or DEFAULT_MODE) != paper_mode:
+            pcfg = replace(cfg, mode=paper_mode)
+            _, pv, pj, ps, pheats = generate_for_conditions(model, cond, rows, pcfg, progress, return_maps=True)
+            results[f"{name}, the paper's sampler (Eq. 4 interleaved)"] = {
+                **score(pv, pj, metric, rows, sdfs, volume=cfg.volume, simulate=cfg.simulate), "seconds": ps,
+                "condition": model.condition}
+            maps[f"{name}, the paper's sampler: semantic module's map"] = map_quality(
+                pheats, cond.contact_heatmap[rows][:, None])
         if cfg.diagnostics and model.semantic is not None and not diagnosed:
             diagnosed = True
             from .contact import scm_heatmap
@@ -563,18 +578,19 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
                                   "seconds": ds,
                                   "condition": "given map"}
             gt_rows = gt_maps[rows][:, None]
-            maps[f"{name}: semantic module's map"] = map_quality(heats, gt_rows)
+            maps[f"{name}: semantic module's map ({cfg.mode or DEFAULT_MODE})"] = map_quality(heats, gt_rows)
             maps["SCM-derived map (distance to the touched points, 5 mm)"] = map_quality(scm_maps[rows][:, None],
                                                                                        gt_rows)
             maps["Ground-truth map"] = map_quality(gt_rows, gt_rows)
     if cfg.calibration:
         results.update(calibration_rows(metric, rows, sdfs, cfg.seed, volume=cfg.volume, simulate=cfg.simulate))
-    from .models.dual import DEFAULT_DDIM_STEPS
 
     steps = cfg.steps or (DEFAULT_DDIM_STEPS if cfg.sampler == "ddim" else "T")
     notes = [f"SCM from the ground-truth test grasps; {cfg.n_per_condition} grasps generated per condition, "
              f"{len(rows)} conditions on {len(set(metric.object_names[int(i)] for i in rows))} objects; "
-             f"sampler {cfg.sampler.upper()} with {steps} steps; hand: {hand_kind}.",
+             f"sampler {cfg.sampler.upper()} with {steps} steps, dual loop mode '{cfg.mode or DEFAULT_MODE}' (the paper's "
+             "is 'interleaved', Eq. 4; 'mean-map': the semantic module's one-step mean map conditions the contact "
+             f"chain, clickdiff_lite.models.dual); hand: {hand_kind}.",
              "Success Rate = |A∩B|/|A| (precision mode, our reading of paper Sec. 5.1); IoU mode also shown.",
              ("CDev on the objects' mesh vertices (the paper's / ARCTIC's setting); 'on surface samples': on "
               f"{cfg.metric_points} points sampled on the surface." if sdfs.mesh(metric.object_names[0]) is not None

@@ -62,7 +62,8 @@ def test_outputs_follow_the_given_frame(model, samples):
 def test_interleaved_loop_feeds_each_steps_contact_estimate(model, samples):
     pts, scm = samples.obj_points[:2], samples.scm[:2]
     trace: list = []
-    heat, params = model.sample_batch(pts, scm, steps=4, generator=torch.Generator().manual_seed(0), trace=trace)
+    heat, params = model.sample_batch(pts, scm, steps=4, generator=torch.Generator().manual_seed(0), trace=trace,
+                                      mode="interleaved")
     assert [r[0] for r in trace] == ["semantic", "contact"] * 4
     for (_, t_s, c0), (_, t_c, heat0) in zip(trace[0::2], trace[1::2]):
         assert t_s == t_c and torch.allclose(heat0, (c0 + 1) / 2)  # C~0 of this step conditions M~
@@ -73,6 +74,11 @@ def test_interleaved_loop_feeds_each_steps_contact_estimate(model, samples):
     assert [r[0] for r in seq] == ["semantic"] * 4 + ["contact"] * 4
     assert all(torch.equal(r[2], seq[4][2]) for r in seq[4:])  # one final map conditions the whole chain
     assert torch.allclose(heat_s, heat)  # the semantic chain does not depend on the contact chain
+    # the default, "mean-map": one semantic step from pure noise (its x0 estimate at t = T-1), then the contact chain
+    mean: list = []
+    heat_m, _ = model.sample_batch(pts, scm, steps=4, generator=torch.Generator().manual_seed(0), trace=mean)
+    assert [r[0] for r in mean] == ["semantic"] + ["contact"] * 4 and mean[0][1] == model.T - 1
+    assert torch.allclose(heat_m, mean[1][2]) and all(torch.equal(r[2], mean[1][2]) for r in mean[1:])
     with pytest.raises(InputError, match="mode"):
         model.sample_batch(pts, scm, mode="parallel")
     with pytest.raises(InputError, match="sampler"):

@@ -16,6 +16,16 @@ Both modules share T (their schedules may differ in kind). ``mode="sequential"``
 to the end first and conditions the whole contact chain on its final map (a literal reading of Sec. 4.2's "we
 first ... infer the most probable contact maps based on SCM, then generate controllable grasps").
 
+``mode="mean-map"`` (the default, beyond the paper) is "sequential" with a one-step semantic chain: the semantic
+module's x0 estimate from pure noise, i.e. (its training loss being a mean squared error) its estimate of the
+*mean* contact map given the SCM and the object, which then conditions the whole contact chain. A sampled map marks
+each uncertain point with the probability that it is a contact, so a sampled map is noisier than the mean; measured
+on the GRAB test split (bundled checkpoint, 10 grasps per object x 4, DDIM 40) against the paper's interleaved loop:
+semantic map IoU with the ground truth 0.68 vs 0.56 (correlation 0.84 vs 0.76), CDev 34.2 vs 41.5 mm, MPJPE 72.6
+vs 80.3 mm, SR IoU 12.5 vs 11.7 %; the cost is diversity (mean pairwise joint distance 22 vs 41 mm: the grasps of
+one SCM now vary only through the contact chain) - see docs/metrics.md. The paper's loop stays one switch away
+(``mode="interleaved"``) and in every evaluation table.
+
 Training each module, exporting and loading checkpoints, and the adapter to the click widget are in
 :mod:`clickdiff_lite.pipeline`; the checkpoint helpers the modules use in :mod:`.checkpoint`.
 
@@ -52,12 +62,18 @@ from .semantic_module import CONDITIONS, SemanticModule
 log = logging.getLogger(__name__)
 
 __all__ = ["Grasps", "ClickDiff", "subsample_indices", "pool_to_subset", "interpolate_from_subset",
-           "DEFAULT_DDIM_STEPS", "GENERATE_CHUNK", "MAX_SAMPLES"]
+           "DEFAULT_DDIM_STEPS", "DEFAULT_MODE", "MODES", "GENERATE_CHUNK", "MAX_SAMPLES"]
 
 #: Default DDIM steps of :meth:`ClickDiff.generate`. benchmarks/bench_sampling.py compares it with DDPM-1000 in one
 #: run: 40 steps keep a margin over the 20x speed-up at any load (the ratio is ~1000/steps, per-step costs being
 #: equal), with a CDev within 10 % of DDPM-1000's on the bundled synthetic checkpoint.
 DEFAULT_DDIM_STEPS = 40
+
+#: Sampling modes of :meth:`ClickDiff.sample_batch` / :meth:`ClickDiff.generate` (module docstring):
+#: "interleaved" (paper Eq. 4), "sequential" (Sec. 4.2 read literally), "mean-map" (default, beyond the paper).
+MODES = ("interleaved", "sequential", "mean-map")
+#: The default mode (module docstring: measured against the paper's "interleaved").
+DEFAULT_MODE = "mean-map"
 
 
 # ------------------------------------------------------------------------------------------- point subsets
@@ -291,7 +307,7 @@ class ClickDiff(nn.Module):
     @torch.no_grad()
     def sample_batch(self, obj_points: Tensor, cond: Optional[Tensor] = None, *, sampler: str = "ddim",
                      steps: Optional[int] = None, eta: Optional[float] = None, spacing: str = "trailing",
-                     generator: Optional[torch.Generator] = None, mode: str = "interleaved",
+                     generator: Optional[torch.Generator] = None, mode: str = DEFAULT_MODE,
                      progress: bool = False, trace: Optional[list] = None,
                      contact_map: Optional[Tensor] = None) -> tuple[Optional[Tensor], Tensor]:
         """The dual loop (paper Eq. 4) on a batch: obj_points (B, n, 3) at the modules' N, cond (B, n, K) of the
@@ -303,12 +319,14 @@ class ClickDiff(nn.Module):
         comes from ``generator`` in that order. ``trace``: a list that receives ``(module, t, tensor)`` records in
         call order (for tests). ``contact_map`` (B, n) in [0, 1]: condition the contact chain on this map
         instead of the semantic module's (the semantic chain is not run; e.g. the ground-truth map, to measure
-        the contact module alone); it is returned as the heatmaps.
+        the contact module alone); it is returned as the heatmaps. ``mode``: one of :data:`MODES` (module
+        docstring); "mean-map" runs one semantic step (at t = T-1, from the initial draw) whatever ``steps`` is.
         """
         if sampler not in ("ddpm", "ddim"):
             raise InputError(f"sampler must be 'ddpm' (T steps) or 'ddim' (k steps), got {sampler!r}.")
-        if mode not in ("interleaved", "sequential"):
-            raise InputError(f"mode must be 'interleaved' (paper Eq. 4) or 'sequential', got {mode!r}.")
+        if mode not in MODES:
+            raise InputError(f"mode must be 'interleaved' (paper Eq. 4), 'sequential' or 'mean-map' (the default: one "
+                             f"semantic step, its mean map), got {mode!r}.")
         if steps is None and sampler == "ddim":
             steps = DEFAULT_DDIM_STEPS
         sem, con = self.semantic, self.contact
@@ -357,8 +375,9 @@ class ClickDiff(nn.Module):
             for t, tp in it:
                 c, c0 = sem_step(c, t, tp)
                 m = con_step(m, t, tp, c0)
-        else:
-            for t, tp in it:
+        else:  # sequential: the semantic chain first ("mean-map": one step, t = T-1 -> clean)
+            sem_pairs = pairs if mode == "sequential" else sem.schedule.sampling_timesteps(sampler, 1)
+            for t, tp in sem_pairs:
                 c, c0 = sem_step(c, t, tp)
             c_final = c.clamp(-1.0, 1.0)
             for t, tp in pairs:
@@ -368,7 +387,7 @@ class ClickDiff(nn.Module):
 
     @torch.no_grad()
     def generate(self, obj_points, scm=None, n_samples: int = 8, *, sampler: str = "ddim",
-                 steps: Optional[int] = None, seed: int = 0, eta: Optional[float] = None, mode: str = "interleaved",
+                 steps: Optional[int] = None, seed: int = 0, eta: Optional[float] = None, mode: str = DEFAULT_MODE,
                  progress: Optional[bool] = None, check_size: bool = True, refine=True, best_of: int = 1,
                  normals=None, sdf=None, diverse_mm: float = 10.0, rank: str = "raw") -> Grasps:
         """Generate ``n_samples`` grasps of one object for one SCM.
@@ -561,7 +580,7 @@ class ClickDiff(nn.Module):
             pts, nrm = _points_tensor("mesh_or_points", mesh_or_points).numpy(), normals
         if not clicks:
             raise InputError("clicks is empty: give at least one (point_or_index, finger[, radius]) click.")
-        cs = ClickSCM(pts, nrm)
+        cs = ClickSCM(pts, nrm, precompute_max=0)  # geodesics from the clicked points only (not all pairs)
         for k, c in enumerate(clicks):
             cs.add(c, k=k)
         if nrm is not None and kwargs.get("sdf") is None:
