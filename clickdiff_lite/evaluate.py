@@ -604,7 +604,8 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
         notes.append(f"Paper (GRAB, Table 1): MPJPE 40.57 mm, CDev 52.05 mm, SR 72.85 % - {PAPER_NOTE}.")
     if cfg.refine:
         notes.append("'+ refinement' rows: the same samples refined (clickdiff_lite.refine, beyond the paper: TGC + "
-                     "touch + penetration + pose prior, Adam); the rows without it are the paper's raw samples.")
+                     "touch + penetration + pose prior, Adam); the rows without it are the raw diffusion samples (the paper's "
+                     "interleaved loop: the row so named).")
     if maps:
         notes.append("Contact maps: IoU of the points with heat > 0.75 (within 5 mm of the hand) and correlation "
                      "with the ground-truth map, at the modules' N.")

@@ -133,7 +133,7 @@ class Grasps:
         return self.raw_vertices is not None
 
     def unrefined(self) -> "Grasps":
-        """The diffusion samples these grasps were refined from (the paper's output), same object and contact
+        """The diffusion samples these grasps were refined from (the raw diffusion output), same object and contact
         maps; ``self`` when they were not refined."""
         if not self.refined:
             return self

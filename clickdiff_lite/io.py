@@ -7,7 +7,7 @@
 =====================================  =============================================================================
 
 **The official packed frame** (the release's ``grab_data/grab_demo.npy`` holds a dict whose ``data_dict`` is a
-(7, 22589) tensor of such rows; layout verified in ``reference/datasets-and-metrics.md`` section 1.7). One GRAB frame,
+(7, 22589) tensor of such rows; the layout as the release's data loader and evaluation read it). One GRAB frame,
 N = 2048 object points, point i first everywhere (point-major):
 
 ===============  ========  ==========================================================  ==============================

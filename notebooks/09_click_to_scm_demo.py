@@ -196,8 +196,10 @@ else:
 # `ClickDiff.generate` refines each diffusion sample by default: about 80 Adam steps on its MANO parameters that
 # pull each clicked finger onto its click (the paper's L_TGC, Eq. 5, plus a *touch* term on the fingertip's skin),
 # push the hand out of the object (through the object's signed distance) and keep the pose plausible and near the
-# sample (`clickdiff_lite.refine`). **The paper's output is the raw sample**: `grasps.unrefined()`,
-# `generate(..., refine=False)`, and the widget's **raw sample** box. The two, per click and in a picture.
+# sample (`clickdiff_lite.refine`). **The raw diffusion sample** is `grasps.unrefined()`,
+# `generate(..., refine=False)`, and the widget's **raw sample** box (the paper's exact sampler, the interleaved
+# loop of Eq. 4, is `generate(..., mode="interleaved")`; the default feeds the contact chain the semantic module's
+# one-step mean map, `clickdiff_lite.models.dual`). The two, per click and in a picture.
 #
 # What refinement alone does not fix: it moves the fingertips onto the clicks, not the hand into a better posture;
 # with one sample per grasp the hand tends to come over the mug's rim and parts of the fingers pass through the
@@ -209,13 +211,13 @@ if TRAINED:
     raw_dev = click_deviation(raw.vertices, w.clicks, hand.scm_labels)
     header = "  ".join(f"{FINGERS[f]:>7}" for f in clicked)
     print(f"mean click deviation over the 4 grasps (mm)   {header}     all")
-    for name, d in (("raw sample (the paper's output)", raw_dev), ("refined (the default, beyond the paper)", dev)):
+    for name, d in (("raw diffusion sample (no refinement)", raw_dev), ("refined (the default, beyond the paper)", dev)):
         print(f"{name:<44} " + "  ".join(f"{v:7.1f}" for v in d.mean(0)) + f"  {d.mean():6.1f}")
     compare = gallery_figure(
         [dict(obj=mesh, hand_vertices=g.vertices[0].numpy(), hand_faces=hand.faces, finger_labels=hand.finger_labels,
               scm=scm, obj_points=points, click_points=[p for p, _ in clicks], click_fingers=clicked,
               title=f"{label}: {d[0].mean():.1f} mm")
-         for label, g, d in (("raw sample (paper)", raw, raw_dev), ("refined (default)", out, dev))],
+         for label, g, d in (("raw sample", raw, raw_dev), ("refined (default)", out, dev))],
         title=f"refinement: beyond the paper (grasp 1; mean click deviation; {HAND})")
 else:
     compare = grasp_figure(mesh, title="placeholder generator: no raw sample to compare (no trained checkpoint)")
@@ -316,7 +318,7 @@ with tempfile.TemporaryDirectory() as tmp:
 # %% [markdown]
 # ## A gallery: the unseen test objects
 # One grasp per unseen test object of the bundled synthetic data, each conditioned on the SCM of that object's first
-# test grasp (`clickdiff_lite.pipeline.gallery`): top row the raw diffusion sample (the paper's output), bottom row
+# test grasp (`clickdiff_lite.pipeline.gallery`): top row the raw diffusion sample (no refinement), bottom row
 # the same sample refined (the default). Judge for yourself whether each is a grasp; what refinement cannot do is
 # choose another mode (a hand on the wrong side stays there: `best_of=K` draws K candidates and keeps the lowest
 # energy ones).
@@ -332,7 +334,7 @@ if TRAINED:
               for raw in (True, False) for name, m, _, g in items]
     print(f"{len(items)} objects in {time.perf_counter() - t0:.1f} s")
     assert all(g.refined for *_, g in items)
-    gal = gallery_figure(panels, rows=["raw sample (paper)", "refined (default)"],
+    gal = gallery_figure(panels, rows=["raw sample", "refined (default)"],
                          title=f"unseen test objects, bundled synthetic checkpoint ({HAND})")
 else:
     gal = grasp_figure(mesh, title="no trained checkpoint: no gallery "

@@ -263,7 +263,7 @@ class ClickWidget(W.VBox):
         self._all = W.Checkbox(value=False, description="show all", indent=False, layout=W.Layout(width="90px"))
         self._all.observe(lambda _c: self._show_current(), names="value")
         self._raw = W.Checkbox(value=False, description="raw sample", indent=False, layout=W.Layout(width="110px"),
-                               tooltip="show the diffusion sample before refinement (the paper's output)")
+                               tooltip="show the diffusion sample before refinement")
         self._raw.observe(lambda _c: self._redraw_hands(), names="value")
         self._bottom = W.HBox([self._n, self._gen, self._prev, self._which, self._next, self._all, self._raw],
                               layout=W.Layout(flex_flow="row wrap", align_items="center"))
@@ -703,7 +703,7 @@ class ClickWidget(W.VBox):
             return
         self._draw_hands()
         self._show_current()
-        kind = "raw diffusion samples (the paper's output)" if self._raw.value else (
+        kind = "raw diffusion samples" if self._raw.value else (
             "refined grasps" if self.grasps.refined else "grasps (not refined)")
         self._say(f"Showing the {kind}; grasp {self.current + 1}: clicked fingers are "
                   f"{np.mean(self.click_distances()) * 1000:.1f} mm from their clicks on average.", "info")
