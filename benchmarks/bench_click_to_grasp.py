@@ -9,7 +9,9 @@ everything the demo and the click widget do per click set. Variants, each timed 
 runs every variant once, so a change of the machine's load affects all alike; medians over ``--calls`` rounds, one
 warm-up call each; seed = round):
 
-- ``plain``: ``refine=False``, DDIM (the default steps): the paper's diffusion output;
+- ``plain``: ``refine=False``, DDIM (the default steps), the default dual loop ("mean-map": one semantic step, then
+  the contact chain; :mod:`clickdiff_lite.models.dual`);
+- ``plain, interleaved``: the same with the paper's interleaved loop (Eq. 4: both chains step together);
 - ``refined`` (the default of ``generate``): the same samples refined (:mod:`clickdiff_lite.refine`);
 - ``best-of-K``: K candidates per grasp ranked by their energy, the kept ones refined (``best_of=K``);
 - ``ddpm-1000``: ``refine=False``, ``sampler="ddpm"`` (T = 1000 steps), one call per round.
@@ -51,7 +53,8 @@ def main(argv=None) -> int:
     hand = model.hand()
     mesh = load_object(args.object, center=True)
     grid = sdf_grid(mesh)
-    variants = {"plain": dict(refine=False), "refined": dict(), f"best-of-{args.best_of}": dict(best_of=args.best_of)}
+    variants = {"plain": dict(refine=False), "plain, interleaved": dict(refine=False, mode="interleaved"),
+                "refined": dict(), f"best-of-{args.best_of}": dict(best_of=args.best_of)}
     if not args.skip_ddpm:
         variants["ddpm-1000"] = dict(refine=False, sampler="ddpm")
     times = {k: [] for k in variants}
@@ -83,14 +86,16 @@ def main(argv=None) -> int:
     plain = statistics.median(times["plain"])
     print(f"{args.n_samples}-grasp calls on the {args.object} (N = 2048, 3 default clicks), {args.calls} rounds, "
           f"{args.threads} torch thread(s), load average {load:.2f}; checkpoint {model.sources.get('contact')}")
-    print(f"{'variant':14s} {'s / call':>9s} {'x plain':>8s} {'CDev to clicks (mm)':>20s} {'inside (%)':>11s} "
+    print(f"{'variant':18s} {'s / call':>9s} {'x plain':>8s} {'CDev to clicks (mm)':>20s} {'inside (%)':>11s} "
           f"{'diversity (mm)':>15s}")
     for name in variants:
         t = statistics.median(times[name])
-        print(f"{name:14s} {t:9.3f} {t / plain:8.2f} {np.mean(dev[name]):20.1f} {np.mean(inside[name]):11.2f} "
+        print(f"{name:18s} {t:9.3f} {t / plain:8.2f} {np.mean(dev[name]):20.1f} {np.mean(inside[name]):11.2f} "
               f"{np.mean(spread[name]):15.1f}")
     ref = statistics.median(times["refined"])
-    print(f"refined default: {ref / plain:.2f}x plain (bar <= 2x), {ref:.3f} s per call (bar <= 0.6 s, quiet machine)")
+    inter = statistics.median(times["plain, interleaved"])
+    print(f"refined default: {ref / plain:.2f}x plain (bar <= 2x; {ref / inter:.2f}x the interleaved plain), "
+          f"{ref:.3f} s per call (bar <= 0.6 s, quiet machine)")
     return 0
 
 

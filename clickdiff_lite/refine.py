@@ -111,7 +111,8 @@ class RefineConfig:
         distance. Meant with best-of-K (``generate(best_of=4)``), which picks the samples whose grasp mode allows
         both; the demo's setting. Measured (bundled synthetic checkpoint, mug, 3 default clicks, 8 grasps x seeds
         0-2): defaults with K = 1: 1.3 mm to the clicks, worst click 3.9 mm, 6.3 % of hand vertices inside; w_pen 5 and
-        the 1 mm margin with K = 1: 9.1 / 19.3 mm / 2.3 %; strict with K = 4: 4.3 / 10.1 mm / 1.7 %."""
+        the 1 mm margin with K = 1: 9.1 / 19.3 mm / 2.3 %; strict with K = 4: 4.3 / 10.1 mm / 1.7 % (with the dual loop's
+        default mean-map mode since: 4.9 / 7.3 mm / 1.9 %)."""
         return replace(cls(w_pen=4.0, pen_margin=0.001), **overrides)
 
     @classmethod

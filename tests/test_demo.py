@@ -203,7 +203,7 @@ def test_bundled_checkpoint_follows_the_clicks(click_following):
     mean = float(np.mean([d.mean() for d, _ in click_following]))
     worst_click = float(max(d.mean(0).max() for d, _ in click_following))
     print(f"\nmug, 3 clicks, 8 grasps x 3 seeds (demo: best of 4, strict refinement): {mean:.1f} mm mean, worst "
-          f"click {worst_click:.1f} mm (2026-12-16: 4.3 and 10.1)")
+          f"click {worst_click:.1f} mm (2026-12-16, mean-map loop: 4.9 and 7.3; interleaved: 4.3 and 10.1)")
     assert mean <= FOLLOW_MEAN_MM and worst_click <= FOLLOW_CLICK_MM
 
 
@@ -211,5 +211,5 @@ def test_bundled_checkpoint_grasps_stay_out_of_the_mug(click_following):
     """Met with the demo's best-of-4 and the strict refinement (1.7 %); generate's K = 1 default gives 6.3 %: the
     fingertips on the clicks and other finger segments through the 3 mm wall."""
     inside = float(np.mean([i for _, i in click_following]))
-    print(f"\n{inside:.2f} % of hand vertices inside the mug (2026-12-16: 1.72)")
+    print(f"\n{inside:.2f} % of hand vertices inside the mug (2026-12-16, mean-map loop: 1.89; interleaved: 1.72)")
     assert inside <= INSIDE_PCT
