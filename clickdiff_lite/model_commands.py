@@ -9,6 +9,8 @@ command line share one code path::
     clickdiff-lite sample [--checkpoint DIR] (--object NAME --click I:FINGER ... | --clicks FILE [--object NAME]
                            | --data synthetic --index I) [--n 8] [--steps K] [--out DIR]
     clickdiff-lite eval --data synthetic|grab --split test [--json FILE]
+    clickdiff-lite train|eval --data synthetic-bimanual|arctic ...   the two-handed model (paper Table 2;
+                         clickdiff_lite.models.bimanual, clickdiff_lite.evaluate_bimanual)
 """
 from __future__ import annotations
 
@@ -20,6 +22,9 @@ import time
 from pathlib import Path
 
 from . import cli_types as T
+
+#: The two-handed ``--data`` sources (paper Sec. 5, Table 2): the bimanual model and its Table 2 evaluation.
+BIMANUAL_DATA = ("synthetic-bimanual", "arctic")
 
 
 def _threads(n) -> None:
@@ -35,7 +40,9 @@ def configure_train(p: argparse.ArgumentParser) -> None:
                    help="semantic: SCM -> contact map; contact: contact map -> MANO grasp")
     p.add_argument("--preset", default=os.environ.get("CLICKDIFF_PRESET", "quick"), choices=["quick", "paper"],
                    help="quick: CPU minutes (N=512, small nets); paper: Adam 1e-5, batch 256, 600k steps, N=2048")
-    p.add_argument("--data", default="synthetic", choices=["synthetic", "grab"], help="training data (train split)")
+    p.add_argument("--data", default="synthetic", choices=["synthetic", "grab", *BIMANUAL_DATA],
+                   help="training data (train split); synthetic-bimanual | arctic train the two-handed model "
+                        "(clickdiff_lite.models.bimanual; N = 600 unless --n-points)")
     p.add_argument("--root", default=None, type=T.existing_dir,
                    help="data location (default: data_samples/ or ../shared GRAB subset)")
     p.add_argument("--condition", default="scm", choices=["scm", "bm", "gm", "none"],
@@ -100,13 +107,19 @@ def cmd_train(args: argparse.Namespace) -> int:
         over.update(use_contact_map=cond == "scm")
     else:
         over.update(condition=cond)
+    bimanual = args.data in BIMANUAL_DATA
+    if bimanual and args.n_points is None:
+        over["n_points"] = 600  # the paper's ARCTIC N
     out = args.out or str(Path("runs") / f"{args.data}_{args.module}_{cond}")
     cfg = TrainConfig.preset(args.preset, module=args.module, data=args.data, out_dir=out,
                              augment=not args.no_augment, **over)
     samples = load_training_samples(cfg.data, "train", cfg.n_points, args.root)
     print(f"train {cfg.module} (condition {cond}) on {cfg.data} train: {len(samples)} grasps, N={cfg.n_points}, "
           f"{cfg.steps} steps of batch {cfg.batch_size}, preset {cfg.preset}, out {out}")
-    res = train_module(cfg, samples, resume=not args.fresh, resume_anyway=args.resume_anyway)
+    if bimanual:  # the two-handed modules (clickdiff_lite.models.bimanual)
+        from .pipeline_bimanual import train_bimanual_module
+    res = (train_bimanual_module if bimanual else train_module)(cfg, samples, resume=not args.fresh,
+                                                                 resume_anyway=args.resume_anyway)
     if res.start_step >= cfg.steps:
         print(f"nothing to train: {res.checkpoint} is already at step {res.start_step} >= --steps {cfg.steps} "
               f"(pass a larger --steps to continue it, or --fresh to start over)")
@@ -256,7 +269,9 @@ def configure_eval(p: argparse.ArgumentParser) -> None:
     from .evaluate import EvalConfig
 
     d = EvalConfig()
-    p.add_argument("--data", default="synthetic", choices=["synthetic", "grab"])
+    p.add_argument("--data", default="synthetic", choices=["synthetic", "grab", *BIMANUAL_DATA],
+                   help="synthetic-bimanual | arctic (CLICKDIFF_ARCTIC_DIR): the two-handed model in the paper's "
+                        "Table 2 layout beside the independent-hands baseline (clickdiff_lite.evaluate_bimanual)")
     p.add_argument("--split", default="test", choices=["train", "val", "test"])
     p.add_argument("--checkpoint", default=None, type=T.checkpoint,
                    help="checkpoint folder (default data_samples/checkpoints/<data>)")
@@ -323,6 +338,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
                      simulate=args.simulate or args.full)
     if args.json:
         _check_output_file(args.json, "--json")
+    if args.data in BIMANUAL_DATA:
+        from .evaluate_bimanual import main as table2
+
+        print(table2(args.data, args.split, cfg, folder=args.checkpoint, root=args.root, json_path=args.json))
+        return 0
     report = evaluate(args.data, args.split, folder=args.checkpoint, cfg=cfg, root=args.root)
     print(format_table(report))
     if args.json:

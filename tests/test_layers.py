@@ -25,7 +25,7 @@ LAYERS = {
     # 4: what ClickDiff is: the losses, the networks, the diffusion process, the two modules; the generic loop
     "losses": 4, "models": 4, "train": 4,
     # 5: how it is run and measured
-    "pipeline": 5, "evaluate": 5, "simulation": 5,
+    "pipeline": 5, "evaluate": 5, "simulation": 5, "ablate": 5, "pipeline_bimanual": 5, "evaluate_bimanual": 5,
     # 6: what a person sees
     "viz": 6, "demo": 6, "notebook": 6,
     # 7: the command line

@@ -50,7 +50,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from ..constants import GLOBAL_ORIENT, N_FINGERS, N_MANO, TRANSL
+from ..constants import BETAS, GLOBAL_ORIENT, N_FINGERS, N_MANO, TRANSL
 from ..errors import DataError, InputError
 from .dataset import GraspSamples
 
@@ -390,6 +390,52 @@ def load_bimanual_samples(source: str, split: str = "train", n_points: int = 600
     return expand_bimanual(arrays, config, split=split, source=source, meta=meta)
 
 
+class BimanualBatchSource:
+    """Batches of :class:`BimanualSamples` for :func:`clickdiff_lite.train.train` (the bimanual modules of
+    :mod:`clickdiff_lite.models.bimanual`), with the z-rotation augmentation of the one-hand source
+    (:func:`~clickdiff_lite.data.dataset.rotate_grasp_z`): the object and *both* hands rotate by one angle per sample
+    about the object frame's vertical axis, each hand about its own shaped rest wrist, so maps and SCM stay valid.
+
+    ``hands`` = (right, left) hand models (needed for augmentation). ``fields`` limits the tensors of a batch
+    (default: all of :data:`BIMANUAL_FIELDS`); ``mano`` (B, 2, 61), ``hand_vertices`` (B, 2, 778, 3),
+    ``contact_heatmap`` (B, 2, N), ``scm`` (B, N, 10), as in the samples.
+    """
+
+    def __init__(self, samples: BimanualSamples, *, augment: bool = True, hands=None, fields: list[str] | None = None):
+        from .dataset import wrist_rest_joint
+
+        if augment and hands is None:
+            raise InputError("augment=True needs the (right, left) hand models (hands=(load_hand('right'), "
+                             "load_hand('left'))) to rotate both hands' MANO parameters.")
+        self.samples, self.augment = samples, augment
+        self.fields = list(fields or BIMANUAL_FIELDS)
+        unknown = sorted(set(self.fields) - set(BIMANUAL_FIELDS))
+        if unknown:
+            raise InputError(f"unknown bimanual sample field(s) {unknown}; known: {sorted(BIMANUAL_FIELDS)}.")
+        self._wrist = None
+        if hands is not None:
+            with torch.no_grad():  # (S, 2, 3): each hand's rest wrist J0(betas) through its own side's model
+                self._wrist = torch.stack([wrist_rest_joint(h, samples.mano[:, i, BETAS])
+                                           for i, h in enumerate(hands)], 1)
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def batch(self, indices: torch.Tensor, generator: torch.Generator, device) -> dict[str, torch.Tensor]:
+        from .dataset import rotate_grasp_z
+
+        b = {k: getattr(self.samples, k)[indices] for k in set(self.fields) | ({"mano"} if self.augment else set())}
+        if self.augment:
+            angle = torch.rand(len(indices), generator=generator) * (2 * torch.pi)
+            obj = {k: b[k] for k in ("obj_points", "obj_normals") if k in b}
+            hand_keys = [k for k in ("mano", "hand_vertices", "hand_joints") if k in b]
+            rotated = [rotate_grasp_z({**(obj if h == 0 else {}), **{k: b[k][:, h] for k in hand_keys}}, angle,
+                                      self._wrist[indices, h]) for h in range(2)]  # one angle, each hand's wrist
+            b.update({k: rotated[0][k] for k in obj})
+            b.update({k: torch.stack([r[k] for r in rotated], 1) for k in hand_keys})
+        return {k: b[k].to(device, non_blocking=True) for k in self.fields}
+
+
 def wrist_rest(hand, betas) -> torch.Tensor:
     """(B, 3) shaped rest wrist joint of ``hand`` for ``betas`` (B, 10) (:func:`dataset.wrist_rest_joint`)."""
     from .dataset import wrist_rest_joint
@@ -399,4 +445,4 @@ def wrist_rest(hand, betas) -> torch.Tensor:
 
 __all__ = ["BimanualSamples", "BimanualRecords", "BIMANUAL_FIELDS", "BIMANUAL_SOURCES", "SIDES", "transform_params",
            "compute_bimanual_features", "expand_bimanual", "load_bimanual_samples", "bimanual_records",
-           "surface_barycentric", "posed_points", "wrist_rest"]
+           "surface_barycentric", "posed_points", "wrist_rest", "BimanualBatchSource"]

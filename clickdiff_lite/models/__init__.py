@@ -12,6 +12,9 @@ widget is :mod:`clickdiff_lite.pipeline`.
   the hand, with TGC Eq. 5).
 - :mod:`.dual`: :class:`ClickDiff`, the Dual Generation Framework (Eq. 4): ``from_pretrained``, ``generate``,
   ``generate_from_clicks``, ``sample_batch``.
+- :mod:`.bimanual`: the two-handed model (paper Sec. 5, Table 2): :class:`BimanualSemanticModule` /
+  :class:`BimanualContactModule` (the two modules with ``hands=2``: SCM (N, 10) -> maps (2, N) -> params (2, 61)),
+  :class:`BimanualClickDiff` (their dual loop, ``generate``, ``generate_from_clicks``), :class:`BimanualGrasps`.
 - :mod:`.config`: :class:`DictConfig`, the dict round trip of every config (with field renames).
 - :mod:`.checkpoint`: what a module checkpoint stores and how a module is rebuilt from one;
   :func:`bundled_checkpoint_dir`.
@@ -30,6 +33,7 @@ from .pointnet import PointNetEncoder, TimestepEmbedding, timestep_embedding  # 
 from .semantic_module import SemanticModule, SemanticModuleConfig  # noqa: F401
 from .contact_module import ContactModule, ContactModuleConfig  # noqa: F401
 from .dual import ClickDiff, Grasps  # noqa: F401
+from .bimanual import BimanualClickDiff, BimanualContactModule, BimanualGrasps, BimanualSemanticModule  # noqa: F401
 from .checkpoint import bundled_checkpoint_dir  # noqa: F401
 from .config import DictConfig  # noqa: F401
 
@@ -41,4 +45,5 @@ __all__ = [
     "ContactDenoiser", "ContactDenoiserConfig", "ParamNormalizer",
     "SemanticModule", "SemanticModuleConfig", "ContactModule", "ContactModuleConfig",
     "ClickDiff", "Grasps", "bundled_checkpoint_dir", "DictConfig",
+    "BimanualSemanticModule", "BimanualContactModule", "BimanualClickDiff", "BimanualGrasps",
 ]

@@ -50,6 +50,9 @@ class ContactModuleConfig(DiffusionModuleConfig):
     semantic module's T for the dual loop). lambda_alpha / lambda_beta / lambda_theta: weights of L_R / L_V /
     L_TGC (paper 2, 0.5, 1; 0 switches a term off). unit: length unit of L_V and L_TGC in metres (0.01 = cm,
     see :mod:`clickdiff_lite.losses`). hand_side: "right" | "left". net: overrides of the denoiser config.
+    hands: 1 (61 params of the ``hand_side`` hand) | 2 (the bimanual model, paper Sec. 5 / Table 2: right | left
+    params (2, 61) denoised as one 122-vector given both hands' maps; :class:`~.bimanual.BimanualContactModule`);
+    a stored config without the field is 1.
     """
 
     use_contact_map: bool = True
@@ -57,6 +60,7 @@ class ContactModuleConfig(DiffusionModuleConfig):
     unit: float = DEFAULT_UNIT
     hand_side: str = "right"
     net: dict[str, Any] = field(default_factory=dict)
+    hands: int = 1
 
     RENAMED: ClassVar[dict[str, str]] = {"use_contact": "use_contact_map"}
 
@@ -64,6 +68,8 @@ class ContactModuleConfig(DiffusionModuleConfig):
         LossWeights(self.lambda_alpha, self.lambda_beta, self.lambda_theta)
         if not self.unit > 0:
             raise InputError(f"unit must be a positive length in metres (0.01 = cm), got {self.unit}.")
+        if self.hands not in (1, 2):
+            raise InputError(f"hands must be 1 (one hand) or 2 (both hands, paper Table 2), got {self.hands!r}.")
 
 
 class ContactModule(nn.Module):
@@ -77,13 +83,19 @@ class ContactModule(nn.Module):
 
     kind = "contact"
     config_class = ContactModuleConfig
+    #: The ``config.hands`` this class builds (two hands: :class:`~.bimanual.BimanualContactModule`).
+    HANDS = 1
 
     def __init__(self, config: Optional[ContactModuleConfig] = None, *, hand=None, **overrides):
         super().__init__()
         self.config = c = resolve_config(ContactModuleConfig, config, overrides, "ContactModule")
-        self.net_config = ContactDenoiserConfig.preset(c.width, use_contact_map=c.use_contact_map, **c.net)
+        if c.hands != self.HANDS:
+            raise InputError(f"{type(self).__name__} builds hands={self.HANDS}, the config says hands={c.hands}: for "
+                             f"two hands use clickdiff_lite.models.bimanual.BimanualContactModule.")
+        self.net_config = ContactDenoiserConfig.preset(c.width, use_contact_map=c.use_contact_map,
+                                                       n_params=N_MANO * c.hands, contact_channels=c.hands, **c.net)
         self.net = ContactDenoiser(self.net_config)
-        self.normalizer = ParamNormalizer(N_MANO)
+        self.normalizer = ParamNormalizer(N_MANO * c.hands)
         self.schedule = NoiseSchedule.make(c.schedule, c.timesteps)
         self.weights = LossWeights(c.lambda_alpha, c.lambda_beta, c.lambda_theta)
         # not submodules: kept out of state_dict / EMA / DDP (see the module docstring)
@@ -225,7 +237,7 @@ class ContactModule(nn.Module):
         if generator is None:
             generator = torch.Generator().manual_seed(0 if seed is None else int(seed))
         fn = self.model_fn(obj_points)
-        z = diffusion_sample(self.schedule, lambda m, t: fn(m, t, contact), (obj_points.shape[0], N_MANO),
+        z = diffusion_sample(self.schedule, lambda m, t: fn(m, t, contact), (obj_points.shape[0], self.normalizer.dim),
                              kind=sampler, steps=steps, eta=eta, generator=generator, device=obj_points.device,
                              progress=progress)
         return self.normalizer.denormalize(z)

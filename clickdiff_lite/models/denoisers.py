@@ -69,7 +69,8 @@ class SemanticDenoiserConfig(_PresetConfig):
     batch). local_k: neighbours of the local max-pool after the first layer (PointNet++-style local context, see
     :mod:`.pointnet`; 0 = plain PointNet). out_activation: None (default; clamp in the sampler with ``clip_x0``),
     "sigmoid" (output in (0, 1): when the diffusion runs directly on the [0, 1] heatmap) or "tanh" (output in
-    (-1, 1): when it runs on ``2 C - 1``).
+    (-1, 1): when it runs on ``2 C - 1``). map_channels: contact maps denoised together (1: one hand, ``x_t``
+    (B, N); 2: the bimanual model's right | left maps, ``x_t`` (B, 2, N), :mod:`.bimanual`).
     """
 
     cond_channels: int = 5
@@ -82,6 +83,7 @@ class SemanticDenoiserConfig(_PresetConfig):
     head_widths: tuple[int, ...] = (64,)
     out_activation: Optional[str] = None
     norm: bool = True
+    map_channels: int = 1
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
         # The local max-pool's reach ~ sqrt(k / N) of the object: 8 neighbours of 512 points ~ 32 of 2048.
@@ -94,6 +96,8 @@ class SemanticDenoiserConfig(_PresetConfig):
         _check_activation(self.out_activation)
         if self.cond_channels < 0:
             raise InputError(f"cond_channels must be >= 0 (5 SCM, 1 BM/GM, 0 none), got {self.cond_channels}.")
+        if self.map_channels < 1:
+            raise InputError(f"map_channels must be >= 1 (1 one hand, 2 both hands), got {self.map_channels}.")
 
 
 @dataclass(frozen=True)
@@ -242,7 +246,8 @@ class SemanticDenoiser(nn.Module):
     generalise to unseen objects.
 
     forward(x_t (B, N), t (B,) | int, obj_points (B, N, 3), cond (B, N, K) | None, normals (B, N, 3) | None,
-            knn (B, N, k) | None) -> x0_hat (B, N). ``cond`` is required when K > 0 and ignored when K = 0
+            knn (B, N, k) | None) -> x0_hat (B, N); with ``map_channels = C > 1`` x_t and x0_hat are (B, C, N)
+        (C maps of the same points, e.g. right | left hand, read and predicted together per point). ``cond`` is required when K > 0 and ignored when K = 0
         (unconditioned baseline); ``normals`` are used only with ``use_normals=True``; ``knn`` =
         :func:`~.pointnet.knn_indices` (obj_points, local_k) can be computed once per sampling run and passed in.
     """
@@ -250,33 +255,35 @@ class SemanticDenoiser(nn.Module):
     def __init__(self, config: Optional[SemanticDenoiserConfig] = None, **overrides):
         super().__init__()
         self.config = c = resolve_config(SemanticDenoiserConfig, config, overrides, "SemanticDenoiser")
-        in_ch = 3 + (3 if c.use_normals else 0) + c.cond_channels + 1
+        in_ch = 3 + (3 if c.use_normals else 0) + c.cond_channels + c.map_channels
         self.time_embed = TimestepEmbedding(c.time_dim)
         self.encoder = PointNetEncoder(in_ch, c.point_widths, c.global_dim, context_dim=c.time_dim, norm=c.norm,
                                        local_k=c.local_k)
         dims = [self.encoder.point_dim + self.encoder.global_dim, *c.head_widths]
         self.head = nn.ModuleList(PointLayer(a, b, c.time_dim, c.norm) for a, b in zip(dims[:-1], dims[1:]))
-        self.out = nn.Linear(dims[-1], 1)
+        self.out = nn.Linear(dims[-1], c.map_channels)
 
     def forward(self, x_t: Tensor, t, obj_points: Tensor, cond: Optional[Tensor] = None,
                 normals: Optional[Tensor] = None, knn: Optional[Tensor] = None) -> Tensor:
         c = self.config
         B, N = _check_points(obj_points, normals, c.use_normals)
-        if tuple(x_t.shape) != (B, N):
-            raise InputError(f"x_t (the noisy contact map) must have shape (B, N) = ({B}, {N}) to match "
-                             f"obj_points, got {tuple(x_t.shape)}.")
+        C = c.map_channels
+        if tuple(x_t.shape) != ((B, N) if C == 1 else (B, C, N)):
+            raise InputError("x_t (the noisy contact map) must have shape " + (f"(B, N) = ({B}, {N})" if C == 1 else
+                             f"(B, C, N) = ({B}, {C}, {N})") + f" to match obj_points, got {tuple(x_t.shape)}.")
         parts = [obj_points * c.xyz_scale]
         if c.use_normals:
             parts.append(normals.to(obj_points.dtype))
         if c.cond_channels > 0:
             parts.append(_per_point("cond", cond, B, N, c.cond_channels, obj_points))
-        parts.append(x_t.to(obj_points.dtype)[..., None])
+        parts.append(x_t.to(obj_points.dtype)[..., None] if C == 1 else x_t.to(obj_points.dtype).transpose(1, 2))
         temb = self.time_embed(_batch_t(t, B, obj_points.device))
         f, g = self.encoder(torch.cat(parts, dim=-1), context=temb, pos=obj_points, knn=knn)
         h = torch.cat([f, g[:, None, :].expand(B, N, g.shape[-1])], dim=-1)
         for layer in self.head:
             h = layer(h, temb)
-        return _activate(self.out(h)[..., 0], c.out_activation)
+        y = self.out(h)  # (B, N, C)
+        return _activate(y[..., 0] if C == 1 else y.transpose(1, 2), c.out_activation)
 
 
 class FlatSemanticDenoiser(nn.Module):

@@ -35,7 +35,10 @@ without the prior), so the module only has to learn what the fingertip patches d
 finger sides. Measured (GRAB test, 24 conditions, N = 512, DDIM 40: ``SemanticModule.sample`` against
 ``contact_heatmap``): after 1,500 steps the module with the prior scores IoU 0.55 / correlation 0.71 against the
 SCM-derived map's 0.62 / 0.49 and the bundled 15k-step module's (no prior) 0.50 / 0.76: a sampled correction adds
-contact where the real hand might be (the palm), which lowers the thresholded IoU. Not the default until it wins.
+contact where the real hand might be (the palm), which lowers the thresholded IoU. Trained to 6,000 steps and read as
+the dual loop's default "mean-map" reads a module (one DDIM step: its mean map; 150 conditions x 4, N = 512), it
+scores IoU 0.70 / correlation 0.83 against the bundled module's (no prior) 0.74 / 0.83 and the SCM-derived map's
+0.74 / 0.51. Not the default until it wins.
 """
 from __future__ import annotations
 
@@ -96,6 +99,9 @@ class SemanticModuleConfig(DiffusionModuleConfig):
     literal reading: those pulled to 1); :mod:`clickdiff_lite.losses`; a stored config without the field is "one".
     prior_map: "none" | "scm" (the network predicts a correction to the SCM-derived map; module docstring; needs
     condition "scm" or "bm" with cond_features "proximity"); a stored config without the field is "none".
+    hands: 1 (one hand: SCM (N, 5) -> one map (N,)) | 2 (the bimanual model of paper Sec. 5 / Table 2: SCM (N, 10)
+    -> right | left maps (2, N) denoised together; :class:`~.bimanual.BimanualSemanticModule`, condition "scm",
+    point denoiser, no prior map); a stored config without the field is 1.
     """
 
     @classmethod
@@ -112,9 +118,16 @@ class SemanticModuleConfig(DiffusionModuleConfig):
     cond_features: str = "proximity"
     lc_target: str = "union"
     prior_map: str = "none"
+    hands: int = 1
 
     def __post_init__(self):
         condition_channels(self.condition)
+        if self.hands not in (1, 2):
+            raise InputError(f"hands must be 1 (one hand) or 2 (both hands, paper Table 2), got {self.hands!r}.")
+        if self.hands == 2 and (self.condition != "scm" or self.denoiser != "point" or self.prior_map != "none"):
+            raise InputError(f"a two-handed semantic module needs condition='scm' (the 10-column SCM), "
+                             f"denoiser='point' and prior_map='none', got condition={self.condition!r}, "
+                             f"denoiser={self.denoiser!r}, prior_map={self.prior_map!r}.")
         if self.cond_features not in COND_FEATURES:
             raise InputError(f"cond_features must be one of {COND_FEATURES} ('raw': the condition as it is, the "
                              f"paper; 'proximity': plus its proximity field), got {self.cond_features!r}.")
@@ -143,13 +156,18 @@ class SemanticModule(nn.Module):
 
     kind = "semantic"
     config_class = SemanticModuleConfig
+    #: The ``config.hands`` this class builds (two hands: :class:`~.bimanual.BimanualSemanticModule`).
+    HANDS = 1
 
     def __init__(self, config: Optional[SemanticModuleConfig] = None, **overrides):
         super().__init__()
         self.config = c = resolve_config(SemanticModuleConfig, config, overrides, "SemanticModule")
-        k = condition_channels(c.condition, c.cond_features)
+        if c.hands != self.HANDS:
+            raise InputError(f"{type(self).__name__} builds hands={self.HANDS}, the config says hands={c.hands}: for "
+                             f"two hands use clickdiff_lite.models.bimanual.BimanualSemanticModule.")
+        k = condition_channels(c.condition, c.cond_features) * c.hands
         if c.denoiser == "point":
-            self.net_config = SemanticDenoiserConfig.preset(c.width, cond_channels=k, **c.net)
+            self.net_config = SemanticDenoiserConfig.preset(c.width, cond_channels=k, map_channels=c.hands, **c.net)
             self.net = SemanticDenoiser(self.net_config)
         else:
             self.net_config = FlatSemanticDenoiserConfig.preset(c.width, cond_channels=k, n_points=c.n_points, **c.net)
@@ -201,6 +219,11 @@ class SemanticModule(nn.Module):
     @property
     def n_points(self) -> int:
         return self.config.n_points
+
+    def map_shape(self, obj_points: Tensor) -> tuple[int, ...]:
+        """The shape of the diffused maps for object points (B, N, 3): (B, N), or (B, hands, N) for two hands."""
+        B, N = obj_points.shape[:2]
+        return (B, N) if self.config.hands == 1 else (B, self.config.hands, N)
 
     def condition_from_batch(self, batch: dict[str, Tensor]) -> Optional[Tensor]:
         """The condition tensor (B, N, K) of a batch of samples (None for "none")."""
@@ -303,8 +326,9 @@ class SemanticModule(nn.Module):
         fn = self.model_fn(pts, self.condition_from_batch(batch), batch.get("knn"), batch.get("cond_features"))
         pred = x0_prediction_loss(self.schedule, fn, self.to_diffusion(heat), generator=generator)
         binary = batch["binary"] if self.weights.beta > 0 else None  # L_C only
-        loss, logs = semantic_loss(self.to_heatmap(pred.x0_hat), heat, binary, self.weights,
-                                   lc_target=self.config.lc_target)
+        n = pts.shape[1]  # two hands: (B, 2, N) -> (2B, N), L_R and L_C per map (one hand: unchanged)
+        flat = [None if x is None else x.reshape(-1, n) for x in (self.to_heatmap(pred.x0_hat), heat, binary)]
+        loss, logs = semantic_loss(*flat, self.weights, lc_target=self.config.lc_target)
         return loss, logs
 
     @torch.no_grad()
@@ -315,7 +339,7 @@ class SemanticModule(nn.Module):
         (without the contact module). sampler "ddpm" (T steps) | "ddim" (``steps``, default 50)."""
         if generator is None:
             generator = torch.Generator().manual_seed(0 if seed is None else int(seed))
-        y = diffusion_sample(self.schedule, self.model_fn(obj_points, cond), tuple(obj_points.shape[:2]), kind=sampler,
+        y = diffusion_sample(self.schedule, self.model_fn(obj_points, cond), self.map_shape(obj_points), kind=sampler,
                              steps=steps, eta=eta, clip_x0=(-1.0, 1.0), generator=generator,
                              device=obj_points.device, progress=progress)
         return self.to_heatmap(y).clamp(0.0, 1.0)
