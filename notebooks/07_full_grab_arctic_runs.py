@@ -227,13 +227,15 @@ for dom in joint:
 # ## 3 · The full runs
 # The same code at the paper's sizes (Sec. 5.1: Adam lr 1e-5, batch 256, 600k steps, T = 1000, N = 2048 for GRAB
 # and 600 for ARCTIC), on one GPU or several (PyTorch's `torchrun`, the same global batch), resumable from
-# `<run>/last.pt`. `tools/full_run.sh` holds the GRAB commands:
+# `<run>/last.pt`. `tools/full_run.sh` holds the commands (`bash tools/full_run.sh grab|arctic`, `GPUS=P` for
+# torchrun, `SMOKE=1` for the tiny CPU run that CI makes of both):
 
 # %%
 script = open(bundled_checkpoint_dir("grab").parents[2] / "tools" / "full_run.sh").read().splitlines()
 print("\n".join(line for line in script[1:20] if line.startswith("#")))
 print("""
 ARCTIC (bimanual, N = 600; CLICKDIFF_ARCTIC_DIR = arctic_data/data with raw_seqs/ and meta/):
+  bash tools/full_run.sh arctic     # = these three commands (paper preset), resumable:
   clickdiff-lite train --data arctic --module semantic --condition scm --preset paper --n-points 600 --out runs/arctic/semantic_scm --export CKPT/semantic_scm.pt
   clickdiff-lite train --data arctic --module contact  --condition scm --preset paper --n-points 600 --out runs/arctic/contact --export CKPT/contact.pt
   clickdiff-lite eval --data arctic --checkpoint CKPT --json CKPT/eval_test.json

@@ -31,7 +31,32 @@ def test_full_run_smoke(tmp_path, grab_subset):
     assert again.returncode == 0 and again.stdout.count("nothing to train:") == 3, again.stdout[-2000:]
 
 
-def test_full_run_arctic_says_what_is_missing():
-    r = subprocess.run(["bash", "tools/full_run.sh", "arctic"], cwd=ROOT, capture_output=True, text=True,
-                       timeout=60)
-    assert r.returncode == 2 and "bimanual" in r.stderr and "clickdiff_lite.data.arctic" in r.stderr
+def test_full_run_arctic_says_what_is_missing(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "CLICKDIFF_ARCTIC_DIR"}
+    for where in (None, tmp_path):  # unset, and a folder without raw_seqs/
+        if where is not None:
+            env["CLICKDIFF_ARCTIC_DIR"] = str(where)
+        r = subprocess.run(["bash", "tools/full_run.sh", "arctic"], cwd=ROOT, env=env, capture_output=True,
+                           text=True, timeout=60)
+        assert r.returncode == 2 and "CLICKDIFF_ARCTIC_DIR" in r.stderr and "raw_seqs" in r.stderr, r.stderr
+
+
+@pytest.mark.skipif(shutil.which("bash") is None, reason="needs bash")
+def test_full_run_arctic_smoke(tmp_path):
+    """The ARCTIC run on frames written in ARCTIC's raw layout (the fixture of tests/test_arctic.py): the two-handed
+    modules train, export, and the Table 2 evaluation runs, all from the script a GPU user launches."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_arctic import _write_contact_fixture
+
+    from clickdiff_lite.hand import load_hand
+
+    root = tmp_path / "arctic"
+    _write_contact_fixture(root, load_hand("right"), load_hand("left"))
+    env = dict(os.environ, SMOKE="1", OUT=str(tmp_path / "ck"), RUNS=str(tmp_path / "runs"), PY=sys.executable,
+               CLICKDIFF_ARCTIC_DIR=str(root), CLICKDIFF_CACHE_DIR=str(tmp_path / "cache"))
+    r = subprocess.run(["bash", "tools/full_run.sh", "arctic"], cwd=ROOT, env=env, capture_output=True, text=True,
+                       timeout=900)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert {p.name for p in (tmp_path / "ck").glob("*.pt")} == {"semantic_scm.pt", "contact.pt"}
+    rep = json.loads((tmp_path / "ck" / "eval_test.json").read_text())
+    assert "MRRPE" in r.stdout or "mrrpe" in json.dumps(rep).lower()
