@@ -38,13 +38,8 @@ once and caches them like the single-hand features (``cache_dir()/features/``).
 """
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-import json
 import logging
-import time
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
@@ -52,7 +47,7 @@ import torch
 
 from ..constants import BETAS, GLOBAL_ORIENT, N_FINGERS, N_MANO, TRANSL
 from ..errors import DataError, InputError
-from .dataset import GraspSamples
+from .dataset import GraspSamples, _BatchSource, _SampleSet
 
 log = logging.getLogger(__name__)
 
@@ -79,8 +74,13 @@ BIMANUAL_FIELDS: dict[str, tuple] = {
 
 
 @dataclass
-class BimanualSamples:
-    """``S`` two-handed samples (module docstring); float32 CPU tensors (``obj_parts`` int64)."""
+class BimanualSamples(_SampleSet):
+    """``S`` two-handed samples (module docstring); float32 CPU tensors (``obj_parts`` int64). Shape checks,
+    ``len``, ``n_points``, ``objects``, ``tensors``, ``subset``, ``of_object`` and ``concat`` work as in
+    :class:`~clickdiff_lite.data.dataset.GraspSamples`."""
+
+    _FIELDS = BIMANUAL_FIELDS
+    _NO_OBJECT_VERB = "holds"
 
     obj_points: torch.Tensor
     obj_normals: torch.Tensor
@@ -98,56 +98,6 @@ class BimanualSamples:
     split: str = "train"
     source: str = "synthetic-bimanual"
     meta: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self):
-        s = len(self.object_names)
-        n = self.obj_points.shape[1] if self.obj_points.ndim == 3 else None
-        for name, trailing in BIMANUAL_FIELDS.items():
-            x = getattr(self, name)
-            want = (s,) + tuple(n if d is None else d for d in trailing)
-            if tuple(x.shape) != want:
-                raise InputError(f"BimanualSamples.{name} must have shape {want} (S={s} samples, N={n} points), "
-                                 f"got {tuple(x.shape)}.")
-
-    def __len__(self) -> int:
-        return len(self.object_names)
-
-    @property
-    def n_points(self) -> int:
-        return int(self.obj_points.shape[1])
-
-    @property
-    def objects(self) -> list[str]:
-        return list(dict.fromkeys(self.object_names))
-
-    def tensors(self) -> dict[str, torch.Tensor]:
-        return {k: getattr(self, k) for k in BIMANUAL_FIELDS}
-
-    def subset(self, index) -> "BimanualSamples":
-        """The samples at ``index`` (a slice, a list/tensor of ints, or a boolean mask)."""
-        if isinstance(index, slice):
-            idx = torch.arange(len(self))[index]
-        else:
-            idx = torch.as_tensor(index)
-            if idx.dtype == torch.bool:
-                idx = idx.nonzero().flatten()
-        names = [self.object_names[i] for i in idx.tolist()]
-        return dataclasses.replace(self, **{k: getattr(self, k)[idx] for k in BIMANUAL_FIELDS}, object_names=names,
-                                   meta=dict(self.meta))
-
-    def of_object(self, name: str) -> "BimanualSamples":
-        mask = torch.tensor([n == name for n in self.object_names])
-        if not mask.any():
-            raise InputError(f"no sample holds {name!r}; objects here: {self.objects}.")
-        return self.subset(mask)
-
-    @staticmethod
-    def concat(parts: list["BimanualSamples"]) -> "BimanualSamples":
-        if not parts:
-            raise InputError("concat needs at least one BimanualSamples.")
-        tensors = {k: torch.cat([getattr(p, k) for p in parts]) for k in BIMANUAL_FIELDS}
-        names = [n for p in parts for n in p.object_names]
-        return dataclasses.replace(parts[0], **tensors, object_names=names, meta=dict(parts[0].meta))
 
     def one_hand(self, side: str) -> GraspSamples:
         """One hand's view as single-hand :class:`GraspSamples` (its 61 params, its maps, its 5 SCM columns), e.g.
@@ -354,8 +304,7 @@ def load_bimanual_samples(source: str, split: str = "train", n_points: int = 600
     """
     from dataclasses import replace
 
-    from .._io import atomic_save_npz, cache_dir
-    from .features import SPLITS, FeatureConfig, hand_key
+    from .features import SPLITS, FeatureConfig, _cache_file, _cached_arrays, hand_key
 
     if split not in SPLITS:
         raise InputError(f"split must be one of {SPLITS}, got {split!r}.")
@@ -365,32 +314,19 @@ def load_bimanual_samples(source: str, split: str = "train", n_points: int = 600
 
         hands = (load_hand("right"), load_hand("left"))
     records = bimanual_records(source, split, root, **kwargs)
-    blob = json.dumps({"v": BIMANUAL_FEATURES_VERSION, "source": source, "split": split, "config": asdict(config),
-                       "data": records.data_key, "hands": [hand_key(h) for h in hands]}, sort_keys=True, default=str)
-    key = hashlib.sha1(blob.encode()).hexdigest()[:16]
-    path = cache_dir() / "features" / f"{source}_{split}_N{config.n_points}_{key}.npz"
+    path = _cache_file(source, split, config.n_points,
+                       {"v": BIMANUAL_FEATURES_VERSION, "source": source, "split": split, "config": asdict(config),
+                        "data": records.data_key, "hands": [hand_key(h) for h in hands]})
     meta = {**records.meta, "source": source, "split": split, "n_points": config.n_points, "config": asdict(config),
             "hand_is_standin": bool(all(getattr(h, "is_standin", True) for h in hands)), "cache_path": str(path),
             "hand_order": list(SIDES)}
-    arrays = None
-    if cache and path.is_file():
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                arrays = {k: z[k] for k in z.files}
-        except Exception as e:  # noqa: BLE001 - a damaged cache file is recomputed, never trusted
-            log.warning("bimanual features: cache file %s unreadable (%s); recomputing", path, e)
-            arrays = None
-    if arrays is None:
-        t0 = time.perf_counter()
-        arrays = compute_bimanual_features(records, hands, config, progress=progress)
-        log.info("bimanual features: %s %s N=%d computed in %.1f s", source, split, config.n_points,
-                 time.perf_counter() - t0)
-        if cache:
-            atomic_save_npz(Path(path), compressed=False, **arrays)
+    arrays = _cached_arrays(path, lambda: compute_bimanual_features(records, hands, config, progress=progress),
+                            cache=cache, logger=log, label="bimanual features", what=(source, split, config.n_points),
+                            log_read=False)
     return expand_bimanual(arrays, config, split=split, source=source, meta=meta)
 
 
-class BimanualBatchSource:
+class BimanualBatchSource(_BatchSource):
     """Batches of :class:`BimanualSamples` for :func:`clickdiff_lite.train.train` (the bimanual modules of
     :mod:`clickdiff_lite.models.bimanual`), with the z-rotation augmentation of the one-hand source
     (:func:`~clickdiff_lite.data.dataset.rotate_grasp_z`): the object and *both* hands rotate by one angle per sample
@@ -407,33 +343,22 @@ class BimanualBatchSource:
         if augment and hands is None:
             raise InputError("augment=True needs the (right, left) hand models (hands=(load_hand('right'), "
                              "load_hand('left'))) to rotate both hands' MANO parameters.")
-        self.samples, self.augment = samples, augment
-        self.fields = list(fields or BIMANUAL_FIELDS)
-        unknown = sorted(set(self.fields) - set(BIMANUAL_FIELDS))
-        if unknown:
-            raise InputError(f"unknown bimanual sample field(s) {unknown}; known: {sorted(BIMANUAL_FIELDS)}.")
-        self._wrist = None
+        self._init_fields(samples, augment, fields, BIMANUAL_FIELDS, "bimanual sample")
         if hands is not None:
             with torch.no_grad():  # (S, 2, 3): each hand's rest wrist J0(betas) through its own side's model
                 self._wrist = torch.stack([wrist_rest_joint(h, samples.mano[:, i, BETAS])
                                            for i, h in enumerate(hands)], 1)
 
-    def __len__(self) -> int:
-        return len(self.samples)
-
-    def batch(self, indices: torch.Tensor, generator: torch.Generator, device) -> dict[str, torch.Tensor]:
+    def _rotate(self, b, angle, indices):
         from .dataset import rotate_grasp_z
 
-        b = {k: getattr(self.samples, k)[indices] for k in set(self.fields) | ({"mano"} if self.augment else set())}
-        if self.augment:
-            angle = torch.rand(len(indices), generator=generator) * (2 * torch.pi)
-            obj = {k: b[k] for k in ("obj_points", "obj_normals") if k in b}
-            hand_keys = [k for k in ("mano", "hand_vertices", "hand_joints") if k in b]
-            rotated = [rotate_grasp_z({**(obj if h == 0 else {}), **{k: b[k][:, h] for k in hand_keys}}, angle,
-                                      self._wrist[indices, h]) for h in range(2)]  # one angle, each hand's wrist
-            b.update({k: rotated[0][k] for k in obj})
-            b.update({k: torch.stack([r[k] for r in rotated], 1) for k in hand_keys})
-        return {k: b[k].to(device, non_blocking=True) for k in self.fields}
+        obj = {k: b[k] for k in ("obj_points", "obj_normals") if k in b}
+        hand_keys = [k for k in ("mano", "hand_vertices", "hand_joints") if k in b]
+        rotated = [rotate_grasp_z({**(obj if h == 0 else {}), **{k: b[k][:, h] for k in hand_keys}}, angle,
+                                  self._wrist[indices, h]) for h in range(2)]  # one angle, each hand's wrist
+        b.update({k: rotated[0][k] for k in obj})
+        b.update({k: torch.stack([r[k] for r in rotated], 1) for k in hand_keys})
+        return b
 
 
 def wrist_rest(hand, betas) -> torch.Tensor:

@@ -44,6 +44,7 @@ def render_bimanual_gallery(npz_path, path, *, per_object: int = 1, elev: float 
     from .._figure import Figure
     from ..hand import load_hand
     from ..objects.articulated import articulated_object
+    from ..objects.gallery import _eye, _frame_cube
     from .synthetic_bimanual import read_bimanual_bundle
 
     b = read_bimanual_bundle(Path(npz_path))
@@ -52,8 +53,7 @@ def render_bimanual_gallery(npz_path, path, *, per_object: int = 1, elev: float 
     kind = " (stand-in hand, not MANO)" if hands[0].is_standin else " (MANO)"
     rows = int(np.ceil(len(picks) / columns))
     fig = Figure(figsize=(3.0 * columns, 3.0 * rows), dpi=dpi)
-    e, a = np.deg2rad(elev), np.deg2rad(azim)
-    eye = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+    eye = _eye(elev, azim)
     for k, i in enumerate(picks):
         name, angle = str(b["object"][i]), float(b["articulation"][i])
         shape = articulated_object(name)
@@ -72,12 +72,7 @@ def render_bimanual_gallery(npz_path, path, *, per_object: int = 1, elev: float 
         ax.add_collection3d(Poly3DCollection(tri, facecolors=col, edgecolors=col, linewidths=0.1))
         allp = tri.reshape(-1, 3)
         c, h = (allp.max(0) + allp.min(0)) / 2, (allp.max(0) - allp.min(0)).max() / 2
-        ax.set_xlim(c[0] - h, c[0] + h)
-        ax.set_ylim(c[1] - h, c[1] + h)
-        ax.set_zlim(c[2] - h, c[2] + h)
-        ax.set_box_aspect((1, 1, 1))
-        ax.view_init(elev=elev, azim=azim)
-        ax.set_axis_off()
+        _frame_cube(ax, c, h, elev, azim)
         ax.set_title(f"{name} at {np.degrees(angle):.0f} deg ({b['split'][i]}, {b['domain'][i]}-domain)\n"
                      f"right hand red, left green{kind}", fontsize=7, pad=0)
     fig.subplots_adjust(left=0, right=1, bottom=0, top=0.93, wspace=0, hspace=0.12)

@@ -34,6 +34,7 @@ import os
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -68,15 +69,33 @@ class BundleSpec:
     def resolved(self) -> "BundleSpec":
         from ..objects import list_objects
 
-        return replace(self, objects_train=tuple(self.objects_train or list_objects("train")),
-                       objects_test=tuple(self.objects_test or list_objects("test")))
+        return _with_objects(self, list_objects)
 
     def key(self) -> str:
-        from ..hand.standin import _cache_key
+        return _spec_key(self)
 
-        blob = json.dumps({"spec": asdict(self), "v": SYNTHESIS_VERSION, "hand": _cache_key()}, sort_keys=True,
-                          default=str)
-        return hashlib.sha1(blob.encode()).hexdigest()[:12]
+
+def _with_objects(spec, list_objects: Callable[[str], list]):
+    """``spec`` (a dataclass with ``objects_train`` / ``objects_test``) with empty object lists filled in from
+    ``list_objects("train" | "test")``."""
+    return replace(spec, objects_train=tuple(spec.objects_train or list_objects("train")),
+                   objects_test=tuple(spec.objects_test or list_objects("test")))
+
+
+def _spec_key(spec) -> str:
+    """12 hex digits that change with the spec (a dataclass), the synthesis version and the stand-in hand."""
+    from ..hand.standin import _cache_key
+
+    blob = json.dumps({"spec": asdict(spec), "v": SYNTHESIS_VERSION, "hand": _cache_key()}, sort_keys=True,
+                      default=str)
+    return hashlib.sha1(blob.encode()).hexdigest()[:12]
+
+
+def _check_object_lists(spec) -> None:
+    """InputError when an object is in both ``spec.objects_train`` and ``spec.objects_test``."""
+    overlap = set(spec.objects_train) & set(spec.objects_test)
+    if overlap:
+        raise InputError(f"objects {sorted(overlap)} are in both the training and the test list.")
 
 
 def default_dir() -> Path:
@@ -139,9 +158,7 @@ def make_bundle(spec: BundleSpec = BundleSpec(), out_dir=None, *, workers: int =
     spec = spec.resolved()
     if not 0 <= spec.val_fraction < 1:
         raise InputError(f"val_fraction must be in [0, 1), got {spec.val_fraction}.")
-    overlap = set(spec.objects_train) & set(spec.objects_test)
-    if overlap:
-        raise InputError(f"objects {sorted(overlap)} are in both the training and the test list.")
+    _check_object_lists(spec)
     out_dir = Path(out_dir) if out_dir is not None else default_dir()
     parts_dir = cache_dir() / "synthetic_parts" / spec.key()
     train_jobs = [(o, spec.per_train_object, spec, parts_dir / f"{o}.npz") for o in spec.objects_train]
@@ -197,6 +214,22 @@ def assemble(spec: BundleSpec, parts_dir: Path, out_dir: Path, seconds: float = 
     return out
 
 
+def _find_grasp_file(root, default_dir: Callable[[], Path], folder: str, what: str, make_command: str) -> Path:
+    """The ``grasps.npz`` of ``root``: ``default_dir()/grasps.npz`` when ``root`` is None, else ``root`` itself when it
+    is a file, else ``root/grasps.npz`` or ``root/{folder}/grasps.npz``; DataError (naming ``what`` file and how to
+    write one, ``make_command --out root``) when none is there."""
+    if root is None:
+        return default_dir() / FILE_NAME
+    root = Path(os.fspath(root)).expanduser()
+    if root.is_file():
+        return root
+    for cand in (root / FILE_NAME, root / folder / FILE_NAME):
+        if cand.is_file():
+            return cand
+    raise DataError(f"no {what} file under {root}: expected {root / FILE_NAME} or "
+                    f"{root / folder / FILE_NAME}. Write one with `{make_command} --out {root}`.")
+
+
 def read_bundle(path=None) -> dict:
     """Read ``grasps.npz`` (default: the bundled one) into a dict of arrays plus ``meta`` (a dict)."""
     path = Path(path) if path is not None else default_dir() / FILE_NAME
@@ -205,10 +238,16 @@ def read_bundle(path=None) -> dict:
     if not path.is_file():
         raise DataError(f"no synthetic grasp file at {path}. Run `clickdiff-lite make-data` to write it "
                         f"(or pass the folder that holds {FILE_NAME}).")
+    return _read_npz_with_meta(path, BUNDLE_FORMAT)
+
+
+def _read_npz_with_meta(path: Path, fmt: str) -> dict:
+    """Every array of the npz at ``path``, its ``meta`` (JSON) read into a dict, which must say ``format`` ``fmt``
+    (DataError otherwise)."""
     with np.load(path, allow_pickle=False) as z:
         out = {k: z[k] for k in z.files}
     meta = json.loads(str(out.pop("meta")))
-    if meta.get("format") != BUNDLE_FORMAT:
-        raise DataError(f"{path} is not a {BUNDLE_FORMAT} file (format {meta.get('format')!r}).")
+    if meta.get("format") != fmt:
+        raise DataError(f"{path} is not a {fmt} file (format {meta.get('format')!r}).")
     out["meta"] = meta
     return out

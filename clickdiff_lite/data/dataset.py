@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 
@@ -51,9 +51,74 @@ TENSOR_FIELDS: dict[str, tuple] = {
 }
 
 
+class _SampleSet:
+    """What :class:`GraspSamples` and :class:`~clickdiff_lite.data.bimanual.BimanualSamples` share: a set of ``S``
+    samples whose tensor fields ``_FIELDS`` (name -> trailing shape, ``None`` = N) all lead with S, plus
+    ``object_names`` and ``meta``. ``_NO_OBJECT_VERB`` words :meth:`of_object`'s error ("no sample grasps ...")."""
+
+    _FIELDS: ClassVar[dict[str, tuple]]
+    _NO_OBJECT_VERB: ClassVar[str]
+
+    def __post_init__(self):
+        s = len(self.object_names)
+        n = self.obj_points.shape[1] if self.obj_points.ndim == 3 else None
+        for name, trailing in self._FIELDS.items():
+            x = getattr(self, name)
+            want = (s,) + tuple(n if d is None else d for d in trailing)
+            if tuple(x.shape) != want:
+                raise InputError(f"{type(self).__name__}.{name} must have shape {want} (S={s} samples, N={n} points), "
+                                 f"got {tuple(x.shape)}.")
+
+    def __len__(self) -> int:
+        return len(self.object_names)
+
+    @property
+    def n_points(self) -> int:
+        return int(self.obj_points.shape[1])
+
+    @property
+    def objects(self) -> list[str]:
+        """Distinct object names, in order of first appearance."""
+        return list(dict.fromkeys(self.object_names))
+
+    def subset(self, index):
+        """The samples at ``index`` (a slice, a list/tensor of ints, or a boolean mask)."""
+        if isinstance(index, slice):
+            idx = torch.arange(len(self))[index]
+        else:
+            idx = torch.as_tensor(index)
+            if idx.dtype == torch.bool:
+                idx = idx.nonzero().flatten()
+        names = [self.object_names[i] for i in idx.tolist()]
+        tensors = {k: getattr(self, k)[idx] for k in self._FIELDS}
+        return dataclasses.replace(self, **tensors, object_names=names, meta=dict(self.meta))
+
+    def of_object(self, name: str):
+        """The samples of object ``name``."""
+        mask = torch.tensor([n == name for n in self.object_names])
+        if not mask.any():
+            raise InputError(f"no sample {self._NO_OBJECT_VERB} {name!r}; objects here: {self.objects}.")
+        return self.subset(mask)
+
+    def tensors(self) -> dict[str, torch.Tensor]:
+        return {k: getattr(self, k) for k in self._FIELDS}
+
+    @classmethod
+    def concat(cls, parts: list):
+        """One set of the samples of ``parts``, in order (split, source and meta of the first)."""
+        if not parts:
+            raise InputError(f"concat needs at least one {cls.__name__}.")
+        tensors = {k: torch.cat([getattr(p, k) for p in parts]) for k in cls._FIELDS}
+        names = [n for p in parts for n in p.object_names]
+        return dataclasses.replace(parts[0], **tensors, object_names=names, meta=dict(parts[0].meta))
+
+
 @dataclass
-class GraspSamples:
+class GraspSamples(_SampleSet):
     """A set of ``S`` grasp samples (all tensors on the CPU, float32; ``scm``/``binary`` hold 0/1 floats)."""
+
+    _FIELDS = TENSOR_FIELDS
+    _NO_OBJECT_VERB = "grasps"
 
     obj_points: torch.Tensor
     obj_normals: torch.Tensor
@@ -69,58 +134,6 @@ class GraspSamples:
     split: str = "train"
     source: str = "synthetic"
     meta: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self):
-        s = len(self.object_names)
-        n = self.obj_points.shape[1] if self.obj_points.ndim == 3 else None
-        for name, trailing in TENSOR_FIELDS.items():
-            x = getattr(self, name)
-            want = (s,) + tuple(n if d is None else d for d in trailing)
-            if tuple(x.shape) != want:
-                raise InputError(f"GraspSamples.{name} must have shape {want} (S={s} samples, N={n} points), "
-                                 f"got {tuple(x.shape)}.")
-
-    def __len__(self) -> int:
-        return len(self.object_names)
-
-    @property
-    def n_points(self) -> int:
-        return int(self.obj_points.shape[1])
-
-    @property
-    def objects(self) -> list[str]:
-        """Distinct object names, in order of first appearance."""
-        return list(dict.fromkeys(self.object_names))
-
-    def subset(self, index) -> "GraspSamples":
-        """The samples at ``index`` (a slice, a list/tensor of ints, or a boolean mask)."""
-        if isinstance(index, slice):
-            idx = torch.arange(len(self))[index]
-        else:
-            idx = torch.as_tensor(index)
-            if idx.dtype == torch.bool:
-                idx = idx.nonzero().flatten()
-        names = [self.object_names[i] for i in idx.tolist()]
-        tensors = {k: getattr(self, k)[idx] for k in TENSOR_FIELDS}
-        return dataclasses.replace(self, **tensors, object_names=names, meta=dict(self.meta))
-
-    def of_object(self, name: str) -> "GraspSamples":
-        """The samples that grasp object ``name``."""
-        mask = torch.tensor([n == name for n in self.object_names])
-        if not mask.any():
-            raise InputError(f"no sample grasps {name!r}; objects here: {self.objects}.")
-        return self.subset(mask)
-
-    def tensors(self) -> dict[str, torch.Tensor]:
-        return {k: getattr(self, k) for k in TENSOR_FIELDS}
-
-    @staticmethod
-    def concat(parts: list["GraspSamples"]) -> "GraspSamples":
-        if not parts:
-            raise InputError("concat needs at least one GraspSamples.")
-        tensors = {k: torch.cat([getattr(p, k) for p in parts]) for k in TENSOR_FIELDS}
-        names = [n for p in parts for n in p.object_names]
-        return dataclasses.replace(parts[0], **tensors, object_names=names, meta=dict(parts[0].meta))
 
 
 # ------------------------------------------------------------------------------------------- augmentation
@@ -144,7 +157,35 @@ def rotate_grasp_z(batch: dict[str, torch.Tensor], angle: torch.Tensor, wrist_re
     return out
 
 
-class GraspBatchSource:
+class _BatchSource:
+    """What :class:`GraspBatchSource` and :class:`~clickdiff_lite.data.bimanual.BimanualBatchSource` share: the
+    checked field list, ``len``, and :meth:`batch` (the fields at ``indices``, plus ``mano`` when augmenting, turned
+    by one random z angle per sample through the subclass's ``_rotate``, moved to ``device``)."""
+
+    def _init_fields(self, samples, augment: bool, fields: list[str] | None, known: dict, what: str) -> None:
+        self.samples, self.augment = samples, augment
+        self.fields = list(fields or known)
+        unknown = sorted(set(self.fields) - set(known))
+        if unknown:
+            raise InputError(f"unknown {what} field(s) {unknown}; known: {sorted(known)}.")
+        self._wrist = None
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def _rotate(self, b: dict[str, torch.Tensor], angle: torch.Tensor, indices: torch.Tensor) -> dict[str, torch.Tensor]:
+        raise NotImplementedError
+
+    def batch(self, indices: torch.Tensor, generator: torch.Generator, device) -> dict[str, torch.Tensor]:
+        need = set(self.fields) | ({"mano"} if self.augment else set())
+        b = {k: getattr(self.samples, k)[indices] for k in need}
+        if self.augment:
+            angle = torch.rand(len(indices), generator=generator) * (2 * torch.pi)
+            b = self._rotate(b, angle, indices)
+        return {k: b[k].to(device, non_blocking=True) for k in self.fields}
+
+
+class GraspBatchSource(_BatchSource):
     """Batches of :class:`GraspSamples` for :func:`clickdiff_lite.train.train`, with optional z-rotation augmentation.
 
     ``hand`` (a :class:`~clickdiff_lite.hand.HandModel`) is needed for augmentation: it gives the shaped rest wrist
@@ -154,26 +195,14 @@ class GraspBatchSource:
     def __init__(self, samples: GraspSamples, *, augment: bool = True, hand=None, fields: list[str] | None = None):
         if augment and hand is None:
             raise InputError("augment=True needs the hand model (hand=load_hand()) to rotate MANO parameters.")
-        self.samples, self.augment, self.hand = samples, augment, hand
-        self.fields = list(fields or TENSOR_FIELDS)
-        unknown = sorted(set(self.fields) - set(TENSOR_FIELDS))
-        if unknown:
-            raise InputError(f"unknown sample field(s) {unknown}; known: {sorted(TENSOR_FIELDS)}.")
-        self._wrist = None
+        self.hand = hand
+        self._init_fields(samples, augment, fields, TENSOR_FIELDS, "sample")
         if hand is not None:
             with torch.no_grad():
                 self._wrist = wrist_rest_joint(hand, samples.mano[:, BETAS])
 
-    def __len__(self) -> int:
-        return len(self.samples)
-
-    def batch(self, indices: torch.Tensor, generator: torch.Generator, device) -> dict[str, torch.Tensor]:
-        need = set(self.fields) | ({"mano"} if self.augment else set())
-        b = {k: getattr(self.samples, k)[indices] for k in need}
-        if self.augment:
-            angle = torch.rand(len(indices), generator=generator) * (2 * torch.pi)
-            b = rotate_grasp_z(b, angle, self._wrist[indices])
-        return {k: b[k].to(device, non_blocking=True) for k in self.fields}
+    def _rotate(self, b, angle, indices):
+        return rotate_grasp_z(b, angle, self._wrist[indices])
 
 
 def wrist_rest_joint(hand, betas: torch.Tensor) -> torch.Tensor:

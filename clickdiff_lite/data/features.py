@@ -35,7 +35,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -141,18 +140,9 @@ def hand_key(hand) -> str:
 def synthetic_file(root=None) -> Path:
     """The synthetic ``grasps.npz``: ``root`` may be the file, its folder, or a folder holding ``synthetic/``;
     default ``data_samples/synthetic/grasps.npz``."""
-    from .bundle import FILE_NAME, default_dir
+    from .bundle import _find_grasp_file, default_dir
 
-    if root is None:
-        return default_dir() / FILE_NAME
-    root = Path(os.fspath(root)).expanduser()
-    if root.is_file():
-        return root
-    for cand in (root / FILE_NAME, root / "synthetic" / FILE_NAME):
-        if cand.is_file():
-            return cand
-    raise DataError(f"no synthetic grasp file under {root}: expected {root / FILE_NAME} or "
-                    f"{root / 'synthetic' / FILE_NAME}. Write one with `clickdiff-lite make-data --out {root}`.")
+    return _find_grasp_file(root, default_dir, "synthetic", "synthetic grasp", "clickdiff-lite make-data")
 
 
 def synthetic_records(split: str, root=None) -> GraspRecords:
@@ -308,13 +298,42 @@ def expand_features(arrays: dict, config: FeatureConfig, *, split: str, source: 
 
 
 # --------------------------------------------------------------------------------------- public entry
+def _cache_file(source: str, split: str, n_points: int, key_facts: dict) -> Path:
+    """``cache_dir()/features/{source}_{split}_N{n_points}_{key}.npz``, ``key`` a hash of ``key_facts`` (JSON)."""
+    blob = json.dumps(key_facts, sort_keys=True, default=str)
+    key = hashlib.sha1(blob.encode()).hexdigest()[:16]
+    return cache_dir() / "features" / f"{source}_{split}_N{n_points}_{key}.npz"
+
+
+def _cached_arrays(path: Path, compute: Callable[[], dict], *, cache: bool, logger: logging.Logger, label: str,
+                   what: tuple, log_read: bool = True) -> dict:
+    """The feature arrays cached at ``path`` (with ``cache``; a damaged file is recomputed, never trusted), else
+    ``compute()``, written to ``path`` atomically with ``cache``. Logs through ``logger`` as ``label: ...``;
+    ``what`` = (source, split, n_points) for the timing line."""
+    arrays = None
+    if cache and path.is_file():
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+            if log_read:
+                logger.info("%s: read %s", label, path)
+        except Exception as e:  # noqa: BLE001 - a damaged cache file is recomputed, never trusted
+            logger.warning("%s: cache file %s unreadable (%s); recomputing", label, path, e)
+            arrays = None
+    if arrays is None:
+        t0 = time.perf_counter()
+        arrays = compute()
+        logger.info("%s: %s %s N=%d computed in %.1f s", label, *what, time.perf_counter() - t0)
+        if cache:
+            atomic_save_npz(path, compressed=False, **arrays)
+    return arrays
+
+
 def features_cache_path(records: GraspRecords, config: FeatureConfig, hand) -> Path:
     """Where the features of ``records`` computed with ``config`` and ``hand`` are cached."""
-    blob = json.dumps({"v": FEATURES_VERSION, "source": records.source, "split": records.split,
-                       "config": asdict(config), "data": records.data_key, "hand": hand_key(hand)},
-                      sort_keys=True, default=str)
-    key = hashlib.sha1(blob.encode()).hexdigest()[:16]
-    return cache_dir() / "features" / f"{records.source}_{records.split}_N{config.n_points}_{key}.npz"
+    return _cache_file(records.source, records.split, config.n_points,
+                       {"v": FEATURES_VERSION, "source": records.source, "split": records.split,
+                        "config": asdict(config), "data": records.data_key, "hand": hand_key(hand)})
 
 
 def load_samples(source: str = "synthetic", split: str = "train", n_points: int = 2048, root=None, *,
@@ -368,21 +387,8 @@ def load_samples(source: str = "synthetic", split: str = "train", n_points: int 
     meta = {**records.meta, "source": source, "split": split, "n_points": config.n_points,
             "config": asdict(config), "hand_is_standin": bool(getattr(hand, "is_standin", True)),
             "cache_path": str(path)}
-    arrays = None
-    if cache and path.is_file():
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                arrays = {k: z[k] for k in z.files}
-            log.info("features: read %s", path)
-        except Exception as e:  # a damaged cache file is recomputed, never trusted
-            log.warning("features: cache file %s unreadable (%s); recomputing", path, e)
-            arrays = None
-    if arrays is None:
-        t0 = time.perf_counter()
-        arrays = compute_features(records, hand, config, progress=progress)
-        log.info("features: %s %s N=%d computed in %.1f s", source, split, config.n_points, time.perf_counter() - t0)
-        if cache:
-            atomic_save_npz(path, compressed=False, **arrays)
+    arrays = _cached_arrays(path, lambda: compute_features(records, hand, config, progress=progress), cache=cache,
+                            logger=log, label="features", what=(source, split, config.n_points))
     return expand_features(arrays, config, split=split, source=source, meta=meta)
 
 

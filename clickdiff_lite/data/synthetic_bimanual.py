@@ -43,7 +43,7 @@ import hashlib
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -53,7 +53,8 @@ from .._io import atomic_save_npz, atomic_write_text, cache_dir
 from ..constants import FINGERS, N_FINGERS, N_MANO
 from ..errors import DataError, InputError
 from .bimanual import SIDES, BimanualRecords
-from .bundle import BUNDLE_SYNTHESIS
+from .bundle import (BUNDLE_SYNTHESIS, _check_object_lists, _find_grasp_file, _read_npz_with_meta, _spec_key,
+                     _with_objects)
 from .synthetic import SYNTHESIS_VERSION, SynthesisConfig, synthesize_grasps
 
 log = logging.getLogger(__name__)
@@ -91,15 +92,10 @@ class BimanualSpec:
     def resolved(self) -> "BimanualSpec":
         from ..objects.articulated import list_articulated
 
-        return replace(self, objects_train=tuple(self.objects_train or list_articulated("train")),
-                       objects_test=tuple(self.objects_test or list_articulated("test")))
+        return _with_objects(self, list_articulated)
 
     def key(self) -> str:
-        from ..hand.standin import _cache_key
-
-        blob = json.dumps({"spec": asdict(self), "v": SYNTHESIS_VERSION, "hand": _cache_key()}, sort_keys=True,
-                          default=str)
-        return hashlib.sha1(blob.encode()).hexdigest()[:12]
+        return _spec_key(self)
 
 
 def default_dir() -> Path:
@@ -243,9 +239,7 @@ def make_bimanual_bundle(spec: BimanualSpec = BimanualSpec(), out_dir=None, *, p
     for f in ("val_fraction", "test_fraction"):
         if not 0 <= getattr(spec, f) < 0.5:
             raise InputError(f"{f} must be in [0, 0.5), got {getattr(spec, f)}.")
-    overlap = set(spec.objects_train) & set(spec.objects_test)
-    if overlap:
-        raise InputError(f"objects {sorted(overlap)} are in both the training and the test list.")
+    _check_object_lists(spec)
     hands = (load_hand("right"), load_hand("left"))
     parts_dir = cache_dir() / "synthetic_bimanual_parts" / spec.key()
     t0 = time.perf_counter()
@@ -284,17 +278,8 @@ def make_bimanual_bundle(spec: BimanualSpec = BimanualSpec(), out_dir=None, *, p
 def bimanual_file(root=None) -> Path:
     """The two-handed ``grasps.npz``: ``root`` may be the file, its folder, or a folder holding
     ``synthetic_bimanual/``; default ``data_samples/synthetic_bimanual/grasps.npz``."""
-    if root is None:
-        return default_dir() / FILE_NAME
-    root = Path(root).expanduser()
-    if root.is_file():
-        return root
-    for cand in (root / FILE_NAME, root / "synthetic_bimanual" / FILE_NAME):
-        if cand.is_file():
-            return cand
-    raise DataError(f"no two-handed grasp file under {root}: expected {root / FILE_NAME} or "
-                    f"{root / 'synthetic_bimanual' / FILE_NAME}. Write one with "
-                    f"`clickdiff-lite make-data --bimanual --out {root}`.")
+    return _find_grasp_file(root, default_dir, "synthetic_bimanual", "two-handed grasp",
+                            "clickdiff-lite make-data --bimanual")
 
 
 def read_bimanual_bundle(path=None) -> dict:
@@ -302,13 +287,7 @@ def read_bimanual_bundle(path=None) -> dict:
     path = bimanual_file(path) if path is None or Path(path).is_dir() else Path(path)
     if not path.is_file():
         raise DataError(f"no two-handed grasp file at {path}. Run `clickdiff-lite make-data --bimanual` to write it.")
-    with np.load(path, allow_pickle=False) as z:
-        out = {k: z[k] for k in z.files}
-    meta = json.loads(str(out.pop("meta")))
-    if meta.get("format") != BIMANUAL_FORMAT:
-        raise DataError(f"{path} is not a {BIMANUAL_FORMAT} file (format {meta.get('format')!r}).")
-    out["meta"] = meta
-    return out
+    return _read_npz_with_meta(path, BIMANUAL_FORMAT)
 
 
 def synthetic_bimanual_records(split: str, root=None, domain: str | None = None) -> BimanualRecords:

@@ -20,6 +20,23 @@ def _shade(mesh, base, light=(0.4, -0.6, 0.7)):
     return np.clip(np.asarray(base)[None] * k, 0, 1)
 
 
+def _eye(elev: float, azim: float) -> np.ndarray:
+    """Unit vector towards the viewer of matplotlib's 3-D axes at ``elev``, ``azim`` (degrees)."""
+    e, a = np.deg2rad(elev), np.deg2rad(azim)
+    return np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+
+
+def _frame_cube(ax, c, h, elev: float, azim: float) -> None:
+    """Show the cube of half-width ``h`` about ``c`` on 3-D axes ``ax``, equal aspect, from ``elev``, ``azim``,
+    without axes."""
+    ax.set_xlim(c[0] - h, c[0] + h)
+    ax.set_ylim(c[1] - h, c[1] + h)
+    ax.set_zlim(c[2] - h, c[2] + h)
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=elev, azim=azim)
+    ax.set_axis_off()
+
+
 def render_gallery(names=None, path="object_gallery.png", columns: int = 6, elev: float = 22.0,
                    azim: float = -60.0, dpi: int = 90, same_scale: bool = False) -> Path:
     """Draw library objects in a grid and save a PNG (atomically).
@@ -48,8 +65,7 @@ def render_gallery(names=None, path="object_gallery.png", columns: int = 6, elev
         info = object_info(name) if name in list_objects() else None
         base = _SPLIT_COLOR[info.split] if info else (0.7, 0.7, 0.7)
         # back-face culling: matplotlib sorts faces by depth only, so hidden back faces would show through
-        e, a = np.deg2rad(elev), np.deg2rad(azim)
-        eye = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+        eye = _eye(elev, azim)
         front = mesh.face_normals @ eye > 0
         tri = mesh.triangles[front]
         colors = _shade(mesh, base)[front]
@@ -57,12 +73,7 @@ def render_gallery(names=None, path="object_gallery.png", columns: int = 6, elev
         ax.add_collection3d(coll)
         c = mesh.bounds.mean(0)
         h = half_common if same_scale else mesh.extents.max() / 2
-        ax.set_xlim(c[0] - h, c[0] + h)
-        ax.set_ylim(c[1] - h, c[1] + h)
-        ax.set_zlim(c[2] - h, c[2] + h)
-        ax.set_box_aspect((1, 1, 1))
-        ax.view_init(elev=elev, azim=azim)
-        ax.set_axis_off()
+        _frame_cube(ax, c, h, elev, azim)
         ext = " x ".join(f"{100 * e:.1f}" for e in mesh.extents)
         label = f"{name}\n{info.family} / {info.split}\n{ext} cm" if info else f"{name}\n{ext} cm"
         ax.set_title(label, fontsize=7.5, pad=0)
