@@ -26,12 +26,25 @@ widget_generate_fn` runs a trained ClickDiff; without a checkpoint, :func:`place
 labelled placeholder hands (not a model output). The clicks are :class:`clickdiff_lite.contact.Click` objects
 (``widget.clicks``), the grasps one :class:`Grasps` (``widget.grasps``). This module imports nothing from
 :mod:`clickdiff_lite.models` (tests/test_layers.py).
+
+Two hands (the bimanual ClickDiff, paper Sec. 5): a generate function that says ``hands = ("right", "left")``
+(:func:`clickdiff_lite.pipeline_bimanual.widget_generate_fn_bimanual`) is called with the 10-column SCM
+:attr:`ClickWidget.bimanual_scm` (N, 10) (right thumb..pinky, then left) and returns the grasps of each hand:
+a mapping ``{"right": Grasps, "left": Grasps}`` (or an object with ``.hand(side) -> Grasps``, as
+``BimanualGrasps``), S grasps each, grasp i of both hands one two-handed grasp. With such a function the widget
+shows a hand selector (right / left); each new click carries the selected hand (``Click.hand``), a left-hand
+click's marker has a dark ring around it, and Generate draws both hands of each grasp (the right at
+``hands/<i>``, the left at ``hands_left/<i>``, each with its own hand model's faces), browsed together. With a
+one-hand generate function (or none) the selector is hidden and a left-hand click is refused with a status
+message (the one-hand model has no left hand).
 """
 from __future__ import annotations
 
 import html
 import json
 import logging
+from collections.abc import Mapping
+from dataclasses import replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Callable
@@ -39,7 +52,7 @@ from typing import Callable
 import numpy as np
 
 from ..constants import FINGER_HEX, FINGERS, N_FINGERS, finger_index
-from ..contact.clicks import Click
+from ..contact.clicks import HANDS, Click
 from ..errors import ClickDiffError, InputError
 from ..grasps import GenerateFn, Grasps
 from . import colors as C
@@ -58,6 +71,8 @@ STATIC = Path(__file__).parent / "static"
 #: Meshcat path of the object mesh clicks are raycast against (relative to the scene root).
 OBJECT_NAME = "object"
 PLACEHOLDER_LABEL = "PLACEHOLDER, no trained model loaded"
+#: Colour (RGB in [0, 1]) of the ring around a left-hand click's marker.
+LEFT_RING_RGB = (0.1, 0.1, 0.1)
 
 
 # ---------------------------------------------------------------------------------------------- front end
@@ -188,7 +203,9 @@ class ClickWidget(W.VBox):
         normals: (N, 3) normals of ``obj_points`` (given to ClickSCM; sampled with the default points).
         generate_fn: a :class:`~clickdiff_lite.grasps.GenerateFn`, ``(obj_points (N,3), scm (N,5), n_samples, seed)
             -> Grasps`` (e.g. ``clickdiff_lite.pipeline.widget_generate_fn()``); None: Generate says that no model
-            is loaded.
+            is loaded. A two-handed one (``generate_fn.hands == ("right", "left")``, e.g.
+            ``clickdiff_lite.pipeline_bimanual.widget_generate_fn_bimanual()``) gets the (N, 10) SCM and returns
+            ``{"right": Grasps, "left": Grasps}``; the widget then shows the hand selector (module docstring).
         hand_faces, finger_labels: for drawing generated hands, when the Grasps have no ``faces``/``finger_labels``
             (default: from ``clickdiff_lite.hand.load_hand()``).
         scm_factory: ``(obj_points, normals) -> ClickSCM``-like object (default ``contact.ClickSCM``).
@@ -201,7 +218,7 @@ class ClickWidget(W.VBox):
                  hand_faces=None, finger_labels=None, scm_factory: Callable | None = None, n_points: int = 2048,
                  seed: int = 0, radius: float = 0.01, n_samples: int = 4, height: int = 480,
                  show_controls: bool = False):
-        self.generate_fn = generate_fn
+        self._generate_fn = generate_fn
         self.hand_faces = hand_faces
         self.finger_labels = finger_labels
         self.scm_factory = scm_factory
@@ -211,11 +228,16 @@ class ClickWidget(W.VBox):
         self.obj_points = None
         self.obj_normals = None
         self.clicker = None
-        #: the grasps shown (the generator's finite ones), None before Generate or after a change of the clicks
+        #: the grasps shown (the generator's finite ones), None before Generate or after a change of the clicks;
+        #: with a two-handed generator, the right hand's (both: :attr:`grasps_by_hand`)
         self.grasps: Grasps | None = None
+        #: the grasps shown per hand: ``{"right": grasps}`` (one hand) or ``{"right": ..., "left": ...}``; {} before
+        #: Generate
+        self.grasps_by_hand: dict[str, Grasps] = {}
         self.current = 0
         self.messages: list[tuple[str, str]] = []
         self._finger = 0
+        self._hand = "right"
         self._n_generated = 0
         self._transfer = None
         self._sdf = None
@@ -233,8 +255,77 @@ class ClickWidget(W.VBox):
         else:
             self._say("No object shown yet: call widget.set_object(mesh).", "info")
 
+    # ------------------------------------------------------------------ the generator and its hands
+    @property
+    def generate_fn(self) -> GenerateFn | None:
+        """The grasp generator Generate runs (see the class docstring); setting it shows or hides the hand
+        selector (shown for a two-handed generator) and, for a one-hand one, selects the right hand."""
+        return self._generate_fn
+
+    @generate_fn.setter
+    def generate_fn(self, fn) -> None:
+        self._generate_fn = fn
+        self._update_hand_selector()
+
+    @property
+    def hands(self) -> tuple[str, ...]:
+        """The hands the generate function makes: ``("right", "left")`` when it says so (``generate_fn.hands``),
+        else ``("right",)`` (a one-hand model, the placeholder, or no model)."""
+        hands = tuple(getattr(self._generate_fn, "hands", None) or ("right",))
+        return hands if set(hands) <= set(HANDS) else ("right",)
+
+    @property
+    def two_handed(self) -> bool:
+        """True when the generate function makes both hands (the hand selector is shown)."""
+        return "left" in self.hands
+
+    @property
+    def hand(self) -> str:
+        """The selected hand, "right" or "left": the hand of the next click. Setting "left" with a one-hand
+        generate function puts a message in the status line and keeps "right"; another value is an InputError."""
+        return self._hand
+
+    @hand.setter
+    def hand(self, value) -> None:
+        if value not in HANDS:
+            msg = f"hand must be one of {HANDS}, got {value!r}."
+            self._say(msg, "warn")
+            raise InputError(msg)
+        if value not in self.hands:
+            self._say(self._one_hand_message(), "warn")
+            value = "right"
+        self._hand = value
+        sel = getattr(self, "_hand_sel", None)
+        if sel is not None and sel.value != value:
+            sel.value = value
+
+    def _one_hand_message(self) -> str:
+        name = str(getattr(self._generate_fn, "label", "") or "")
+        who = ("no model is loaded" if self._generate_fn is None else
+               "this widget's generate function" + (f" ({name})" if name else "") + " makes the right hand only")
+        return (f"Left-hand click refused: {who}. For two hands pass generate_fn=clickdiff_lite.pipeline_bimanual."
+                "widget_generate_fn_bimanual() (the bimanual ClickDiff); the clicks stay right-hand clicks.")
+
+    def _update_hand_selector(self) -> None:
+        sel = getattr(self, "_hand_sel", None)
+        if sel is None:
+            return
+        sel.layout.display = None if self.two_handed else "none"
+        if not self.two_handed and self._hand != "right":
+            self._hand = "right"
+            sel.value = "right"
+
+    def _on_hand_selected(self, change) -> None:
+        if change["new"] != self._hand:
+            self.hand = change["new"]
+
     # ------------------------------------------------------------------ controls
     def _build_controls(self, radius, n_samples):
+        self._hand_sel = W.ToggleButtons(options=[("right hand", "right"), ("left hand", "left")], value="right",
+                                         tooltips=["clicks are the right hand's fingers",
+                                                   "clicks are the left hand's fingers (ringed markers)"],
+                                         style={"button_width": "80px"}, layout=W.Layout(width="auto"))
+        self._hand_sel.observe(self._on_hand_selected, names="value")
         self._finger_buttons = []
         for f, name in enumerate(FINGERS):
             b = W.Button(description=name, tooltip=f"clicks touch the object with the {name}",
@@ -249,8 +340,9 @@ class ClickWidget(W.VBox):
         self._clear = W.Button(description="Clear", icon="trash", layout=W.Layout(width="80px"))
         self._undo.on_click(lambda _b: self.undo())
         self._clear.on_click(lambda _b: self.clear())
-        self._top = W.HBox([*self._finger_buttons, self._radius, self._undo, self._clear],
+        self._top = W.HBox([self._hand_sel, *self._finger_buttons, self._radius, self._undo, self._clear],
                            layout=W.Layout(flex_flow="row wrap", align_items="center"))
+        self._update_hand_selector()
         self._n = W.IntSlider(value=n_samples, min=1, max=16, description="samples", layout=W.Layout(width="230px"))
         self._gen = W.Button(description="Generate", icon="hand-paper-o", button_style="success",
                              layout=W.Layout(width="110px"))
@@ -380,6 +472,7 @@ class ClickWidget(W.VBox):
         self._display_v, self._display_f, self._transfer = display_v, display_f, transfer
         self._reset_click_cache()
         self.grasps = None
+        self.grasps_by_hand = {}
         self.current = 0
         self.scene = Scene()
         self.scene.frame(centre, radius)  # the camera looks at the object's bounding sphere and fills the view
@@ -442,7 +535,20 @@ class ClickWidget(W.VBox):
         for k in range(keep, len(raw)):
             c = Click.coerce(raw[k], k=k)
             self.scene.add_marker(f"clicks/{k}", c.point, 0.0025, color=C.marker_rgb(c.finger))
+            if self._hand_of(raw[k]) == "left":  # a left-hand click: a dark ring around the marker, on the surface
+                rv, rf = _ring(c.point, self._click_normal(c), 0.0045, 0.0008)
+                self.scene.add_mesh(f"clicks/{k}/left", rv, rf, color=LEFT_RING_RGB, material="basic")
         self._markers = list(raw)
+
+    def _click_normal(self, c: Click) -> np.ndarray:
+        """(3,) unit normal at a click: its point's normal when the points have normals, else the direction from
+        the object's centre (the ring of a left-hand marker lies in the plane it is normal to)."""
+        if self.obj_normals is not None and 0 <= c.index < len(self.obj_normals):
+            n = np.asarray(self.obj_normals[c.index], dtype=np.float64)
+        else:
+            n = np.asarray(c.point, dtype=np.float64) - np.asarray(self.obj_points, dtype=np.float64).mean(0)
+        norm = float(np.linalg.norm(n))
+        return n / norm if norm > 1e-12 else np.array([0.0, 0.0, 1.0])
 
     # ------------------------------------------------------------------ SCM state
     @property
@@ -465,9 +571,21 @@ class ClickWidget(W.VBox):
         self._wcache: list[tuple[object, int, np.ndarray]] = []  # (click, finger, (N,) float32 weights) per click
         self._wmax: np.ndarray | None = None  # (N, 5) float32: per finger, the maximum of the cached weights
         self._markers: list = []  # the clicks whose markers are drawn, in order
+        self._click_hands: list[tuple[object, str]] = []  # (the builder's click, its hand): the builder has no hand
 
     def _raw_clicks(self) -> list:
         return list(getattr(self.clicker, "clicks", [])) if self.clicker is not None else []
+
+    def _hand_of(self, raw) -> str:
+        """The hand of one of the builder's clicks (matched by identity; "right" unless recorded otherwise)."""
+        for c, side in reversed(self._click_hands):
+            if c is raw:
+                return side
+        return "right"
+
+    def _set_hand_of_last(self, side: str) -> None:
+        if side != "right":
+            self._click_hands.append((self._raw_clicks()[-1], side))
 
     def _current_weights(self) -> np.ndarray:
         """(N, 5) float32 weights of the current clicks, cached per click.
@@ -500,22 +618,76 @@ class ClickWidget(W.VBox):
     @property
     def clicks(self) -> list[Click]:
         """The clicks so far, oldest first: :class:`clickdiff_lite.contact.Click` objects (``point`` (x, y, z) m,
-        ``finger`` 0..4, ``radius`` m, ``index`` into ``obj_points``); a custom ``scm_factory``'s clicks are read
+        ``finger`` 0..4, ``radius`` m, ``index`` into ``obj_points``, ``hand`` "right" / "left", the hand selected
+        when it was made: the builder records no hand, the widget does); a custom ``scm_factory``'s clicks are read
         with ``Click.coerce``. ``ClickDiff.generate_from_clicks`` takes them as they are; ``Click.to_dict()`` is
         their JSON form."""
-        return [Click.coerce(c, k=k) for k, c in enumerate(self._raw_clicks())]
+        out = []
+        for k, c in enumerate(self._raw_clicks()):
+            click, side = Click.coerce(c, k=k), self._hand_of(c)
+            out.append(click if click.hand == side else replace(click, hand=side))
+        return out
+
+    @property
+    def bimanual_weights(self) -> np.ndarray:
+        """(N, 10) float32 in [0, 1]: the click weights per hand, right thumb..pinky then left thumb..pinky (the
+        two-handed model's SCM layout); zeros (0, 10) before an object is shown."""
+        if self.clicker is None:
+            return np.zeros((0, 2 * N_FINGERS), np.float32)
+        raw = self._raw_clicks()
+        w = np.zeros((int(self.obj_points.shape[0]), 2 * N_FINGERS), np.float32)
+        sides = [self._hand_of(c) for c in raw]
+        if getattr(self.clicker, "click_weights", None) is not None:
+            self._current_weights()  # per-click weights, cached
+            for (c, f, wc), side in zip(self._wcache, sides):
+                col = HANDS.index(side) * N_FINGERS + f
+                np.maximum(w[:, col], wc, out=w[:, col])
+        elif len(set(sides)) <= 1:  # one hand: the builder's own weights in that hand's columns
+            h = HANDS.index(sides[0]) if sides else 0
+            w[:, h * N_FINGERS:(h + 1) * N_FINGERS] = self._current_weights()
+        else:  # a builder without per-click weights: replay each hand's clicks on a fresh builder
+            for h, side in enumerate(HANDS):
+                b = self._new_builder()
+                for c, sd in zip(raw, sides):
+                    if sd == side:
+                        cc = Click.coerce(c)
+                        b.click(cc.index if cc.index >= 0 else np.asarray(cc.point), cc.finger, radius=cc.radius)
+                w[:, h * N_FINGERS:(h + 1) * N_FINGERS] = _np(b.weights).astype(np.float32)
+        return w
+
+    @property
+    def bimanual_scm(self) -> np.ndarray:
+        """(N, 10) float32 in {0, 1}: the SCM per hand (right thumb..pinky, then left), what a two-handed
+        generate function gets; :attr:`scm` is both hands' clicks together (what is painted)."""
+        return (self.bimanual_weights > 0).astype(np.float32)
+
+    def _new_builder(self):
+        factory = self.scm_factory
+        if factory is None:
+            from ..contact import ClickSCM
+
+            factory = lambda p, n: ClickSCM(p, normals=n)  # noqa: E731
+        return factory(self.obj_points, self.obj_normals)
 
     def vertex_colors(self) -> np.ndarray:
         """(V, 3) colours currently painted on the displayed object mesh."""
         return C.apply_transfer(self._transfer, C.scm_colors(self.scm, self.weights))
 
     # ------------------------------------------------------------------ actions
-    def click(self, point, finger=None, radius: float | None = None) -> bool:
+    def click(self, point, finger=None, radius: float | None = None, hand: str | None = None) -> bool:
         """Add a click: ``point`` (3,) metres in the object frame, or an object point index; ``finger`` 0..4 or
-        a name (default: the selected finger); ``radius`` m (default: the slider). Returns True if it was added;
+        a name (default: the selected finger); ``radius`` m (default: the slider); ``hand`` "right" / "left"
+        (default: the selected hand; "left" needs a two-handed generate function). Returns True if it was added;
         otherwise the status line says why."""
         if self.clicker is None:
             self._say("No object is shown yet: call widget.set_object(mesh) before clicking.", "warn")
+            return False
+        side = self._hand if hand is None else hand
+        if side not in HANDS:
+            self._say(f"Click ignored: hand must be one of {HANDS}, got {side!r}.", "warn")
+            return False
+        if side not in self.hands:
+            self._say(self._one_hand_message(), "warn")
             return False
         try:
             f = self._finger if finger is None else finger_index(finger)
@@ -524,11 +696,16 @@ class ClickWidget(W.VBox):
         except (ClickDiffError, ValueError, TypeError) as e:  # bad point / finger / radius: say so, never raise
             self._say(f"Click ignored: {e}", "warn")
             return False
+        self._set_hand_of_last(side)
         self._scm_changed()
         c = Click.coerce(self._raw_clicks()[-1])
-        n = int(self.scm[:, c.finger].sum())
+        if self.two_handed:  # the points this hand's finger touches
+            n = int(self.bimanual_scm[:, HANDS.index(side) * N_FINGERS + c.finger].sum())
+        else:
+            n = int(self.scm[:, c.finger].sum())
         p = np.asarray(c.point) * 1000
-        self._say(f"{c.finger_name} click at ({p[0]:.0f}, {p[1]:.0f}, {p[2]:.0f}) mm, radius "
+        who = ("left-hand " if side == "left" else "") + c.finger_name
+        self._say(f"{who} click at ({p[0]:.0f}, {p[1]:.0f}, {p[2]:.0f}) mm, radius "
                   f"{c.radius * 1000:.0f} mm: {n} points touched by the {c.finger_name}. "
                   f"{self._scm_summary()}", "ok")
         return True
@@ -555,9 +732,14 @@ class ClickWidget(W.VBox):
     def _scm_summary(self) -> str:
         per = self.scm.sum(0).astype(int)
         parts = [f"{FINGERS[f]} {per[f]}" for f in range(N_FINGERS) if per[f]]
-        return f"SCM: {len(self._raw_clicks())} clicks, points per finger: " + (", ".join(parts) if parts else "none") + "."
+        n_left = sum(self._hand_of(c) == "left" for c in self._raw_clicks()) if self._click_hands else 0
+        return (f"SCM: {len(self._raw_clicks())} clicks" + (f" ({n_left} of the left hand)" if n_left else "")
+                + ", points per finger: " + (", ".join(parts) if parts else "none") + ".")
 
     def _scm_changed(self) -> None:
+        if self._click_hands:  # forget the hands of undone / cleared clicks
+            live = {id(c) for c in self._raw_clicks()}
+            self._click_hands = [(c, sd) for c, sd in self._click_hands if id(c) in live]
         self._drop_grasps()
         self._paint()
         self.view.refresh()
@@ -575,11 +757,15 @@ class ClickWidget(W.VBox):
         self.click(msg.get("point"))
 
     # ------------------------------------------------------------------ generation and browsing
-    def generate(self, n_samples: int | None = None, seed: int | None = None) -> Grasps | None:
+    def generate(self, n_samples: int | None = None, seed: int | None = None) -> Grasps | dict | None:
         """Run ``generate_fn`` on the current SCM and draw the grasps. Returns the :class:`Grasps` drawn (also
         ``widget.grasps``: the generator's finite grasps, ``info["seed"]`` the seed used, ``info["n_nonfinite"]``
         how many were dropped), or None with a status message (no object, no clicks, no model, or the generator
-        failed: raised, returned something other than Grasps, or only non-finite vertices)."""
+        failed: raised, returned something other than Grasps, or only non-finite vertices).
+
+        A two-handed generate function gets :attr:`bimanual_scm` (N, 10); its ``{"right": Grasps, "left":
+        Grasps}`` are drawn together (a two-handed grasp is dropped when either hand is non-finite) and returned as
+        that dict (also :attr:`grasps_by_hand`; ``widget.grasps`` is the right hand's)."""
         if self.clicker is None:
             self._say("No object is shown yet: call widget.set_object(mesh), click on it, then Generate.", "warn")
             return None
@@ -590,28 +776,27 @@ class ClickWidget(W.VBox):
             self._say("No model loaded: pass generate_fn=... (clickdiff_lite.pipeline.widget_generate_fn() for a "
                       "trained ClickDiff, or placeholder_generate_fn() for an untrained placeholder).", "warn")
             return None
+        sides = self.hands
+        if not self.two_handed and any(c.hand == "left" for c in self.clicks):
+            self._say("Generate refused: there are left-hand clicks but the generate function makes the right hand "
+                      "only; undo them or pass a two-handed generate_fn (clickdiff_lite.pipeline_bimanual."
+                      "widget_generate_fn_bimanual()).", "warn")
+            return None
         n = self.n_samples if n_samples is None else int(n_samples)
         s = self.seed + self._n_generated if seed is None else int(seed)
+        scm = self.bimanual_scm if self.two_handed else self.scm
         try:
             if getattr(self.generate_fn, "accepts_normals", False) and self.obj_normals is not None:
-                out = self.generate_fn(self.obj_points, self.scm, n, s, normals=self.obj_normals)
+                out = self.generate_fn(self.obj_points, scm, n, s, normals=self.obj_normals)
             else:
-                out = self.generate_fn(self.obj_points, self.scm, n, s)
-            if not isinstance(out, Grasps):
-                raise InputError(f"generate_fn returned {type(out).__name__}, not clickdiff_lite.grasps.Grasps: "
-                                 "return Grasps(vertices=(S, 778, 3), faces=..., finger_labels=..., label=...).")
-            finite = out.finite()
+                out = self.generate_fn(self.obj_points, scm, n, s)
+            per_hand = _per_hand(out, sides)
+            finite = np.logical_and.reduce([g.finite() for g in per_hand.values()])
             if not finite.any():
-                raise InputError(f"generate_fn returned non-finite vertices (NaN or inf) for all {len(out)} grasps; "
-                                 "nothing is drawn. Check the model (a checkpoint with NaN weights?) and its inputs.")
-            faces = out.faces if out.faces is not None else self.hand_faces
-            labels = out.finger_labels if out.finger_labels is not None else self.finger_labels
-            if faces is None or labels is None:
-                from ..hand import load_hand
-
-                h = load_hand()
-                faces = h.faces if faces is None else faces
-                labels = h.finger_labels if labels is None else labels
+                raise InputError(f"generate_fn returned non-finite vertices (NaN or inf) for all {len(finite)} "
+                                 "grasps; nothing is drawn. Check the model (a checkpoint with NaN weights?) and its "
+                                 "inputs.")
+            topology = {side: self._topology(g, side) for side, g in per_hand.items()}
         except Exception as e:  # noqa: BLE001 - the widget must stay usable; the message says what failed
             log.exception("generate_fn failed")
             self._say(f"Generate failed: {type(e).__name__}: {e}", "error")
@@ -620,11 +805,14 @@ class ClickWidget(W.VBox):
         self._drop_grasps()
         n_bad = int((~finite).sum())
         # the broken grasps (and their rows of every per-grasp field) are dropped: never drawn, never browsed
-        grasps = out.select(np.flatnonzero(finite))
-        grasps.faces, grasps.finger_labels = np.asarray(faces), np.asarray(labels)
-        grasps.label = grasps.label or str(getattr(self.generate_fn, "label", "") or "")
-        grasps.info.update(seed=s, n_nonfinite=n_bad)
-        self.grasps = grasps
+        self.grasps_by_hand = {}
+        for side, g in per_hand.items():
+            grasps = g.select(np.flatnonzero(finite))
+            grasps.faces, grasps.finger_labels = topology[side]
+            grasps.label = grasps.label or str(getattr(self.generate_fn, "label", "") or "")
+            grasps.info.update(seed=s, n_nonfinite=n_bad)
+            self.grasps_by_hand[side] = grasps
+        self.grasps = self.grasps_by_hand["right"]
         verts = self._draw_hands()
         self.current = 0
         self._show_current(refresh=False)
@@ -634,13 +822,28 @@ class ClickWidget(W.VBox):
             self.scene.set_camera(radius=0.8 * hand_r)
         self.view.refresh()
         self._update_browser()
-        label = grasps.label
+        label = self.grasps.label
         dist = self.click_distances(0)
-        failed = (f" {n_bad} of {n_bad + len(verts)} grasps FAILED (non-finite vertices, not drawn)." if n_bad else "")
-        self._say(f"{len(verts)} grasps generated (seed {s})" + (f" [{label}]" if label else "")
+        n_ok = len(self.grasps)
+        failed = (f" {n_bad} of {n_bad + n_ok} grasps FAILED (non-finite vertices, not drawn)." if n_bad else "")
+        what = "two-handed grasps" if self.two_handed else "grasps"
+        self._say(f"{n_ok} {what} generated (seed {s})" + (f" [{label}]" if label else "")
                   + f".{failed} Grasp 1: clicked fingers are {np.mean(dist) * 1000:.1f} mm from their clicks on "
                   "average.", "error" if n_bad else ("warn" if label == PLACEHOLDER_LABEL else "ok"))
-        return self.grasps
+        return dict(self.grasps_by_hand) if self.two_handed else self.grasps
+
+    def _topology(self, g: Grasps, side: str) -> tuple[np.ndarray, np.ndarray]:
+        """(faces (F, 3), finger_labels (V,)) a hand of ``side`` is drawn with: the Grasps' own, else (right) the
+        widget's ``hand_faces`` / ``finger_labels``, else ``load_hand(side)``'s."""
+        faces = g.faces if g.faces is not None else (self.hand_faces if side == "right" else None)
+        labels = g.finger_labels if g.finger_labels is not None else (self.finger_labels if side == "right" else None)
+        if faces is None or labels is None:
+            from ..hand import load_hand
+
+            h = load_hand(side) if side != "right" else load_hand()
+            faces = h.faces if faces is None else faces
+            labels = h.finger_labels if labels is None else labels
+        return np.asarray(faces), np.asarray(labels)
 
     def click_distances(self, grasp: int | None = None) -> np.ndarray:
         """(K,) metres: for each click, the distance from the clicked point to the nearest vertex of the clicked
@@ -651,9 +854,18 @@ class ClickWidget(W.VBox):
         if self.grasps is None:
             raise InputError("no grasps yet: call generate() first.")
         i = self.current if grasp is None else int(grasp)
-        g = self.shown_grasps
-        lab = g.scm_labels if g.scm_labels is not None else g.finger_labels
-        return click_deviation(g.vertices[i:i + 1], self.clicks, lab)[0] / 1000.0
+        if not self.two_handed_grasps:
+            g = self.shown_grasps
+            lab = g.scm_labels if g.scm_labels is not None else g.finger_labels
+            return click_deviation(g.vertices[i:i + 1], self.clicks, lab)[0] / 1000.0
+        clicks = self.clicks  # two hands: each click against its own hand
+        out = np.zeros(len(clicks))
+        for side, g in self.shown_grasps_by_hand.items():
+            ks = [k for k, c in enumerate(clicks) if c.hand == side]
+            if ks:
+                lab = g.scm_labels if g.scm_labels is not None else g.finger_labels
+                out[ks] = click_deviation(g.vertices[i:i + 1], [clicks[k] for k in ks], lab)[0] / 1000.0
+        return out
 
     @property
     def n_grasps(self) -> int:
@@ -689,12 +901,29 @@ class ClickWidget(W.VBox):
             return None
         return self.grasps.unrefined() if self._raw.value else self.grasps
 
+    @property
+    def shown_grasps_by_hand(self) -> dict[str, Grasps]:
+        """:attr:`grasps_by_hand` as drawn (each hand's raw samples while "raw sample" is ticked)."""
+        return {side: (g.unrefined() if self._raw.value else g) for side, g in self.grasps_by_hand.items()}
+
+    @property
+    def two_handed_grasps(self) -> bool:
+        """True when the grasps shown are two-handed (both hands drawn)."""
+        return "left" in self.grasps_by_hand
+
     def _draw_hands(self) -> np.ndarray:
-        """(Re)draw every hand of :attr:`shown_grasps`; returns their vertices (S, V, 3)."""
+        """(Re)draw every hand of :attr:`shown_grasps` (and, two-handed, the left hands at ``hands_left/<i>``);
+        returns their vertices (S, V, 3), or (2S, V, 3) right then left."""
         g = self.shown_grasps
         verts = g.vertices.detach().cpu().numpy().astype(np.float32)
         for i, v in enumerate(verts):
             self.scene.add_hand(f"hands/{i}", v, g.faces, finger_labels=g.finger_labels)
+        if self.two_handed_grasps:
+            gl = self.shown_grasps_by_hand["left"]
+            left = gl.vertices.detach().cpu().numpy().astype(np.float32)
+            for i, v in enumerate(left):
+                self.scene.add_hand(f"hands_left/{i}", v, gl.faces, finger_labels=gl.finger_labels)
+            verts = np.concatenate([verts, left])
         return verts
 
     def _redraw_hands(self) -> None:
@@ -709,8 +938,11 @@ class ClickWidget(W.VBox):
                   f"{np.mean(self.click_distances()) * 1000:.1f} mm from their clicks on average.", "info")
 
     def _show_current(self, refresh: bool = True) -> None:
+        two = self.two_handed_grasps
         for i in range(self.n_grasps):
             self.scene.set_visible(f"hands/{i}", bool(self._all.value) or i == self.current)
+            if two:
+                self.scene.set_visible(f"hands_left/{i}", bool(self._all.value) or i == self.current)
         self._update_browser()
         if refresh:
             self.view.refresh()
@@ -724,7 +956,10 @@ class ClickWidget(W.VBox):
     def _drop_grasps(self) -> None:
         if self.grasps is not None:
             self.scene.delete("hands")
+            if self.two_handed_grasps:
+                self.scene.delete("hands_left")
         self.grasps = None
+        self.grasps_by_hand = {}
         self.current = 0
         self._update_browser()
 
@@ -781,14 +1016,22 @@ class ClickWidget(W.VBox):
             self._say(f"Load clicks failed: {e}", "error")
             return False
         self.clicker.clear()
-        applied = 0
+        applied = refused = 0
         for c in cf.clicks:
+            if c.hand not in self.hands:  # a left-hand click with a one-hand generate function
+                refused += 1
+                continue
             try:
                 self.clicker.click(np.asarray(c.point, dtype=np.float64), c.finger, radius=c.radius)
+                self._set_hand_of_last(c.hand)
                 applied += 1
             except (ClickDiffError, ValueError) as e:
                 log.info("click from %s not applied: %s", path, e)
         self._scm_changed()
+        if refused:
+            note = (f" {refused} left-hand clicks were not applied: " + self._one_hand_message().split(": ", 1)[1])
+            self._say(f"Loaded {applied} of {len(cf.clicks)} clicks from {path}.{note} {self._scm_summary()}", "warn")
+            return False
         name = str(getattr(self.obj, "metadata", {}).get("name", ""))
         same = cf.object_matches(self.obj)
         other = (same is False) or (same is None and cf.name != name)
@@ -815,6 +1058,8 @@ class ClickWidget(W.VBox):
             return None
         i = self.current if which is None else int(which) % self.n_grasps
         folder = Path(str(Path(self.file_path).with_suffix("")) + "_grasp") if folder is None else Path(folder)
+        if self.two_handed_grasps:
+            return self._save_two_handed(folder, i)
         try:
             g = self.shown_grasps.select([i])
             lab = g.scm_labels if g.scm_labels is not None else g.finger_labels
@@ -832,10 +1077,90 @@ class ClickWidget(W.VBox):
                   f"{report['penetration_depth_mm']:.1f} mm), clicks.json.", "ok")
         return files
 
+    def _save_two_handed(self, folder: Path, i: int):
+        """save_grasp for a two-handed grasp: each hand into ``folder/<side>_hand`` (:meth:`Grasps.save`, its metrics
+        measured against that hand's clicks; none for a hand without clicks), ``clicks.json`` in ``folder``."""
+        from types import SimpleNamespace
+
+        from ..demo import grasp_report
+        from ..io import save_clicks
+
+        clicks = self.clicks
+        files, parts = {}, []
+        try:
+            for side, gg in self.shown_grasps_by_hand.items():
+                g = gg.select([i])
+                mine = [c for c in clicks if c.hand == side]
+                report = None
+                if mine:
+                    lab = g.scm_labels if g.scm_labels is not None else g.finger_labels
+                    report = grasp_report(g.vertices, g.joints, self.obj, mine, SimpleNamespace(scm_labels=lab),
+                                          sdf=self.sdf, volume=False)
+                    report.update(grasp_index=i, raw_sample=bool(self._raw.value), label=g.label, hand=side)
+                    parts.append(f"{side}: click deviation {report['click_deviation_mm']:.1f} mm, deepest "
+                                 f"penetration {report['penetration_depth_mm']:.1f} mm")
+                for k, v in g.save(folder / f"{side}_hand", mesh=self.obj, metrics=report, clicks=mine or None).items():
+                    files[f"{side}_{k}"] = v
+            files["clicks"] = save_clicks(folder / "clicks.json", clicks, self.obj, scm=self.scm,
+                                          obj_points=self.obj_points)
+        except (ClickDiffError, OSError) as e:
+            self._say(f"Save grasp failed: {e}", "error")
+            return None
+        self._say(f"Saved two-handed grasp {i + 1} to {folder}: right_hand/ and left_hand/ (grasps.npz, hand_0.obj / "
+                  f".ply, grasps.json), clicks.json (" + "; ".join(parts) + ").", "ok")
+        return files
+
     # ------------------------------------------------------------------ misc
     def to_html(self, path=None, **kw):
         """Static HTML of what the viewer shows now (see :meth:`Scene.to_html`)."""
         return self.scene.to_html(path, **kw)
+
+
+def _per_hand(out, sides: tuple[str, ...]) -> dict[str, Grasps]:
+    """A generate function's result as ``{side: Grasps}`` for ``sides``: one hand, a :class:`Grasps`; two hands,
+    a mapping ``{"right": Grasps, "left": Grasps}`` or an object with ``.hand(side) -> Grasps`` (as
+    ``BimanualGrasps``), the same number of grasps each. Anything else is an :class:`InputError` saying what to
+    return."""
+    if sides == ("right",):
+        if not isinstance(out, Grasps):
+            raise InputError(f"generate_fn returned {type(out).__name__}, not clickdiff_lite.grasps.Grasps: "
+                             "return Grasps(vertices=(S, 778, 3), faces=..., finger_labels=..., label=...).")
+        return {"right": out}
+    if isinstance(out, Mapping):
+        per = {side: out.get(side) for side in sides}
+    elif callable(getattr(out, "hand", None)):
+        per = {side: out.hand(side) for side in sides}
+    else:
+        per = {}
+    if not per or not all(isinstance(g, Grasps) for g in per.values()):
+        raise InputError(f"the two-handed generate_fn returned {type(out).__name__}; return {{'right': Grasps, "
+                         "'left': Grasps}} (each vertices (S, 778, 3) with its hand's faces / finger_labels), or an "
+                         "object with .hand(side) -> Grasps (BimanualGrasps).")
+    lengths = {side: len(g) for side, g in per.items()}
+    if len(set(lengths.values())) != 1:
+        raise InputError(f"the two-handed generate_fn returned different numbers of grasps per hand {lengths}: "
+                         "grasp i of each hand makes one two-handed grasp.")
+    return per
+
+
+def _ring(center, normal, radius: float, tube: float, n: int = 24, m: int = 6) -> tuple[np.ndarray, np.ndarray]:
+    """A torus around ``center`` (3,) m in the plane normal to ``normal`` (3,): ring ``radius`` and ``tube``
+    radius in metres, ``n`` x ``m`` quads. Returns (vertices (n*m, 3) float32 m, faces (2*n*m, 3) int)."""
+    c = np.asarray(center, dtype=np.float64).reshape(3)
+    z = np.asarray(normal, dtype=np.float64).reshape(3)
+    z = z / np.linalg.norm(z)
+    x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    u = np.linspace(0, 2 * np.pi, n, endpoint=False)[:, None]  # around the ring
+    v = np.linspace(0, 2 * np.pi, m, endpoint=False)[None, :]  # around the tube
+    radial = np.cos(u)[..., None] * x + np.sin(u)[..., None] * y  # (n, 1, 3)
+    pts = c + (radius + tube * np.cos(v))[..., None] * radial + (tube * np.sin(v))[..., None] * z  # (n, m, 3)
+    i, j = np.meshgrid(np.arange(n), np.arange(m), indexing="ij")
+    a, b = i * m + j, ((i + 1) % n) * m + j
+    cc, d = ((i + 1) % n) * m + (j + 1) % m, i * m + (j + 1) % m
+    faces = np.concatenate([np.stack([a, b, cc], -1).reshape(-1, 3), np.stack([a, cc, d], -1).reshape(-1, 3)])
+    return pts.reshape(-1, 3).astype(np.float32), faces.astype(np.int64)
 
 
 def _np(x) -> np.ndarray:
