@@ -8,64 +8,20 @@ import pytest
 import torch
 import trimesh
 
-from clickdiff_lite.constants import FINGERS
 from clickdiff_lite.errors import InputError
 from clickdiff_lite.grasps import Grasps
 from clickdiff_lite.viz.widget import ClickWidget
 
 
-class FakeClickSCM:
-    """The contract of contact.ClickSCM, small, with per-click weights: Euclidean disc, linear fall-off, 1 cm snap."""
+from test_widget import FakeClickSCM as _OneHandFake, box, pts  # noqa: F401 - the one-hand tests' fixtures
 
-    def __init__(self, points, normals=None):
-        self.points = np.asarray(points, np.float64)
-        self._clicks = []
 
-    def click(self, point_or_index, finger, radius=0.01):
-        f = FINGERS.index(finger) if isinstance(finger, str) else int(finger)
-        if np.ndim(point_or_index) == 0:
-            i = int(point_or_index)
-        else:
-            d = np.linalg.norm(self.points - np.asarray(point_or_index)[None], axis=1)
-            i = int(d.argmin())
-            if d[i] > 0.01:
-                raise InputError(f"click is {d[i] * 1000:.1f} mm from the object, more than 10 mm")
-        self._clicks.append({"index": i, "finger": f, "radius": radius, "point": self.points[i].copy()})
-
-    def undo(self):
-        return self._clicks.pop() if self._clicks else None
-
-    def clear(self):
-        self._clicks.clear()
-
-    @property
-    def clicks(self):
-        return list(self._clicks)
+class FakeClickSCM(_OneHandFake):
+    """tests/test_widget.py's small ClickSCM contract, plus the per-click weights the two-hand SCM is built from."""
 
     def click_weights(self, c):
         d = np.linalg.norm(self.points - np.asarray(c["point"])[None], axis=1)
         return np.clip(1 - d / c["radius"], 0, 1)
-
-    @property
-    def weights(self):
-        w = np.zeros((len(self.points), 5), np.float32)
-        for c in self._clicks:
-            w[:, c["finger"]] = np.maximum(w[:, c["finger"]], self.click_weights(c))
-        return w
-
-    @property
-    def scm(self):
-        return (self.weights > 0).astype(np.float32)
-
-
-@pytest.fixture
-def box():
-    return trimesh.creation.box(extents=(0.08, 0.06, 0.04))
-
-
-@pytest.fixture
-def pts(box):
-    return trimesh.sample.sample_surface(box, 800, seed=0)[0].astype(np.float32)
 
 
 TRI = trimesh.creation.icosphere(subdivisions=1, radius=0.01)
