@@ -9,6 +9,7 @@ Subcommands (each is a thin wrapper over a library function, so notebooks and th
     clickdiff-lite train --module semantic|contact --preset quick|paper --data synthetic|grab
     clickdiff-lite sample [...]              generate grasps for an object and an SCM
     clickdiff-lite eval --data synthetic|grab --split test [--json FILE]
+    clickdiff-lite ablate --table condition|dual|losses|sampling|all [--seeds 2] [--json FILE]
 """
 from __future__ import annotations
 
@@ -257,6 +258,24 @@ def _configure_demo(p: argparse.ArgumentParser) -> None:
 cmd_demo.configure = _configure_demo
 command("demo", "the main job: clicks on a built-in object or your mesh -> ClickDiff grasps (HTML view, PNG, "
                 "grasp files, metrics)")(cmd_demo)
+
+
+def cmd_ablate(args: argparse.Namespace) -> int:
+    """The paper's ablations, Tables 3-5, and a sampling table (:mod:`.ablate`)."""
+    from .ablate import main
+
+    return main(args)
+
+
+def _configure_ablate(p: argparse.ArgumentParser) -> None:
+    from .ablate import configure_parser
+
+    configure_parser(p)
+
+
+cmd_ablate.configure = _configure_ablate
+command("ablate", "rerun the paper's ablations (Tables 3-5) and a sampling table: train, score, print with the "
+                  "seed spread")(cmd_ablate)
 
 
 # ----------------------------------------------------------------------------------------------------------- main
