@@ -444,20 +444,15 @@ class _Trainer:
     def _train(self, cfg, single_input: Optional[str]):
         from .pipeline import train_module
 
-        if single_input is None and cfg.module != "cvae":
+        if single_input is None:  # semantic, contact and the CVAE: pipeline.build_module knows them
             return train_module(cfg, self.samples, hand=self.hand, progress=False)
         from .data.dataset import GraspBatchSource
         from .train import train
 
-        from .models.cvae import GraspCVAE
-
-        cls = GraspCVAE if cfg.module == "cvae" else _contact_module_class(single_input)
+        cls = _contact_module_class(single_input)
         with torch.random.fork_rng(devices=[]):  # seeded initial weights, as build_module
             torch.manual_seed(int(cfg.seed))
             module = cls.from_train_config(cfg, hand=self.hand).fit_normalizer(self.samples.mano)
-        if cfg.module == "cvae":
-            source = GraspBatchSource(self.samples, augment=cfg.augment, hand=self.hand, fields=list(module.batch_fields))
-            return train(cfg, module, source, progress=False)
         fields = [single_input if f == "contact_heatmap" else f for f in module.batch_fields]
         source = GraspBatchSource(self.samples, augment=cfg.augment, hand=self.hand, fields=list(dict.fromkeys(fields)))
         return train(cfg, module, _InputAsContactMap(source, single_input), progress=False)

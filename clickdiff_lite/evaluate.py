@@ -506,7 +506,9 @@ def map_quality(pred: torch.Tensor, gt: torch.Tensor, threshold: float = 0.75) -
 def default_methods(data: str = "synthetic", folder=None, device="cpu") -> dict[str, Any]:
     """The methods of the table, loaded from ``folder`` (default ``data_samples/checkpoints/<data>``):
     "ClickDiff (SCM, dual)" and "No contact condition (single stage)"; also "Dual, unconditioned semantic module"
-    when ``semantic_none.pt`` is there."""
+    when ``semantic_none.pt`` is there, and :data:`CVAE_LABEL` (the GrabNet-style baseline,
+    :mod:`clickdiff_lite.models.cvae`) when ``cvae.pt`` is: its "+ refinement" row is the GraspTTA-style baseline
+    (the CVAE's grasp fitted at test time to the contacts, here the SCM, as GraspTTA fits to its predicted map)."""
     from .models.checkpoint import bundled_checkpoint_dir
     from .models.dual import ClickDiff
 
@@ -517,7 +519,15 @@ def default_methods(data: str = "synthetic", folder=None, device="cpu") -> dict[
                                                                                       device=device)
     methods["No contact condition (single stage)"] = ClickDiff.from_pretrained(
         folder, condition="none", contact_file="contact_none.pt", device=device)
+    if (folder / "cvae.pt").is_file():
+        from .models.cvae import GraspCVAE
+
+        methods[CVAE_LABEL] = GraspCVAE.from_checkpoint(folder / "cvae.pt", map_location=device).eval()
     return methods
+
+
+#: The name of the GrabNet-style CVAE baseline's rows (paper Table 1's "GN"; + refinement: "GA", GraspTTA-style).
+CVAE_LABEL = "GrabNet-style CVAE (baseline, object only)"
 
 
 def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[dict] = None, folder=None,
@@ -606,6 +616,11 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
         notes.append("'+ refinement' rows: the same samples refined (clickdiff_lite.refine, beyond the paper: TGC + "
                      "touch + penetration + pose prior, Adam); the rows without it are the raw diffusion samples (the paper's "
                      "interleaved loop: the row so named).")
+    if CVAE_LABEL in results:
+        notes.append(f"'{CVAE_LABEL}': GrabNet's CoarseNet re-made (clickdiff_lite.models.cvae: object -> grasp, no "
+                     "contact condition); its '+ refinement' row is the GraspTTA-style baseline (the grasp fitted to the "
+                     "contacts at test time). Paper Table 1 (GRAB; MPJPE / CDev / SR): GrabNet 80.35 / 93.95 / 55.90, "
+                     f"GraspTTA 61.36 / 81.90 / 66.78 - {PAPER_NOTE}.")
     if maps:
         notes.append("Contact maps: IoU of the points with heat > 0.75 (within 5 mm of the hand) and correlation "
                      "with the ground-truth map, at the modules' N.")

@@ -36,8 +36,9 @@ def _threads(n) -> None:
 
 # ------------------------------------------------------------------------------------------------------ train
 def configure_train(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--module", required=True, choices=["semantic", "contact"],
-                   help="semantic: SCM -> contact map; contact: contact map -> MANO grasp")
+    p.add_argument("--module", required=True, choices=["semantic", "contact", "cvae"],
+                   help="semantic: SCM -> contact map; contact: contact map -> MANO grasp; cvae: the GrabNet-style "
+                        "baseline, object -> MANO grasp (clickdiff_lite.models.cvae; --condition does not apply)")
     p.add_argument("--preset", default=os.environ.get("CLICKDIFF_PRESET", "quick"), choices=["quick", "paper"],
                    help="quick: CPU minutes (N=512, small nets); paper: Adam 1e-5, batch 256, 600k steps, N=2048")
     p.add_argument("--data", default="synthetic", choices=["synthetic", "grab", *BIMANUAL_DATA],

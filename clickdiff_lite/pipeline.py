@@ -42,16 +42,22 @@ __all__ = ["build_module", "load_training_samples", "train_module", "KnnBatchSou
 
 # ---------------------------------------------------------------------------------------------------- training
 def build_module(cfg, samples=None, hand=None) -> nn.Module:
-    """The module a :class:`clickdiff_lite.train.TrainConfig` describes (``cfg.module`` "semantic" | "contact"),
-    its initial weights drawn from ``cfg.seed`` (torch's global RNG is left as it was), so a training run is a
-    function of its config; a contact module's normaliser is fitted on ``samples.mano`` (the training split)."""
-    if cfg.module not in ("semantic", "contact"):
-        raise InputError(f"module must be 'semantic' or 'contact', got {cfg.module!r}.")
+    """The module a :class:`clickdiff_lite.train.TrainConfig` describes (``cfg.module`` "semantic" | "contact" |
+    "cvae": the GrabNet-style baseline, :mod:`clickdiff_lite.models.cvae`), its initial weights drawn from
+    ``cfg.seed`` (torch's global RNG is left as it was), so a training run is a function of its config; a contact
+    module's or a CVAE's normaliser is fitted on ``samples.mano`` (the training split)."""
+    if cfg.module not in ("semantic", "contact", "cvae"):
+        raise InputError(f"module must be 'semantic', 'contact' or 'cvae', got {cfg.module!r}.")
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(cfg.seed))
         if cfg.module == "semantic":
             return SemanticModule.from_train_config(cfg)
-        module = ContactModule.from_train_config(cfg, hand=hand)
+        if cfg.module == "cvae":
+            from .models.cvae import GraspCVAE
+
+            module = GraspCVAE.from_train_config(cfg, hand=hand)
+        else:
+            module = ContactModule.from_train_config(cfg, hand=hand)
     if samples is not None:
         module.fit_normalizer(samples.mano)
     return module
@@ -84,7 +90,7 @@ def train_module(cfg, samples=None, *, hand=None, progress: bool = True, resume:
     if samples.n_points != cfg.n_points:
         raise InputError(f"the samples have N={samples.n_points} points but the config says n_points={cfg.n_points}; "
                          "load the samples with the config's n_points.")
-    if hand is None and (cfg.augment or cfg.module == "contact"):
+    if hand is None and (cfg.augment or cfg.module in ("contact", "cvae")):
         from .hand import load_hand
 
         hand = load_hand()

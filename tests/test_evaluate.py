@@ -238,3 +238,28 @@ def test_score_reports_the_simulation_displacement(samples, tmp_path, monkeypatc
     assert away["sim_displacement_cm"] == pytest.approx(10.72, abs=0.3)
     assert held["sim_displacement_cm"] < away["sim_displacement_cm"]
     assert np.isnan(score(v, j, samples, rows, sd, volume=False)["sim_displacement_cm"])  # off by default
+
+
+def test_default_methods_add_the_cvae_baseline_when_its_checkpoint_is_there(tmp_path, samples, sdfs, hand):
+    """A ``cvae.pt`` beside the bundled modules adds the GrabNet-style baseline (issue 15): it is scored by the
+    same code as ClickDiff (its ``sample_batch`` ignores the condition) and its grasps are the CVAE's own."""
+    import shutil
+
+    from clickdiff_lite.evaluate import CVAE_LABEL, default_methods
+    from clickdiff_lite.models.checkpoint import bundled_checkpoint_dir
+    from clickdiff_lite.models.cvae import GraspCVAE
+
+    src = bundled_checkpoint_dir("synthetic")
+    for f in ("semantic_scm.pt", "contact.pt", "contact_none.pt"):
+        shutil.copy(src / f, tmp_path / f)
+    assert CVAE_LABEL not in default_methods("synthetic", tmp_path)
+    from clickdiff_lite.pipeline import export_checkpoint, train_module
+    from clickdiff_lite.train import TrainConfig
+
+    cfg = TrainConfig.preset("quick", module="cvae", data="synthetic", n_points=N, batch_size=4, steps=2,
+                             out_dir=str(tmp_path / "run"))
+    export_checkpoint(train_module(cfg, samples, hand=hand, progress=False).checkpoint, tmp_path / "cvae.pt")
+    methods = default_methods("synthetic", tmp_path)
+    assert isinstance(methods[CVAE_LABEL], GraspCVAE)
+    m = evaluate_model(methods[CVAE_LABEL], samples, samples, sdfs, EvalConfig(n_per_condition=2, steps=3, batch=4))
+    assert m["n_grasps"] == 8 and np.isfinite(m["mpjpe_mm"]) and m["diversity_mm"] > 0
