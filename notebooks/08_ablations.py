@@ -8,7 +8,7 @@
 #       format_version: '1.3'
 #       jupytext_version: 1.19.7
 #   clickdiff:
-#     images: 2
+#     images: 15
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
