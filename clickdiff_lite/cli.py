@@ -240,42 +240,27 @@ command("eval", "evaluate ClickDiff (SCM) against the unconditioned model on a t
     _model_command("eval"))
 
 
-# ----------------------------------------------------------------------------------------------------------- demo
-def cmd_demo(args: argparse.Namespace) -> int:
-    """Clicks (default or ``--clicks FILE``) on a built-in object or a mesh file -> ClickDiff grasps -> HTML + PNG +
-    grasp and click files + metrics (:mod:`.demo`)."""
-    from .demo import main
+# ------------------------------------------------------------------------------------------------- demo / ablate
+def _module_main(module: str):
+    """A subcommand whose ``main(args)`` and ``configure_parser(p)`` live in ``clickdiff_lite.<module>`` (imported on
+    use): :mod:`.demo` (clicks on a built-in object or a mesh file -> grasps, HTML + PNG + grasp and click files +
+    metrics) and :mod:`.ablate` (the paper's Tables 3-5 and the tables beyond them)."""
+    import importlib
 
-    return main(args)
+    def run(args: argparse.Namespace) -> int:
+        return importlib.import_module(f".{module}", __package__).main(args)
+
+    def configure(p: argparse.ArgumentParser) -> None:
+        importlib.import_module(f".{module}", __package__).configure_parser(p)
+
+    run.configure = configure
+    return run
 
 
-def _configure_demo(p: argparse.ArgumentParser) -> None:
-    from .demo import configure_parser
-
-    configure_parser(p)
-
-
-cmd_demo.configure = _configure_demo
 command("demo", "the main job: clicks on a built-in object or your mesh -> ClickDiff grasps (HTML view, PNG, "
-                "grasp files, metrics)")(cmd_demo)
-
-
-def cmd_ablate(args: argparse.Namespace) -> int:
-    """The paper's ablations, Tables 3-5, and a sampling table (:mod:`.ablate`)."""
-    from .ablate import main
-
-    return main(args)
-
-
-def _configure_ablate(p: argparse.ArgumentParser) -> None:
-    from .ablate import configure_parser
-
-    configure_parser(p)
-
-
-cmd_ablate.configure = _configure_ablate
+                "grasp files, metrics)")(_module_main("demo"))
 command("ablate", "rerun the paper's ablations (Tables 3-5) and a sampling table: train, score, print with the "
-                  "seed spread")(cmd_ablate)
+                  "seed spread")(_module_main("ablate"))
 
 
 # ----------------------------------------------------------------------------------------------------------- main
