@@ -357,12 +357,12 @@ class BimanualClickDiff(nn.Module):
         grasps moved back); scm (N, 10), right thumb..pinky then left thumb..pinky, thresholded at 0; a hand whose
         five columns are empty still gets a grasp (the model decides where). Pure diffusion (no refinement)."""
         from ..objects import check_object_size
-        from .dual import GENERATE_CHUNK, _check_n_samples, _points_tensor, interpolate_from_subset, pool_to_subset
+        from .dual import GENERATE_CHUNK, check_n_samples, points_tensor, interpolate_from_subset, pool_to_subset
         from .dual import subsample_indices
 
         t0 = time.perf_counter()
-        n_samples = _check_n_samples(n_samples)
-        pts = _points_tensor("obj_points", obj_points)
+        n_samples = check_n_samples(n_samples)
+        pts = points_tensor("obj_points", obj_points)
         check_object_size(pts.numpy(), "obj_points", check=check_size)
         N = pts.shape[0]
         s = torch.as_tensor(np.asarray(scm.detach().cpu() if isinstance(scm, Tensor) else scm), dtype=torch.float32)
@@ -402,7 +402,7 @@ class BimanualClickDiff(nn.Module):
         click). mesh_or_points: a trimesh mesh (``n_points`` surface points sampled, seeded by ``sample_seed``) or
         object points (N, 3). Other keyword arguments go to :meth:`generate`; ``info["clicks"]`` holds the clicks."""
         from ..contact import ClickSCM
-        from .dual import _points_tensor
+        from .dual import points_tensor
 
         if not clicks:
             raise InputError("clicks is empty: give at least one click (Click(..., hand='right'|'left')).")
@@ -411,7 +411,7 @@ class BimanualClickDiff(nn.Module):
 
             pts, normals = sample_points(mesh_or_points, n_points, seed=sample_seed)
         else:
-            pts = _points_tensor("mesh_or_points", mesh_or_points).numpy()
+            pts = points_tensor("mesh_or_points", mesh_or_points).numpy()
         cs = ClickSCM(pts, normals, precompute_max=0)
         weights, applied = bimanual_scm_from_clicks(cs, clicks)
         grasps = self.generate(torch.as_tensor(np.asarray(pts), dtype=torch.float32), weights, n_samples, **kwargs)

@@ -62,7 +62,8 @@ from .semantic_module import CONDITIONS, SemanticModule
 log = logging.getLogger(__name__)
 
 __all__ = ["Grasps", "ClickDiff", "subsample_indices", "pool_to_subset", "interpolate_from_subset",
-           "DEFAULT_DDIM_STEPS", "DEFAULT_MODE", "MODES", "GENERATE_CHUNK", "MAX_SAMPLES"]
+           "DEFAULT_DDIM_STEPS", "DEFAULT_MODE", "MODES", "GENERATE_CHUNK", "MAX_SAMPLES", "check_n_samples",
+           "points_tensor"]
 
 #: Default DDIM steps of :meth:`ClickDiff.generate`. benchmarks/bench_sampling.py compares it with DDPM-1000 in one
 #: run: 40 steps keep a margin over the 20x speed-up at any load (the ratio is ~1000/steps, per-step costs being
@@ -121,7 +122,7 @@ GENERATE_CHUNK = 64
 MAX_SAMPLES = _MAX_SAMPLES
 
 
-def _check_n_samples(n_samples) -> int:
+def check_n_samples(n_samples) -> int:
     """``n_samples`` as an int in 1..MAX_SAMPLES, else an InputError naming the value and the fix."""
     if isinstance(n_samples, (bool, np.bool_)) or not isinstance(n_samples, (int, np.integer)):
         raise InputError(f"n_samples must be a positive int (grasps to generate), got {n_samples!r} "
@@ -172,7 +173,9 @@ def _surface_sdf(pts: Tensor, normals, sdf, centre: Tensor):
     return PointPlaneSDF(pts, n)
 
 
-def _points_tensor(name: str, x) -> Tensor:
+def points_tensor(name: str, x) -> Tensor:
+    """Object points ``x`` (N, 3) metres (array or tensor) as a float32 CPU tensor; an InputError naming ``name``,
+    the shape and the fix for anything else (a path, another shape, NaN). Shared with :mod:`.bimanual`."""
     if isinstance(x, (str, bytes, os.PathLike)):
         raise InputError(
             f"{name} must be object points (N, 3) in metres (a numpy array or tensor), got the {type(x).__name__} "
@@ -426,13 +429,13 @@ class ClickDiff(nn.Module):
         from ..refine import RefineConfig
 
         t0 = time.perf_counter()
-        n_samples = _check_n_samples(n_samples)
+        n_samples = check_n_samples(n_samples)
         rcfg = RefineConfig.coerce(refine)
         K = _check_best_of(best_of, n_samples)
         if rank not in ("raw", "refined"):
             raise InputError(f"rank must be 'raw' (rank the samples, refine the kept) or 'refined' (refine all, "
                              f"then rank), got {rank!r}.")
-        pts = _points_tensor("obj_points", obj_points)
+        pts = points_tensor("obj_points", obj_points)
         check_object_size(pts.numpy(), "obj_points", check=check_size)
         N = pts.shape[0]
         scm_t = None
@@ -569,7 +572,7 @@ class ClickDiff(nn.Module):
         """
         from ..contact import ClickSCM
 
-        _check_n_samples(n_samples)  # before the (slower) point sampling and geodesics
+        check_n_samples(n_samples)  # before the (slower) point sampling and geodesics
         if isinstance(mesh_or_points, (str, bytes, os.PathLike)):
             mesh_or_points = _load_mesh_arg(mesh_or_points, kwargs.get("check_size", True))
         if hasattr(mesh_or_points, "vertices") and hasattr(mesh_or_points, "faces"):
@@ -577,7 +580,7 @@ class ClickDiff(nn.Module):
 
             pts, nrm = sample_points(mesh_or_points, n_points, seed=sample_seed)
         else:
-            pts, nrm = _points_tensor("mesh_or_points", mesh_or_points).numpy(), normals
+            pts, nrm = points_tensor("mesh_or_points", mesh_or_points).numpy(), normals
         if not clicks:
             raise InputError("clicks is empty: give at least one (point_or_index, finger[, radius]) click.")
         cs = ClickSCM(pts, nrm, precompute_max=0)  # geodesics from the clicked points only (not all pairs)
