@@ -116,10 +116,9 @@ class GraspCVAE(nn.Module):
         """Rebuild from a training checkpoint (``last.pt``; EMA weights when present and ``ema``)."""
         return module_from_state(cls, path_or_state, ema=ema, map_location=map_location, hand=hand)[0]
 
-    def fit_normalizer(self, mano: Tensor) -> "GraspCVAE":
-        """Fit the MANO standardisation on the training set's ``mano`` (S, 61); before training."""
-        self.normalizer.fit(mano.to(self.normalizer.mean.device))
-        return self
+    #: Fit the MANO standardisation on the training set's ``mano`` (S, 61), before training: the contact module's own
+    #: method (it reads only ``normalizer``).
+    fit_normalizer = ContactModule.fit_normalizer
 
     # ----------------------------------------------------------------------------------------- the ClickDiff side
     @property
