@@ -249,11 +249,16 @@ class GraspEnergy:
         """Weighted energy terms (each (B,)) of params (B, 61) and the hand vertices (B, 778, 3). "tgc" is
         :func:`clickdiff_lite.tgc.tgc_loss` (paper Eq. 5) over the SCM's touched pairs, computed on those pairs
         only (the SCM thresholded at 0.5)."""
+        v = self.hand(params).vertices
+        return self.terms_of(params, v, pose0, pen_scale, tgc_scale), v
+
+    def terms_of(self, params: Tensor, v: Tensor, pose0: Tensor, pen_scale: float = 1.0,
+                 tgc_scale: float = 1.0) -> dict[str, Tensor]:
+        """:meth:`terms` of params (B, 61) whose hand vertices v (B, 778, 3) are already posed (the refinement
+        poses them with :class:`~clickdiff_lite.hand.fixed_shape.FixedShapeHand`, the same vertices, faster)."""
         from .tgc import finger_centroids
 
         c = self.config
-        out = self.hand(params)
-        v = out.vertices
         t: dict[str, Tensor] = {}
         if c.w_tgc > 0 and len(self.pair_fingers):  # paper Eq. 5, the mean over the touched pairs
             H = finger_centroids(v, self.pads)[:, self.pair_fingers]  # (B, P, 3)
@@ -276,7 +281,7 @@ class GraspEnergy:
             t["prior"] = c.w_prior * (z ** 2).mean(-1)
         if c.w_stay > 0:
             t["stay"] = c.w_stay * ((pose - pose0) ** 2).sum(-1)
-        return t, v
+        return t
 
     def total(self, params: Tensor, pose0: Optional[Tensor] = None) -> Tensor:
         """(B,) total energy of params (B, 61) (``pose0`` None: the stay term is 0)."""
@@ -328,6 +333,9 @@ def refine_grasps(params: Tensor, energy: GraspEnergy) -> RefineResult:
                                  {"params": [pose], "lr": c.lr_pose * scale},
                                  {"params": [transl], "lr": c.lr_transl * scale}])
 
+    from .hand.fixed_shape import FixedShapeHand
+
+    posed = FixedShapeHand(energy.hand, betas)  # the shape is fixed: its blend shapes and rest joints once
     main = c.steps - c.settle_steps
     opt = adam(1.0)
     base = [g["lr"] for g in opt.param_groups]
@@ -339,7 +347,8 @@ def refine_grasps(params: Tensor, energy: GraspEnergy) -> RefineResult:
             for g, lr in zip(opt.param_groups, base):
                 g["lr"] = lr * decay
         cur = torch.cat([orient, pose, transl, betas], dim=1)
-        terms, _ = energy.terms(cur, pose0, _pen_scale(c, step), c.settle_tgc if step >= main else 1.0)
+        terms = energy.terms_of(cur, posed(orient, pose, transl), pose0, _pen_scale(c, step),
+                                c.settle_tgc if step >= main else 1.0)
         total = sum(terms.values())
         opt.zero_grad(set_to_none=True)
         total.sum().backward()
