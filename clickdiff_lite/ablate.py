@@ -52,6 +52,7 @@ import torch
 from .constants import N_FINGERS
 from .errors import DataError, InputError
 from .models.contact_module import ContactModule
+from .models.dual import DEFAULT_MODE
 
 __all__ = ["AblateConfig", "Variant", "TABLES", "PAPER", "SIZES", "AblationResult", "SingleStage", "run_ablation",
            "FingerContactModule", "condition_table", "dual_table", "losses_table", "sampling_variants", "format_table", "claim_verdicts",
@@ -597,6 +598,7 @@ def run_ablation(tables=("condition",), cfg: AblateConfig = AblateConfig()) -> A
     root = Path(cfg.out) / cfg.data
     trainer, scorer = _Trainer(cfg, root), _Scorer(cfg)
     ecfg = dataclasses.asdict(scorer.eval_config(0, cfg.n_per_condition, cfg.sample_steps)) | {"seed": None}
+    ecfg["mode"] = ecfg["mode"] or DEFAULT_MODE  # the mode in use, so a change of the default re-scores
     jobs = [(t, v, s) for t in tables for v in variants[t] for s in range(cfg.seeds)]
     scores: dict[tuple[str, str, int], dict[str, float]] = {}
     for t, v, s in tqdm(jobs, desc="ablation variants", disable=not cfg.progress, dynamic_ncols=True):

@@ -7,7 +7,8 @@ Layout (``root`` is e.g. ``../shared/data/grab_subset`` or ``$CLICKDIFF_GRAB_DIR
     <root>/<split>/frame_names.npz         frame_names (S,) e.g. 'train/data/s4/cup_pass_1/177.npz'
     <root>/obj_meshes/<object>.ply         GRAB contact meshes, metres, template (unposed) frame
 
-Conventions (``../shared/reference/datasets-and-metrics.md`` sections 1.3 and 1.6):
+Conventions (as GrabNet's loader and the official ClickDiff release read these files; ``docs/`` of this
+workbook and :func:`pose_object`'s tests check them on the bundled frames):
 
 - hand rotations are standard ``R = exp(axis-angle)`` matrices (``R @ v``); they become the 61 MANO parameters
   ``global_orient (3) | hand_pose (45) | transl (3) | betas (10)`` with betas 0 (GrabNet decodes with the
