@@ -248,7 +248,7 @@ ARCTIC (bimanual, N = 600; CLICKDIFF_ARCTIC_DIR = arctic_data/data with raw_seqs
 # |---|---|---|
 # | hand | built-in stand-in in MANO's file layout (not MANO) | `CLICKDIFF_MANO_DIR` with `MANO_RIGHT.pkl` / `MANO_LEFT.pkl`: the same `smplx.MANO` code path; retrain (a checkpoint warns when the hand kind differs) |
 # | GRAB | the 903 + 85 + 178 frames of the official release's subset (`../shared`), quick preset | `CLICKDIFF_GRAB_DIR` (GrabNet-format GRAB): `bash tools/full_run.sh grab`, paper preset; Table 1 from its `eval_test.json` |
-# | two hands | 432 synthetic two-handed grasps on six procedural articulated objects, N = 600 | `CLICKDIFF_ARCTIC_DIR`: `load_samples("arctic", ...)` reads ARCTIC's raw sequences (subject split, s10 test), the same bimanual modules and `clickdiff-lite eval --data arctic` |
+# | two hands | 648 synthetic two-handed grasps on nine procedural articulated objects (seven for training), N = 600 | `CLICKDIFF_ARCTIC_DIR`: `load_samples("arctic", ...)` reads ARCTIC's raw sequences (subject split, s10 test), the same bimanual modules and `clickdiff-lite eval --data arctic` |
 # | compute | one CPU thread, minutes | one or more GPUs, days (600k steps) |
 #
 # With ARCTIC present, its test frames load in the same two-handed format (skipped otherwise):

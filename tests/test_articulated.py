@@ -14,7 +14,8 @@ from clickdiff_lite.objects.articulated import BASE, MOVING
 
 #: Bounding box (m) of each object at angle 0, as built: real sizes (a laptop is 32 x 22 cm, scissors 17 cm ...).
 SIZES = {"box_lid": (0.16, 0.12, 0.0835), "laptop": (0.32, 0.22, 0.0235), "notebook": (0.148, 0.21, 0.0165),
-         "ketchup": (0.06, 0.06, 0.1925), "flipphone": (0.05, 0.095, 0.0215), "scissors": (0.172, 0.078, 0.0075)}
+         "ketchup": (0.06, 0.06, 0.1925), "flipphone": (0.05, 0.095, 0.0215), "scissors": (0.172, 0.078, 0.0075),
+         "jewel_box": (0.09, 0.07, 0.0465), "pocket_notebook": (0.074, 0.105, 0.0135), "pliers": (0.16, 0.0426, 0.0115)}
 
 
 def _part_mesh(a, angle, part):

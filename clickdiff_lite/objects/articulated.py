@@ -232,12 +232,52 @@ def _scissors():
                      "scissors 17 cm, two blade-and-ring halves turning about the pivot (ARCTIC scissors)", "test")
 
 
+def _jewel_box():
+    return _hinged_lid("jewel_box", (0.09, 0.07), 0.035, 0.01, (0.0, 1.9), "jewellery box 9 x 7 x 4.7 cm, lid "
+                       "hinged on the back edge (a small ARCTIC box)", "train", edge=0.002, corner=0.004)
+
+
+def _pocket_notebook():
+    X, Y, hb, hc = 0.074, 0.105, 0.010, 0.002                 # A7 notebook: pages block + cover, spine along y
+    base = _slab((X, Y, hb), 0.0, 0.0015)
+    cover = _slab((X, Y, hc), hb + GAP, 0.0008)
+    return _two_part("pocket_notebook", base, cover, (-X / 2, 0.0, hb + GAP), (0.0, -1.0, 0.0), (0.0, np.pi),
+                     "A7 pocket notebook 7.4 x 10.5 cm, cover hinged at the spine, opens flat (a small ARCTIC "
+                     "notebook)", "train")
+
+
+def _pliers_half(sign: float, z0: float, t: float) -> trimesh.Trimesh:
+    """One jaw + handle of a pair of pliers in the layer z0 .. z0 + t; the handle bends to the side ``sign``."""
+    jaw = S.box((0.045, 0.016, t), 0.006)
+    jaw.apply_translation((0.0175, -sign * 0.003, z0 + t / 2))                # from the pivot -0.5 cm to +4 cm
+    direction = np.array([-np.cos(0.12), sign * np.sin(0.12)])
+    length = 0.12
+    handle = S.box((length, 0.014, t), 0.006)
+    handle.apply_transform(trimesh.transformations.rotation_matrix(np.arctan2(direction[1], direction[0]),
+                                                                   (0, 0, 1)))
+    handle.apply_translation((direction[0] * length / 2, direction[1] * length / 2, z0 + t / 2))
+    return S.refine(S.union(jaw, handle), 0.006)
+
+
+def _pliers():
+    t = 0.005
+    fixed = _pliers_half(-1.0, 0.0, t)
+    moving = _pliers_half(+1.0, t + GAP, t)
+    # as the scissors: separate layers about a pivot at the origin, axis -z opens the handles
+    return _two_part("pliers", fixed, moving, (0.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 0.6),
+                     "pliers 16 cm, two jaw-and-handle halves turning about the pivot (beside ARCTIC's scissors)",
+                     "train")
+
+
 # name: builder (the object's split and description travel with the mesh)
 _CATALOGUE = {
     "box_lid": _box_lid,
     "laptop": _laptop,
     "notebook": _notebook,
     "ketchup": _ketchup,
+    "jewel_box": _jewel_box,
+    "pocket_notebook": _pocket_notebook,
+    "pliers": _pliers,
     "flipphone": _flipphone,
     "scissors": _scissors,
 }
