@@ -141,3 +141,50 @@ def test_the_bundled_dataset_matches_its_datasheet():
     total = sum(p.stat().st_size for p in path.parent.iterdir())
     assert total < 2e6, f"data_samples/synthetic_bimanual holds {total / 1e6:.2f} MB; keep it under 2 MB"
     assert json.loads(json.dumps(b["meta"]["spec"]))["pairs_per_angle"] > 0
+
+
+def test_the_left_right_mirror_turns_each_hand_into_the_other(hands):
+    """mirror_two_hands: the mirrored parameters, posed through the *other* side's hand model, give the mirrored
+    vertices and joints (exact for the stand-in), the SCM's right / left columns and the per-hand maps swap, and the
+    batch source mirrors about half of its samples (seeded) when its hands are mirror images."""
+    from clickdiff_lite.data import load_samples
+    from clickdiff_lite.data.bimanual import BimanualBatchSource, mirror_two_hands
+
+    s = load_samples("synthetic-bimanual", "train", n_points=600)
+    idx = torch.arange(0, 60, 7)
+    b = {k: getattr(s, k)[idx] for k in ("obj_points", "obj_normals", "mano", "hand_vertices", "hand_joints",
+                                          "contact_heatmap", "contact_distance", "scm", "obj_parts")}
+    m = mirror_two_hands(b)
+    for h in range(2):
+        out = hands[h](m["mano"][:, h])
+        torch.testing.assert_close(out.vertices, m["hand_vertices"][:, h], atol=2e-6, rtol=0)
+        torch.testing.assert_close(out.joints, m["hand_joints"][:, h], atol=2e-6, rtol=0)
+    # the mirrored right hand's fingers touch where the original left hand's did: same distances, swapped hands
+    d_new = torch.cdist(m["obj_points"], m["hand_vertices"][:, 0]).amin(-1)
+    d_old = torch.cdist(b["obj_points"], b["hand_vertices"][:, 1]).amin(-1)
+    torch.testing.assert_close(d_new, d_old, atol=1e-6, rtol=0)
+    assert torch.equal(m["scm"][..., :5], b["scm"][..., 5:]) and torch.equal(m["scm"][..., 5:], b["scm"][..., :5])
+    assert torch.equal(m["contact_heatmap"][:, 0], b["contact_heatmap"][:, 1])
+    assert torch.equal(m["obj_parts"], b["obj_parts"])
+    assert torch.equal(mirror_two_hands(m)["mano"], b["mano"])               # an involution
+    src = BimanualBatchSource(s, augment=True, hands=hands)
+    assert src.mirror
+    a = src.batch(torch.arange(64), torch.Generator().manual_seed(0), "cpu")
+    c = BimanualBatchSource(s, augment=True, hands=hands, mirror=False).batch(torch.arange(64),
+                                                                             torch.Generator().manual_seed(0), "cpu")
+    flipped = (a["obj_points"][:, :, 0] - c["obj_points"][:, :, 0]).abs().amax(-1) > 1e-6
+    assert 16 <= int(flipped.sum()) <= 48                                    # about half, seeded
+    for h in range(2):
+        torch.testing.assert_close(hands[h](a["mano"][:, h]).vertices, a["hand_vertices"][:, h], atol=2e-6, rtol=0)
+    assert not BimanualBatchSource(s, augment=False, hands=hands).mirror
+
+
+def test_the_mirror_is_refused_without_mirror_image_hands():
+    from clickdiff_lite.data import load_samples
+    from clickdiff_lite.data.bimanual import BimanualBatchSource
+    from clickdiff_lite.errors import InputError
+
+    s = load_samples("synthetic-bimanual", "val", n_points=600)
+    with pytest.raises(InputError, match="mirror=True needs a left hand model that is the exact mirror"):
+        BimanualBatchSource(s, augment=False, hands=None, mirror=True)
+    assert BimanualBatchSource(s, augment=False, hands=None).mirror is False
