@@ -132,7 +132,7 @@ def test_batch_source_rotates_object_and_both_hands_together(hands, samples):
     from clickdiff_lite.contact import contact_distance
     from clickdiff_lite.data.bimanual import BimanualBatchSource
 
-    src = BimanualBatchSource(samples, augment=True, hands=hands, mirror=False)  # the mirror: test_bimanual_data
+    src = BimanualBatchSource(samples, augment=True, hands=hands)
     b = src.batch(torch.arange(3), torch.Generator().manual_seed(0), "cpu")
     assert not torch.allclose(b["obj_points"], samples.obj_points[:3])
     with torch.no_grad():

@@ -335,18 +335,9 @@ class BimanualBatchSource(_BatchSource):
     ``hands`` = (right, left) hand models (needed for augmentation). ``fields`` limits the tensors of a batch
     (default: all of :data:`BIMANUAL_FIELDS`); ``mano`` (B, 2, 61), ``hand_vertices`` (B, 2, 778, 3),
     ``contact_heatmap`` (B, 2, N), ``scm`` (B, N, 10), as in the samples.
-
-    ``mirror`` (with ``augment``): each sample is, with probability 1/2 (seeded, after its rotation), mirrored
-    through the plane x = 0 of the object frame, which turns the right hand into a left hand and the left into a
-    right one (:func:`mirror_two_hands`): the object's points and normals, both hands swapped and mirrored, the
-    per-hand maps and the SCM's right / left columns swapped. Every sample then teaches both hands, and the
-    model sees each object and its mirror image. It is exact when the left hand model is the right one's mirror
-    image (the built-in stand-in, :func:`clickdiff_lite.hand.standin.mirror_model`); ``None`` (default) turns it on
-    exactly then (real MANO's left hand is only nearly a mirror of its right one: off).
     """
 
-    def __init__(self, samples: BimanualSamples, *, augment: bool = True, hands=None, fields: list[str] | None = None,
-                 mirror: bool | None = None):
+    def __init__(self, samples: BimanualSamples, *, augment: bool = True, hands=None, fields: list[str] | None = None):
         from .dataset import wrist_rest_joint
 
         if augment and hands is None:
@@ -357,19 +348,6 @@ class BimanualBatchSource(_BatchSource):
             with torch.no_grad():  # (S, 2, 3): each hand's rest wrist J0(betas) through its own side's model
                 self._wrist = torch.stack([wrist_rest_joint(h, samples.mano[:, i, BETAS])
                                            for i, h in enumerate(hands)], 1)
-        exact = hands is not None and all(bool(getattr(h, "is_standin", False)) for h in hands)
-        if mirror and not exact:
-            raise InputError("mirror=True needs a left hand model that is the exact mirror of the right one (the "
-                             "built-in stand-in hands); with real MANO pass mirror=False (or None: automatic).")
-        self.mirror = bool(augment and (exact if mirror is None else mirror))
-
-    def _mirror(self, b, flip):
-        if bool(flip.any()):
-            m = mirror_two_hands({k: v[flip] for k, v in b.items()})
-            for k, v in m.items():
-                b[k] = b[k].clone()
-                b[k][flip] = v
-        return b
 
     def _rotate(self, b, angle, indices):
         from .dataset import rotate_grasp_z
@@ -383,34 +361,6 @@ class BimanualBatchSource(_BatchSource):
         return b
 
 
-def mirror_two_hands(b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """Two-handed sample fields (any of :data:`BIMANUAL_FIELDS`, batched) mirrored through the plane x = 0: the
-    mirror image of a right hand is a left hand, so the hands swap. Points, normals, vertices and joints get
-    x -> -x (and the hands swapped); MANO parameters of hand h become the mirrored parameters of the other hand
-    (every axis-angle (r_x, r_y, r_z) -> (r_x, -r_y, -r_z), i.e. M R M with M = diag(-1, 1, 1); transl x -> -x;
-    betas kept: exact when the left model is the mirror of the right, with its rest wrist J0_left = M J0_right);
-    the per-hand maps swap, and the SCM's columns 0-4 (right) and 5-9 (left) swap. Parts and angles are kept."""
-    sign = torch.tensor([-1.0, 1.0, 1.0])
-    out = {}
-    for k, v in b.items():
-        if k in ("obj_points", "obj_normals"):
-            out[k] = v * sign.to(v)
-        elif k in ("hand_vertices", "hand_joints"):
-            out[k] = v.flip(1) * sign.to(v)
-        elif k == "mano":
-            p = v.flip(1).clone()
-            p[..., :48] = p[..., :48] * torch.tensor([1.0, -1.0, -1.0]).to(p).repeat(16)
-            p[..., TRANSL] = p[..., TRANSL] * sign.to(p)
-            out[k] = p
-        elif k in ("contact_distance", "contact_heatmap", "binary", "gaussian"):
-            out[k] = v.flip(1)
-        elif k == "scm":
-            out[k] = torch.cat([v[..., N_FINGERS:], v[..., :N_FINGERS]], -1)
-        else:
-            out[k] = v
-    return out
-
-
 def wrist_rest(hand, betas) -> torch.Tensor:
     """(B, 3) shaped rest wrist joint of ``hand`` for ``betas`` (B, 10) (:func:`dataset.wrist_rest_joint`)."""
     from .dataset import wrist_rest_joint
@@ -420,4 +370,4 @@ def wrist_rest(hand, betas) -> torch.Tensor:
 
 __all__ = ["BimanualSamples", "BimanualRecords", "BIMANUAL_FIELDS", "BIMANUAL_SOURCES", "SIDES", "transform_params",
            "compute_bimanual_features", "expand_bimanual", "load_bimanual_samples", "bimanual_records",
-           "surface_barycentric", "posed_points", "wrist_rest", "BimanualBatchSource", "mirror_two_hands"]
+           "surface_barycentric", "posed_points", "wrist_rest", "BimanualBatchSource"]

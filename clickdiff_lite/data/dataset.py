@@ -160,8 +160,7 @@ def rotate_grasp_z(batch: dict[str, torch.Tensor], angle: torch.Tensor, wrist_re
 class _BatchSource:
     """What :class:`GraspBatchSource` and :class:`~clickdiff_lite.data.bimanual.BimanualBatchSource` share: the
     checked field list, ``len``, and :meth:`batch` (the fields at ``indices``, plus ``mano`` when augmenting, turned
-    by one random z angle per sample through the subclass's ``_rotate``, then, when the subclass sets ``mirror``,
-    half of them mirrored through its ``_mirror``, moved to ``device``)."""
+    by one random z angle per sample through the subclass's ``_rotate``, moved to ``device``)."""
 
     def _init_fields(self, samples, augment: bool, fields: list[str] | None, known: dict, what: str) -> None:
         self.samples, self.augment = samples, augment
@@ -183,8 +182,6 @@ class _BatchSource:
         if self.augment:
             angle = torch.rand(len(indices), generator=generator) * (2 * torch.pi)
             b = self._rotate(b, angle, indices)
-            if getattr(self, "mirror", False):  # the two-hand source's left-right mirror (drawn after the angles)
-                b = self._mirror(b, torch.rand(len(indices), generator=generator) < 0.5)
         return {k: b[k].to(device, non_blocking=True) for k in self.fields}
 
 
