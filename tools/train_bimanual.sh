@@ -6,8 +6,11 @@
 #   contact.pt        the Contact Conditional Module with hands=2 (both maps -> right | left MANO params, 122-d)
 #   eval_test.json    `clickdiff-lite eval --data synthetic-bimanual` (Table 2 layout, beside independent hands)
 #   training_curves.png
-# One torch thread, the runs one after the other (about 10 + 19 minutes on the shared 2-core machine); each resumes
-# from runs/bundled_bimanual/<name>/last.pt when interrupted. The semantic module without L_C (as the one-hand
+# One torch thread, the runs one after the other (about 7 + 28 minutes on the shared 2-core machine); each resumes
+# from runs/bundled_bimanual/<name>/last.pt when interrupted. The bundled contact module was trained to 6,000 steps and
+# then extended to 10,000 on the same RUNS folder (a resume with a larger CON_STEPS recomputes the cosine schedule
+# from there); one fresh CON_STEPS=10000 run is the same recipe in one go, not bit-identical.
+# The semantic module without L_C (as the one-hand
 # bundled checkpoints, tools/train_bundled.sh); the contact module with the paper's weights (2, 0.5, 1).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -15,7 +18,7 @@ PY=${PY:-.venv/bin/python}
 OUT=${OUT:-data_samples/checkpoints/synthetic_bimanual}
 RUNS=${RUNS:-runs/bundled_bimanual}
 SEM_STEPS=${SEM_STEPS:-2500}
-CON_STEPS=${CON_STEPS:-4500}
+CON_STEPS=${CON_STEPS:-10000}
 mkdir -p "$OUT" "$RUNS"
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 train() {  # name, then clickdiff-lite train arguments
