@@ -187,13 +187,19 @@ def _flipphone():
                        "on the short back edge, opens to 160 deg (ARCTIC phone)", "test", edge=0.002, corner=0.006)
 
 
+def _spine_notebook(name, size, h_pages, h_cover, edge_cover, description):
+    """Pages block + cover of ``size`` (x, y) m, the spine along y at the left edge x = -X/2; the axis -y lifts the
+    cover's free (+x) edge, and at pi it lies flat beside the pages."""
+    X, Y = size
+    base = _slab((X, Y, h_pages), 0.0, 0.0015)
+    cover = _slab((X, Y, h_cover), h_pages + GAP, edge_cover)
+    return _two_part(name, base, cover, (-X / 2, 0.0, h_pages + GAP), (0.0, -1.0, 0.0), (0.0, np.pi), description,
+                     "train")
+
+
 def _notebook():
-    X, Y, hb, hc = 0.148, 0.21, 0.012, 0.003                  # A5 notebook: pages block + cover, spine along y
-    base = _slab((X, Y, hb), 0.0, 0.0015)
-    cover = _slab((X, Y, hc), hb + GAP, 0.001)
-    # the spine is the left edge x = -X/2; axis -y lifts the cover's free (+x) edge; it lies flat beside at pi
-    return _two_part("notebook", base, cover, (-X / 2, 0.0, hb + GAP), (0.0, -1.0, 0.0), (0.0, np.pi),
-                     "A5 notebook 14.8 x 21 cm, cover hinged at the spine, opens flat (ARCTIC notebook)", "train")
+    return _spine_notebook("notebook", (0.148, 0.21), 0.012, 0.003, 0.001,
+                           "A5 notebook 14.8 x 21 cm, cover hinged at the spine, opens flat (ARCTIC notebook)")
 
 
 def _ketchup():
@@ -238,12 +244,8 @@ def _jewel_box():
 
 
 def _pocket_notebook():
-    X, Y, hb, hc = 0.074, 0.105, 0.010, 0.002                 # A7 notebook: pages block + cover, spine along y
-    base = _slab((X, Y, hb), 0.0, 0.0015)
-    cover = _slab((X, Y, hc), hb + GAP, 0.0008)
-    return _two_part("pocket_notebook", base, cover, (-X / 2, 0.0, hb + GAP), (0.0, -1.0, 0.0), (0.0, np.pi),
-                     "A7 pocket notebook 7.4 x 10.5 cm, cover hinged at the spine, opens flat (a small ARCTIC "
-                     "notebook)", "train")
+    return _spine_notebook("pocket_notebook", (0.074, 0.105), 0.010, 0.002, 0.0008, "A7 pocket notebook 7.4 x "
+                           "10.5 cm, cover hinged at the spine, opens flat (a small ARCTIC notebook)")
 
 
 def _pliers_half(sign: float, z0: float, t: float) -> trimesh.Trimesh:
