@@ -335,7 +335,8 @@ def refine_grasps(params: Tensor, energy: GraspEnergy) -> RefineResult:
 
     from .hand.fixed_shape import FixedShapeHand
 
-    posed = FixedShapeHand(energy.hand, betas)  # the shape is fixed: its blend shapes and rest joints once
+    # the shape is fixed: its blend shapes and rest joints once (a hand layer without MANO's buffers: posed whole)
+    posed = FixedShapeHand(energy.hand, betas) if hasattr(energy.hand, "mano") else None
     main = c.steps - c.settle_steps
     opt = adam(1.0)
     base = [g["lr"] for g in opt.param_groups]
@@ -347,8 +348,8 @@ def refine_grasps(params: Tensor, energy: GraspEnergy) -> RefineResult:
             for g, lr in zip(opt.param_groups, base):
                 g["lr"] = lr * decay
         cur = torch.cat([orient, pose, transl, betas], dim=1)
-        terms = energy.terms_of(cur, posed(orient, pose, transl), pose0, _pen_scale(c, step),
-                                c.settle_tgc if step >= main else 1.0)
+        v = posed(orient, pose, transl) if posed is not None else energy.hand(cur).vertices
+        terms = energy.terms_of(cur, v, pose0, _pen_scale(c, step), c.settle_tgc if step >= main else 1.0)
         total = sum(terms.values())
         opt.zero_grad(set_to_none=True)
         total.sum().backward()

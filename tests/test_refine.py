@@ -171,3 +171,33 @@ def test_generate_best_of_respects_the_cap(tiny_clickdiff, toy):
     pts, _, scm = _case(toy)
     with pytest.raises(InputError, match="best_of"):
         tiny_clickdiff.generate(pts, scm, 600, best_of=2, progress=False)
+
+
+class _PlainLayer:
+    """A hand layer without MANO's buffers: params -> the wrapped hand's output; its other attributes as the hand's."""
+
+    def __init__(self, hand):
+        self._hand = hand
+
+    def __call__(self, params):
+        return self._hand(params)
+
+    def __getattr__(self, name):
+        if name == "mano":
+            raise AttributeError(name)
+        return getattr(self._hand, name)
+
+
+def test_any_hand_layer_refines_like_the_hand_model(hand):
+    """The refinement poses a HandModel through the fixed-shape layer (hand.fixed_shape) and any other hand layer
+    (params -> .vertices, no MANO buffers) whole: both give the same refined grasps."""
+    p_star, obj, scm = _targets(hand)
+    start = p_star.repeat(2, 1)
+    start[:, 48:51] += torch.tensor([[0.03, 0.0, 0.0], [0.0, 0.0, 0.03]])
+    layer = _PlainLayer(hand)
+    assert not hasattr(layer, "mano")
+    cfg = RefineConfig(steps=30)
+    with torch.enable_grad():
+        a = refine_grasps(start, GraspEnergy(hand, obj, scm, config=cfg)).params
+        b = refine_grasps(start, GraspEnergy(layer, obj, scm, config=cfg)).params
+    torch.testing.assert_close(a, b, atol=1e-4, rtol=0)

@@ -69,10 +69,8 @@ class FixedShapeHand:
         feat = (R_loc[:, 1:] - eye).reshape(B, -1)                                        # (B, 9 (J-1))
         v_posed = self.v_shaped + (feat @ self.posedirs).reshape(B, -1, 3)                # (B, V, 3)
         # the chain, level by level: world rotation R and position t of every joint
-        R_all = R_loc.new_zeros(B, J, 3, 3)
-        t_all = R_loc.new_zeros(B, J, 3)
-        R_all = R_all.index_copy(1, torch.zeros(1, dtype=torch.long, device=R_loc.device), R_loc[:, :1])
-        t_all = t_all.index_copy(1, torch.zeros(1, dtype=torch.long, device=R_loc.device), self.offsets[:, :1])
+        R_all = torch.cat([R_loc[:, :1], R_loc.new_zeros(B, J - 1, 3, 3)], 1)              # the root's, then
+        t_all = torch.cat([self.offsets[:, :1], R_loc.new_zeros(B, J - 1, 3)], 1)          # filled level by level
         for ids, par in self.levels:
             Rp, tp = R_all[:, par], t_all[:, par]                                         # (B, n, 3, 3), (B, n, 3)
             R_all = R_all.index_copy(1, ids, Rp @ R_loc[:, ids])
