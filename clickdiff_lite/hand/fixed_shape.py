@@ -11,8 +11,8 @@ only the pose-dependent part of linear blend skinning:
     v       = sum_j w_vj (G_j v_posed - G_j J_j) + transl
 
 The chain is walked level by level (MANO's tree is 1 root + 5 fingers x 3 joints: 3 levels below the root), which
-is 3 small batched products instead of smplx's 15 one-joint products, and the skinning keeps rotations and
-translations apart (no 4 x 4 matrices). It gives the same vertices as :class:`~clickdiff_lite.hand.mano.HandModel`
+is 3 small batched products instead of smplx's 15 one-joint products, and the skinning blends each vertex's rotation and
+shift in one matrix product and applies them elementwise (no 4 x 4 matrices, no batched 3 x 3 products). It gives the same vertices as :class:`~clickdiff_lite.hand.mano.HandModel`
 (``tests/test_fixed_shape.py``: to 1e-6 m, and the same gradients), about twice as fast forward + backward.
 """
 from __future__ import annotations
@@ -52,6 +52,11 @@ class FixedShapeHand:
         self.joints = torch.einsum("jv,bvk->bjk", m.J_regressor, self.v_shaped)                  # (B, J, 3)
         self.posedirs = m.posedirs                                                               # (9 (J-1), 3 V)
         self.weights = m.lbs_weights                                                             # (V, J)
+        # the same in the coordinate-major layout the skinning uses: (B, 3, V), (9 (J-1), 3 V) as (k, coord, v)
+        V = self.v_shaped.shape[1]
+        self.v_shaped_t = self.v_shaped.transpose(1, 2).contiguous()                            # (B, 3, V)
+        self.posedirs_t = self.posedirs.reshape(-1, V, 3).transpose(1, 2).reshape(-1, 3 * V).contiguous()
+        self.weights_t = self.weights.T.contiguous()                                             # (J, V)
         self.pose_mean = getattr(m, "pose_mean", torch.zeros(3 * len(m.parents), dtype=dtype, device=device))
         parents = m.parents.cpu().numpy().astype(np.int64)
         self.levels = [(torch.as_tensor(ids, device=device), torch.as_tensor(parents[ids], device=device))
@@ -67,7 +72,7 @@ class FixedShapeHand:
         R_loc = axis_angle_to_matrix(full.reshape(B, J, 3))                               # (B, J, 3, 3)
         eye = torch.eye(3, dtype=R_loc.dtype, device=R_loc.device)
         feat = (R_loc[:, 1:] - eye).reshape(B, -1)                                        # (B, 9 (J-1))
-        v_posed = self.v_shaped + (feat @ self.posedirs).reshape(B, -1, 3)                # (B, V, 3)
+        v_posed = self.v_shaped_t + (feat @ self.posedirs_t).reshape(B, 3, -1)            # (B, 3, V)
         # the chain, level by level: world rotation R and position t of every joint
         R_all = torch.cat([R_loc[:, :1], R_loc.new_zeros(B, J - 1, 3, 3)], 1)              # the root's, then
         t_all = torch.cat([self.offsets[:, :1], R_loc.new_zeros(B, J - 1, 3)], 1)          # filled level by level
@@ -75,8 +80,11 @@ class FixedShapeHand:
             Rp, tp = R_all[:, par], t_all[:, par]                                         # (B, n, 3, 3), (B, n, 3)
             R_all = R_all.index_copy(1, ids, Rp @ R_loc[:, ids])
             t_all = t_all.index_copy(1, ids, tp + (Rp @ self.offsets[:, ids, :, None])[..., 0])
-        # skinning: the transform of joint j maps a rest point x to R_j (x - J_j) + t_j
-        shift = t_all - (R_all @ self.joints[..., None])[..., 0]                          # (B, J, 3)
-        Rv = (self.weights @ R_all.reshape(B, J, 9)).reshape(B, -1, 3, 3)                 # (B, V, 3, 3)
-        tv = self.weights @ shift                                                         # (B, V, 3)
-        return (Rv @ v_posed[..., None])[..., 0] + tv + transl[:, None]
+        # skinning: the transform of joint j maps a rest point x to R_j (x - J_j) + t_j. Each vertex's blend of the
+        # joints' rotations and shifts is one (B 12, J) @ (J, V) product; it is applied elementwise in a
+        # coordinate-major layout (B, 3, V) (no batched 3 x 3 products over the vertices)
+        shift = t_all - (R_all * self.joints[:, :, None, :]).sum(-1)                      # (B, J, 3)
+        A = torch.cat([R_all.reshape(B, J, 9), shift], dim=-1)                             # (B, J, 12)
+        Av = (A.transpose(1, 2).reshape(B * 12, J) @ self.weights_t).reshape(B, 12, -1)   # (B, 12, V)
+        v = (Av[:, :9].reshape(B, 3, 3, -1) * v_posed[:, None]).sum(2) + Av[:, 9:]        # (B, 3, V)
+        return v.transpose(1, 2) + transl[:, None]
