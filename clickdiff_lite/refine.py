@@ -14,7 +14,12 @@ diffusion output; every table shows both, labelled). The energy, per grasp, with
 
 minimised over the global orientation, the finger pose and the translation (the shape ``betas`` stays fixed) for
 ``steps`` Adam steps (step sizes per group, cosine decay; the penetration weight ramped up over the first steps,
-``RefineConfig.pen_start``), all samples of a call in one batch. The object's signed
+``RefineConfig.pen_start``), all samples of a call in one batch, after a closed-form rigid alignment of each hand
+onto the SCM (``RefineConfig.align``, :func:`rigid_align`: Kabsch's rotation and translation that best map the
+touching fingers' pad centroids onto their SCM patches). The alignment does in one step what the Adam steps did
+slowly (turn the whole hand by tens of degrees), so 35 steps after it do better than 80 without it: on the GRAB test
+split (150 conditions x 4 grasps) CDev 20.4 -> 19.1 mm and MPJPE 78.4 -> 67.2 mm, penetration 3.0 -> 3.1 mm; on the
+synthetic one (210 x 4) CDev 24.5 -> 21.9 mm and MPJPE 87.2 -> 81.4 mm, penetration 2.4 -> 3.2 mm. The object's signed
 distance comes from an :class:`~clickdiff_lite.objects.SDFGrid` when one is given (a mesh's), else from the
 object points and their normals (:class:`PointPlaneSDF`: signed distance to the tangent plane of the nearest
 point, accurate to a fraction of the point spacing near the surface, which is where the term acts).
@@ -43,7 +48,8 @@ from torch import Tensor
 from .constants import BETAS, GLOBAL_ORIENT, HAND_POSE, N_FINGERS, N_MANO, TRANSL
 from .errors import InputError, check_shape
 
-__all__ = ["RefineConfig", "PointPlaneSDF", "GraspEnergy", "refine_grasps", "select_best_of", "RefineResult"]
+__all__ = ["RefineConfig", "PointPlaneSDF", "GraspEnergy", "rigid_align", "refine_grasps", "select_best_of",
+           "RefineResult"]
 
 #: Length unit of the energies (cm): distances are divided by it.
 UNIT = 0.01
@@ -53,7 +59,9 @@ UNIT = 0.01
 class RefineConfig:
     """The refinement's energy weights and optimiser (module docstring). Lengths in the energy are in cm.
 
-    steps: Adam steps (0 = no refinement). lr_orient / lr_pose (rad), lr_transl (m): initial Adam step sizes,
+    steps: Adam steps (0 = no refinement). align: first move each hand rigidly onto the SCM (:func:`rigid_align`:
+    the rotation and translation that best map the touching fingers' pad centroids onto their SCM patches), then
+    take the Adam steps. lr_orient / lr_pose (rad), lr_transl (m): initial Adam step sizes,
     decayed by a cosine to 10 %. w_tgc (per cm), w_pen (per cm^2 summed over vertices), w_limit (per rad^2),
     w_prior (per unit of the mean squared Mahalanobis distance), w_stay (per rad^2 summed over the 45 pose values):
     the energy weights. pen_margin: a vertex counts as inside below this signed distance (m; slightly > 0 keeps
@@ -71,7 +79,8 @@ class RefineConfig:
     fresh Adam at ``settle_lr`` times the initial step sizes (the main phase decays them by a cosine to 10 %).
     """
 
-    steps: int = 80
+    steps: int = 35
+    align: bool = True
     lr_orient: float = 0.03
     lr_pose: float = 0.04
     lr_transl: float = 0.004
@@ -101,19 +110,24 @@ class RefineConfig:
                              f"give settle_steps <= steps.")
         for f in fields(self):
             v = getattr(self, f.name)
+            if f.name == "align":
+                if not isinstance(v, bool):
+                    raise InputError(f"RefineConfig.align must be True or False, got {v!r}.")
+                continue
             if f.name not in ("steps", "settle_steps") and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise InputError(f"RefineConfig.{f.name} must be a finite number >= 0, got {v!r}.")
 
     @classmethod
     def strict(cls, **overrides) -> "RefineConfig":
-        """The defaults with a firm penetration term (``w_pen`` 4, ``pen_margin`` 1 mm): the skin is kept a millimetre
-        off the surface, which keeps finger segments out of thin walls (a mug's 3 mm) at the cost of some click
-        distance. Meant with best-of-K (``generate(best_of=4)``), which picks the samples whose grasp mode allows
-        both; the demo's setting. Measured (bundled synthetic checkpoint, mug, 3 default clicks, 8 grasps x seeds
-        0-2): defaults with K = 1: 1.3 mm to the clicks, worst click 3.9 mm, 6.3 % of hand vertices inside; w_pen 5 and
-        the 1 mm margin with K = 1: 9.1 / 19.3 mm / 2.3 %; strict with K = 4: 4.3 / 10.1 mm / 1.7 % (with the dual loop's
-        default mean-map mode since: 4.9 / 7.3 mm / 1.9 %)."""
-        return replace(cls(w_pen=4.0, pen_margin=0.001), **overrides)
+        """The defaults with a firm penetration term (``w_pen`` 4, ``pen_margin`` 1.5 mm) and 80 steps: the skin is
+        kept off the surface, which keeps finger segments out of thin walls (a mug's 3 mm) at the cost of some click
+        distance. Meant with best-of-K on the refined candidates (``generate(best_of=4, rank="refined")``), which
+        picks the samples whose grasp mode allows both; the demo's setting (``clickdiff_lite.demo.
+        demo_generate_kwargs``). Measured (bundled synthetic checkpoint, mug, 3 default clicks, 8 grasps x seeds
+        0-2, rigid alignment on): clicked fingers 3.6 mm from their clicks, worst click 6.2 mm on average over the
+        grasps, 1.5 % of hand vertices inside (1 mm margin: 2.8 / 4.7 mm / 2.1 %; ranking the raw candidates
+        instead of the refined ones: 2.7 / 4.3 mm / 3.3 %; the defaults with K = 1: 1.7 mm and 8.5 % inside)."""
+        return replace(cls(w_pen=4.0, pen_margin=0.0015, steps=80), **overrides)
 
     @classmethod
     def coerce(cls, refine) -> Optional["RefineConfig"]:
@@ -157,10 +171,15 @@ class PointPlaneSDF:
         self.normals = n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12)
         self.refresh = int(refresh)
         self._tree = None  # a cKDTree of the points, built on the first query
-        self._idx, self._calls = None, 0
+        self._idx, self._calls, self._planes = None, 0, None
 
-    def __call__(self, x: Tensor) -> Tensor:
-        flat = x.reshape(-1, 3)
+    def reset(self) -> None:
+        """Forget the last nearest points: the next call searches again (after the queries moved far)."""
+        self._idx, self._planes = None, None
+
+    def planes(self, flat: Tensor) -> tuple[Tensor, Tensor]:
+        """The tangent planes of the queries flat (M, 3): their nearest points' positions and normals, (M, 3) each,
+        without gradient (searched again as the class docstring says; gathered once per search)."""
         if self._tree is None:
             from scipy.spatial import cKDTree
 
@@ -169,9 +188,13 @@ class PointPlaneSDF:
         if self._idx is None or self._idx.shape[0] != flat.shape[0] or self._calls % self.refresh == 0:
             _, idx = self._tree.query(flat.detach().cpu().double().numpy(), k=1)
             self._idx = torch.as_tensor(idx, device=self.points.device)
-        idx = self._idx
-        p, n = self.points[idx].to(x.dtype), self.normals[idx].to(x.dtype)
-        return ((flat - p) * n).sum(-1).reshape(x.shape[:-1])
+            self._planes = (self.points[self._idx], self.normals[self._idx])
+        return self._planes
+
+    def __call__(self, x: Tensor) -> Tensor:
+        flat = x.reshape(-1, 3)
+        p, n = self.planes(flat)
+        return ((flat - p.to(x.dtype)) * n.to(x.dtype)).sum(-1).reshape(x.shape[:-1])
 
 
 def surface_normals(sdf: Callable, points: Tensor) -> Tensor:
@@ -300,6 +323,47 @@ class RefineResult:
     terms_after: dict
 
 
+def rigid_align(params: Tensor, energy: "GraspEnergy") -> Tensor:
+    """Move whole hands rigidly onto the SCM: MANO params (S, 61) -> (S, 61), the finger pose and shape unchanged.
+
+    For each hand, the rotation R and translation s that best map the pad centroids H_f of the SCM's touching
+    fingers (:func:`clickdiff_lite.tgc.finger_centroids`) onto the means T_f of their SCM points, in the
+    least-squares sense: ``min sum_f |R H_f + s - T_f|^2`` (Kabsch's SVD solution, no reflection) with three or
+    more touching fingers; with one or two (a rotation about their axis is free), the translation only. The hand's vertices become ``R v + s``:
+    the global orientation becomes ``R R_orient`` and the translation follows from the root joint, about which
+    MANO rotates (``transl' = R root + s - (root - transl)``).
+
+    Why: the sampled finger pose is usually plausible while the whole hand sits centimetres and tens of degrees
+    off its clicks, which the Adam steps (at most ``lr_orient`` radians a step) undo only slowly. Measured on the
+    synthetic test split (bundled checkpoint, 42 conditions x 4 grasps, 80 steps): CDev 26.0 -> 22.0 mm and MPJPE
+    91.8 -> 77.8 mm with the alignment first (a smallest rotation for two fingers changed neither).
+    """
+    from .hand.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+    from .tgc import finger_centroids
+
+    fingers = sorted(set(energy.pair_fingers.tolist()))
+    if not fingers:
+        return params
+    with torch.no_grad():
+        out = energy.hand(params)
+        root = out.joints[:, 0]                                                         # (S, 3)
+        H = finger_centroids(out.vertices, energy.pads)[:, fingers]                     # (S, F, 3)
+        T = torch.stack([energy.pair_points[energy.pair_fingers == f].mean(0) for f in fingers]).to(H.dtype)
+        S = params.shape[0]
+        cH, cT = H.mean(1), T.mean(0).expand(S, 3)                                      # (S, 3)
+        R = torch.eye(3, dtype=H.dtype).expand(S, 3, 3)
+        if len(fingers) >= 3:  # Kabsch: R = V diag(1, 1, det) U^T of the SVD of the cross-covariance U S V^T
+            U, _, Vh = torch.linalg.svd((H - cH[:, None]).transpose(1, 2) @ (T - cT[:1])[None].expand(S, -1, -1))
+            d = torch.det(Vh.transpose(1, 2) @ U.transpose(1, 2)).sign()
+            D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], dim=-1))
+            R = Vh.transpose(1, 2) @ D @ U.transpose(1, 2)
+        s = cT - (R @ cH[..., None])[..., 0]                                            # (S, 3)
+        out_params = params.clone()
+        out_params[:, GLOBAL_ORIENT] = matrix_to_axis_angle(R @ axis_angle_to_matrix(params[:, GLOBAL_ORIENT]))
+        out_params[:, TRANSL] = (R @ root[..., None])[..., 0] + s - (root - params[:, TRANSL])
+    return out_params
+
+
 def _pen_scale(c: RefineConfig, step: int) -> float:
     """The penetration weight's factor at ``step``: pen_start -> 1 over the first pen_ramp of the steps, then
     1 -> pen_final at the last step before the settle steps (which keep pen_final)."""
@@ -320,14 +384,19 @@ def refine_grasps(params: Tensor, energy: GraspEnergy) -> RefineResult:
     c = energy.config
     p0 = params.detach().float()
     pose0 = p0[:, HAND_POSE]
-    orient = p0[:, GLOBAL_ORIENT].clone().requires_grad_(True)
-    pose = pose0.clone().requires_grad_(True)
-    transl = p0[:, TRANSL].clone().requires_grad_(True)
-    betas = p0[:, BETAS]
     with torch.no_grad():
         before = energy.total(p0, pose0)
     if c.steps == 0:
         return RefineResult(p0.clone(), before, before.clone(), {})
+    if c.align:
+        p0 = rigid_align(p0, energy)
+        reset = getattr(energy.sdf, "reset", None)
+        if callable(reset):
+            reset()  # the hands moved by centimetres: a cached nearest-point search (PointPlaneSDF) is stale
+    orient = p0[:, GLOBAL_ORIENT].clone().requires_grad_(True)
+    pose = pose0.clone().requires_grad_(True)
+    transl = p0[:, TRANSL].clone().requires_grad_(True)
+    betas = p0[:, BETAS]
     def adam(scale: float):
         return torch.optim.Adam([{"params": [orient], "lr": c.lr_orient * scale},
                                  {"params": [pose], "lr": c.lr_pose * scale},

@@ -83,7 +83,10 @@ def test_refinement_brings_the_fingers_to_their_scm_points(hand):
     p_star, obj, scm = _targets(hand)
     start = p_star.repeat(3, 1)
     start[:, 48:51] += torch.tensor([[0.04, 0.0, 0.0], [0.0, -0.035, 0.02], [0.0, 0.0, 0.04]])
-    energy = GraspEnergy(hand, obj, scm, sdf=None, config=RefineConfig(steps=80))
+    # the Adam steps alone (no rigid alignment first): the target pose is far from the grasp prior (its term is
+    # 656 at the start), so the alignment's 4.4 mm start is pulled off by the prior term (8.5 mm after 35 steps):
+    # a property of this artificial target, not of a grasp (see test_rigid_align_*)
+    energy = GraspEnergy(hand, obj, scm, sdf=None, config=RefineConfig(steps=80, align=False))
     with torch.enable_grad():
         res = refine_grasps(start, energy)
     clicks = [(obj[scm[:, f] > 0].mean(0).numpy(), f) for f in (0, 1)]
@@ -92,6 +95,57 @@ def test_refinement_brings_the_fingers_to_their_scm_points(hand):
     assert before > 25.0 and after < 8.0, (before, after)  # 27.7 -> 5.9 mm when written
     assert bool((res.energy_after < res.energy_before).all())
     assert torch.equal(res.params[:, 51:], start[:, 51:])  # betas fixed
+
+
+def _rotate_hands(hand, params, axis_angle, shift):
+    """params (S, 61) with the whole hand turned by axis_angle (3,) about the origin and moved by shift (3,)."""
+    from clickdiff_lite.hand.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+
+    R = axis_angle_to_matrix(torch.as_tensor(axis_angle, dtype=torch.float32))
+    root = hand(params).joints[:, 0].detach()
+    out = params.clone()
+    out[:, :3] = matrix_to_axis_angle(R @ axis_angle_to_matrix(params[:, :3]))
+    out[:, 48:51] = root @ R.T + torch.as_tensor(shift, dtype=torch.float32) - (root - params[:, 48:51])
+    return out
+
+
+def test_rigid_align_moves_the_hand_rigidly_onto_the_scm(hand):
+    from clickdiff_lite.refine import rigid_align
+
+    p_star, obj, scm = _targets(hand, fingers=(0, 1, 2))
+    start = _rotate_hands(hand, p_star.repeat(2, 1), [0.0, 0.5, 0.3], [0.03, -0.02, 0.01])
+    start[1] = _rotate_hands(hand, p_star, [-0.6, 0.0, 0.2], [0.0, 0.04, 0.0])[0]
+    energy = GraspEnergy(hand, obj, scm, sdf=None, config=RefineConfig())
+    aligned = rigid_align(start, energy)
+    assert torch.equal(aligned[:, 3:48], start[:, 3:48]) and torch.equal(aligned[:, 51:], start[:, 51:])
+    v0, v1, v_star = (hand(p).vertices.detach() for p in (start, aligned, p_star.repeat(2, 1)))
+    # a rigid motion of each hand: its vertices are R v + s to a micrometre (orient and transl about the root joint)
+    for a, b in zip(v0, v1):
+        ca, cb = a.mean(0), b.mean(0)
+        U, _, Vh = torch.linalg.svd((a - ca).T.double() @ (b - cb).double())
+        R = (Vh.T @ U.T).float()
+        assert float(((a - ca) @ R.T + cb - b).norm(dim=-1).max()) < 1e-5
+    # wherever the hand started, it ends where the hand the SCM was made from is aligned to (the pad centroids lie
+    # a few mm from the means of the SCM points, so that is 6.5 mm from it, not on it)
+    v_ref = hand(rigid_align(p_star, energy)).vertices.detach()[0]
+    before = (v0 - v_star).norm(dim=-1).mean(1)
+    after = (v1 - v_ref).norm(dim=-1).mean(1)
+    assert bool((before > 0.04).all()) and bool((after < 5e-4).all()), (before, after)
+    assert float((v_ref - v_star[0]).norm(dim=-1).mean()) < 0.01
+
+
+def test_rigid_align_with_fewer_than_three_fingers_only_translates(hand):
+    from clickdiff_lite.refine import rigid_align
+
+    p_star, obj, scm = _targets(hand, fingers=(0, 1))
+    start = p_star.clone()
+    start[:, 48:51] += torch.tensor([0.02, 0.0, -0.03])
+    energy = GraspEnergy(hand, obj, scm, config=RefineConfig())
+    aligned = rigid_align(start, energy)
+    assert torch.allclose(aligned[:, :3], start[:, :3], atol=1e-6)
+    # moved by the 3.6 cm it was shifted: onto where p_star itself is moved (the centroids' offset, 6.9 mm)
+    assert torch.allclose(aligned[:, 48:51], rigid_align(p_star, energy)[:, 48:51], atol=1e-5)
+    assert float((aligned[:, 48:51] - p_star[:, 48:51]).norm()) < 0.01
 
 
 def test_penetration_term_pushes_the_hand_out(hand):

@@ -420,9 +420,11 @@ class ClickDiff(nn.Module):
         - ``best_of`` K >= 1: draw K candidates per requested grasp (``n_samples * K`` in all, at most
           MAX_SAMPLES), refine them (when ``refine``) and keep the ``n_samples`` of lowest energy whose joints differ
           by at least ``diverse_mm`` (mean joint distance) from those kept before (:func:`~clickdiff_lite.refine.
-          select_best_of`). ``rank="raw"`` (default) ranks the raw samples by their energy and refines only the
-          kept ones (K samples cost K sampling runs and one refinement); ``rank="refined"`` refines all K
-          candidates first and ranks them after (better, K times the refinement). ``info`` has the mean energy of
+          select_best_of`). ``rank="raw"`` (default) ranks the samples by their energy as the refinement starts
+          them (rigidly aligned onto the SCM when ``RefineConfig.align``, :func:`~clickdiff_lite.refine.
+          rigid_align`) and refines only the kept ones (K samples cost K sampling runs and one refinement);
+          ``rank="refined"`` refines all K candidates first and ranks them after (better: the demo's choice,
+          K times the refinement). ``info`` has the mean energy of
           all candidates and of the kept ones.
         """
         from ..objects import check_object_size
@@ -505,8 +507,18 @@ class ClickDiff(nn.Module):
         if K > 1 and (rank == "raw" or rcfg is None):  # rank the raw samples, refine only the kept ones
             from ..refine import select_best_of
 
-            e_raw = torch.cat([energy_fn.total(_shift(raw["mano"][i:i + GENERATE_CHUNK], -centre).to(self.device)).cpu()
-                               for i in range(0, total, GENERATE_CHUNK)])
+            def candidate_energy(part):  # each candidate as the refinement starts it: rigidly aligned (when on)
+                p = _shift(part, -centre).to(self.device)
+                if rcfg is not None and rcfg.align:
+                    from ..refine import rigid_align
+
+                    p = rigid_align(p, energy_fn)
+                    reset = getattr(energy_fn.sdf, "reset", None)
+                    if callable(reset):
+                        reset()
+                return energy_fn.total(p).cpu()
+
+            e_raw = torch.cat([candidate_energy(raw["mano"][i:i + GENERATE_CHUNK]) for i in range(0, total, GENERATE_CHUNK)])
             keep = select_best_of(e_raw, raw["joints"], n_samples, diverse_mm / 1000.0)
             info["energy_candidates_mean"] = float(e_raw.mean())
         raw = {k: (None if v is None else v[keep]) for k, v in raw.items()}
