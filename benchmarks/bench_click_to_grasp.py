@@ -14,6 +14,8 @@ warm-up call each; seed = round):
 - ``plain, interleaved``: the same with the paper's interleaved loop (Eq. 4: both chains step together);
 - ``refined`` (the default of ``generate``): the same samples refined (:mod:`clickdiff_lite.refine`);
 - ``best-of-K``: K candidates per grasp ranked by their energy, the kept ones refined (``best_of=K``);
+- ``demo``: what ``clickdiff-lite demo`` does (``clickdiff_lite.demo.demo_generate_kwargs``: 4 candidates per grasp,
+  each refined with ``RefineConfig.strict()``, the lowest-energy ones kept);
 - ``ddpm-1000``: ``refine=False``, ``sampler="ddpm"`` (T = 1000 steps), one call per round.
 
 CDev to clicks = the mean over grasps and clicks of :func:`clickdiff_lite.metrics.click_deviation` (mm); inside =
@@ -53,8 +55,11 @@ def main(argv=None) -> int:
     hand = model.hand()
     mesh = load_object(args.object, center=True)
     grid = sdf_grid(mesh)
+    from clickdiff_lite.demo import demo_generate_kwargs
+
     variants = {"plain": dict(refine=False), "plain, interleaved": dict(refine=False, mode="interleaved"),
-                "refined": dict(), f"best-of-{args.best_of}": dict(best_of=args.best_of)}
+                "refined": dict(), f"best-of-{args.best_of}": dict(best_of=args.best_of),
+                "demo": demo_generate_kwargs()}
     if not args.skip_ddpm:
         variants["ddpm-1000"] = dict(refine=False, sampler="ddpm")
     times = {k: [] for k in variants}

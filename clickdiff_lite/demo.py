@@ -69,8 +69,9 @@ DEFAULT_SAMPLES = 4
 CHECKPOINT_NAME = "synthetic"
 TRAIN_COMMAND = "bash tools/train_bundled.sh synthetic"
 #: How the demo generates (beyond the paper, labelled in its output): best-of-K candidates per grasp with the strict
-#: refinement (:meth:`clickdiff_lite.refine.RefineConfig.strict`), which keeps the fingers out of thin walls. It
-#: costs about K times one sample; ``ClickDiff.generate``'s own default is K = 1 with the default refinement (fast).
+#: refinement (:meth:`clickdiff_lite.refine.RefineConfig.strict`), which keeps the fingers out of thin walls, every
+#: candidate refined and the lowest-energy ones kept. It costs about K times one refined sample;
+#: ``ClickDiff.generate``'s own default is K = 1 with the default refinement (fast).
 DEMO_BEST_OF = 4
 #: Click radius of the default clicks (m), about a finger pad.
 CLICK_RADIUS = 0.01
@@ -201,13 +202,14 @@ def format_report(r: dict) -> str:
 
 
 def demo_generate_kwargs(best_of: int = DEMO_BEST_OF) -> dict:
-    """The keyword arguments the demo adds to ``ClickDiff.generate_from_clicks``: ``best_of`` candidates with the
-    strict refinement when ``best_of > 1``, else nothing (generate's defaults)."""
+    """The keyword arguments the demo adds to ``ClickDiff.generate_from_clicks``: ``best_of`` candidates, each
+    refined with the strict refinement and the lowest-energy ones kept (``rank="refined"``), when ``best_of > 1``;
+    else nothing (generate's defaults)."""
     from .refine import RefineConfig
 
     if isinstance(best_of, bool) or not isinstance(best_of, (int, np.integer)) or best_of < 1:
         raise InputError(f"best_of must be a positive int (candidates per grasp), got {best_of!r}.")
-    return dict(best_of=int(best_of), refine=RefineConfig.strict()) if best_of > 1 else {}
+    return dict(best_of=int(best_of), refine=RefineConfig.strict(), rank="refined") if best_of > 1 else {}
 
 
 # ------------------------------------------------------------------------------------------------ the job

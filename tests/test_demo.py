@@ -173,7 +173,7 @@ def test_bundled_checkpoint_beats_the_mirrored_clicks(bundled_demo):
 @pytest.fixture(scope="module")
 def click_following():
     """Issue 12's acceptance run: the bundled synthetic checkpoint on the mug, the demo's 3 default clicks, 8 grasps
-    for each of seeds 0, 1, 2 with the demo's defaults (best of 4 with the strict refinement,
+    for each of seeds 0, 1, 2 with the demo's defaults (best of 4 refined candidates with the strict refinement,
     ``demo.demo_generate_kwargs``). Returns per seed (dev (8, 3) mm, inside %)."""
     from clickdiff_lite.demo import default_clicks, demo_generate_kwargs, load_demo_model
     from clickdiff_lite.objects import load_object, sample_points, sdf_grid
@@ -202,14 +202,14 @@ FOLLOW_MEAN_MM, FOLLOW_CLICK_MM, INSIDE_PCT = 6.0, 15.0, 2.0
 def test_bundled_checkpoint_follows_the_clicks(click_following):
     mean = float(np.mean([d.mean() for d, _ in click_following]))
     worst_click = float(max(d.mean(0).max() for d, _ in click_following))
-    print(f"\nmug, 3 clicks, 8 grasps x 3 seeds (demo: best of 4, strict refinement): {mean:.1f} mm mean, worst "
-          f"click {worst_click:.1f} mm (2026-12-16, mean-map loop: 4.9 and 7.3; interleaved: 4.3 and 10.1)")
+    print(f"\nmug, 3 clicks, 8 grasps x 3 seeds (demo: best of 4 refined, strict refinement): {mean:.1f} mm mean, "
+          f"worst click {worst_click:.1f} mm (2026-12-16, rigid alignment first: 3.6 and 6.2; before it 4.9 and 7.3)")
     assert mean <= FOLLOW_MEAN_MM and worst_click <= FOLLOW_CLICK_MM
 
 
 def test_bundled_checkpoint_grasps_stay_out_of_the_mug(click_following):
-    """Met with the demo's best-of-4 and the strict refinement (1.7 %); generate's K = 1 default gives 6.3 %: the
-    fingertips on the clicks and other finger segments through the 3 mm wall."""
+    """Met with the demo's best-of-4 refined candidates and the strict refinement (1.5 %); generate's K = 1 default
+    gives 8.5 %: the fingertips on the clicks and other finger segments through the 3 mm wall."""
     inside = float(np.mean([i for _, i in click_following]))
-    print(f"\n{inside:.2f} % of hand vertices inside the mug (2026-12-16, mean-map loop: 1.89; interleaved: 1.72)")
+    print(f"\n{inside:.2f} % of hand vertices inside the mug (2026-12-16, rigid alignment first: 1.51; before: 1.89)")
     assert inside <= INSIDE_PCT

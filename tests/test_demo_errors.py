@@ -125,7 +125,7 @@ def test_demo_best_of_is_checked_and_labelled():
     from clickdiff_lite.refine import RefineConfig
 
     kw = demo_generate_kwargs(4)
-    assert kw["best_of"] == 4 and kw["refine"] == RefineConfig.strict()
+    assert kw["best_of"] == 4 and kw["refine"] == RefineConfig.strict() and kw["rank"] == "refined"
     assert kw["refine"].w_pen > RefineConfig().w_pen and kw["refine"].pen_margin > 0
     assert demo_generate_kwargs(1) == {}
     for bad in (0, -2, 2.5, True):
