@@ -17,9 +17,10 @@ minimised over the global orientation, the finger pose and the translation (the 
 ``RefineConfig.pen_start``), all samples of a call in one batch, after a closed-form rigid alignment of each hand
 onto the SCM (``RefineConfig.align``, :func:`rigid_align`: Kabsch's rotation and translation that best map the
 touching fingers' pad centroids onto their SCM patches). The alignment does in one step what the Adam steps did
-slowly (turn the whole hand by tens of degrees), so 35 steps after it do better than 80 without it: on the GRAB test
-split (150 conditions x 4 grasps) CDev 20.4 -> 19.1 mm and MPJPE 78.4 -> 67.2 mm, penetration 3.0 -> 3.1 mm; on the
-synthetic one (210 x 4) CDev 24.5 -> 21.9 mm and MPJPE 87.2 -> 81.4 mm, penetration 2.4 -> 3.2 mm. The object's signed
+slowly (turn the whole hand by tens of degrees), so 30 steps after it do better than 80 without it: on the GRAB test
+split (150 conditions x 4 grasps) CDev 20.4 -> 19.1 mm and MPJPE 78.4 -> 67.1 mm, penetration 3.0 -> 3.1 mm; on the
+synthetic one (210 x 4) CDev 24.5 -> 22.2 mm and MPJPE 87.2 -> 81.6 mm, penetration 2.4 -> 3.3 mm (35 steps: 19.1 /
+67.2 and 21.9 / 81.4 mm; 80: 18.4 / 67.7 on GRAB). The object's signed
 distance comes from an :class:`~clickdiff_lite.objects.SDFGrid` when one is given (a mesh's), else from the
 object points and their normals (:class:`PointPlaneSDF`: signed distance to the tangent plane of the nearest
 point, accurate to a fraction of the point spacing near the surface, which is where the term acts).
@@ -79,7 +80,7 @@ class RefineConfig:
     fresh Adam at ``settle_lr`` times the initial step sizes (the main phase decays them by a cosine to 10 %).
     """
 
-    steps: int = 35
+    steps: int = 30
     align: bool = True
     lr_orient: float = 0.03
     lr_pose: float = 0.04
@@ -124,9 +125,9 @@ class RefineConfig:
         distance. Meant with best-of-K on the refined candidates (``generate(best_of=4, rank="refined")``), which
         picks the samples whose grasp mode allows both; the demo's setting (``clickdiff_lite.demo.
         demo_generate_kwargs``). Measured (bundled synthetic checkpoint, mug, 3 default clicks, 8 grasps x seeds
-        0-2, rigid alignment on): clicked fingers 3.6 mm from their clicks, worst click 6.2 mm on average over the
-        grasps, 1.5 % of hand vertices inside (1 mm margin: 2.8 / 4.7 mm / 2.1 %; ranking the raw candidates
-        instead of the refined ones: 2.7 / 4.3 mm / 3.3 %; the defaults with K = 1: 1.7 mm and 8.5 % inside)."""
+        0-2, rigid alignment on): clicked fingers 3.9 mm from their clicks, worst click 6.4 mm on average over the
+        grasps, 1.4 % of hand vertices inside (1 mm margin: 2.8 / 4.7 mm / 2.1 %; ranking the raw candidates
+        instead of the refined ones: 2.7 / 4.3 mm / 3.3 %; the defaults with K = 1: 2.4 mm and 8.6 % inside)."""
         return replace(cls(w_pen=4.0, pen_margin=0.0015, steps=80), **overrides)
 
     @classmethod
@@ -157,10 +158,14 @@ class PointPlaneSDF:
     under-estimates |distance| (the tangent plane), which keeps its sign. ``refresh``: the nearest points are
     searched again every ``refresh`` calls with the same number of query points (an optimisation moves the hand
     by millimetres a step; between searches the tangent planes of the last ones are used), and on every call
-    with another number.
+    with another number (or after :meth:`reset`). ``near`` (m), ``full_every``: of those searches only every
+    ``full_every``-th searches all the queries; the others only the queries that were within ``near`` of the
+    object at the last full one (a vertex 2 cm away cannot reach the surface in the few steps between full searches,
+    and its tangent plane keeps the sign right): in the refinement, 13 % less time, the same grasps to 0.1 mm of
+    CDev (synthetic test, 42 conditions x 4). ``near=0``: every search is full.
     """
 
-    def __init__(self, points, normals, refresh: int = 4):
+    def __init__(self, points, normals, refresh: int = 4, near: float = 0.02, full_every: int = 4):
         p = torch.as_tensor(np.asarray(points) if not isinstance(points, Tensor) else points).float()
         n = torch.as_tensor(np.asarray(normals) if not isinstance(normals, Tensor) else normals).float()
         check_shape("points", p, (None, 3), "Pass the object's surface points (N, 3) in metres.")
@@ -169,13 +174,16 @@ class PointPlaneSDF:
             raise InputError("PointPlaneSDF: points and normals must be finite.")
         self.points = p
         self.normals = n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-        self.refresh = int(refresh)
+        if int(refresh) < 1 or int(full_every) < 1 or not (math.isfinite(float(near)) and float(near) >= 0):
+            raise InputError(f"PointPlaneSDF: refresh and full_every must be >= 1 and near >= 0 (m), got refresh="
+                             f"{refresh!r}, full_every={full_every!r}, near={near!r}.")
+        self.refresh, self.near, self.full_every = int(refresh), float(near), int(full_every)
         self._tree = None  # a cKDTree of the points, built on the first query
-        self._idx, self._calls, self._planes = None, 0, None
+        self._idx, self._calls, self._planes, self._dist, self._searches = None, 0, None, None, 0
 
     def reset(self) -> None:
         """Forget the last nearest points: the next call searches again (after the queries moved far)."""
-        self._idx, self._planes = None, None
+        self._idx, self._planes, self._dist = None, None, None
 
     def planes(self, flat: Tensor) -> tuple[Tensor, Tensor]:
         """The tangent planes of the queries flat (M, 3): their nearest points' positions and normals, (M, 3) each,
@@ -185,9 +193,19 @@ class PointPlaneSDF:
 
             self._tree = cKDTree(self.points.numpy().astype(np.float64))
         self._calls += 1
-        if self._idx is None or self._idx.shape[0] != flat.shape[0] or self._calls % self.refresh == 0:
-            _, idx = self._tree.query(flat.detach().cpu().double().numpy(), k=1)
-            self._idx = torch.as_tensor(idx, device=self.points.device)
+        fresh = self._idx is None or self._idx.shape[0] != flat.shape[0]
+        if fresh or self._calls % self.refresh == 0:
+            q = flat.detach().cpu().double().numpy()
+            self._searches = 0 if fresh else self._searches + 1
+            if fresh or self.near <= 0 or self._searches % self.full_every == 0:
+                dist, idx = self._tree.query(q, k=1)
+                self._idx, self._dist = torch.as_tensor(idx, device=self.points.device), dist
+            else:  # only the queries that were within `near` of the object at the last full search
+                sel = np.nonzero(self._dist < self.near)[0]
+                if len(sel):
+                    _, idx = self._tree.query(q[sel], k=1)
+                    self._idx = self._idx.clone()
+                    self._idx[torch.as_tensor(sel, device=self.points.device)] = torch.as_tensor(idx, device=self.points.device)
             self._planes = (self.points[self._idx], self.normals[self._idx])
         return self._planes
 

@@ -53,6 +53,25 @@ def test_point_plane_sdf_matches_a_sphere_near_its_surface():
     assert bool(((sdf(x) < 0) == torch.as_tensor(depth[:, 0] < -0.0015)).numpy()[np.abs(depth[:, 0]) > 0.0015].all())
 
 
+def test_point_plane_sdf_near_searches_match_full_ones_where_it_matters():
+    """Between full searches only the queries near the object are searched again: along a path of small moves the
+    values agree with searching all of them every time for every query within 2 cm of the sphere (far ones keep
+    a stale tangent plane, whose value stays positive: no penetration)."""
+    pts, nrm = _sphere(4000)
+    g = torch.Generator().manual_seed(2)
+    d = torch.randn(600, 3, generator=g)
+    x = d / d.norm(dim=-1, keepdim=True) * (0.04 + torch.rand(600, 1, generator=g) * 0.06)  # 0-6 cm out
+    near, full = PointPlaneSDF(pts, nrm, refresh=1, near=0.02), PointPlaneSDF(pts, nrm, refresh=1, near=0.0)
+    step = torch.randn(600, 3, generator=g) * 0.0005  # 0.5 mm a call
+    for _ in range(12):
+        x = x + step
+        a, b = near(x), full(x)
+        close = b < 0.015
+        assert torch.allclose(a[close], b[close], atol=1e-6)
+        assert bool((a[~close] > 0).all())
+    assert near._searches == 11 and full._searches == 11
+
+
 def test_point_plane_sdf_is_differentiable():
     pts, nrm = _sphere()
     x = torch.tensor([[0.05, 0.0, 0.0]], requires_grad=True)
