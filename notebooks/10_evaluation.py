@@ -371,8 +371,8 @@ assert report.methods["ClickDiff (SCM, dual)"]["n_grasps"] == 2 * len(test.objec
 # dual)**, and the baseline trained without any contact condition) are the paper's protocol: raw diffusion
 # samples scored against the grasp whose SCM conditioned them; only these compare with the paper's Table 1, and
 # not one to one (stand-in hand, synthetic data, 14 grasps here, so a few mm either way is noise). The
-# **"+ refinement (beyond the paper)"** columns are the same samples after `clickdiff_lite.refine` (TGC + touch +
-# penetration + a pose prior, Adam): our addition, not ClickDiff. Place each number on the calibration table
+# **"+ refinement (beyond the paper)"** columns are the same samples after `clickdiff_lite.refine` (a rigid fit of
+# the hand onto the SCM, then TGC + touch + penetration + a pose prior, Adam): our addition, not ClickDiff. Place each number on the calibration table
 # above, and read the penetration, volume and inside rows beside CDev and Success Rate, never alone. The full-size table (30 conditions per object, 4 grasps each, with the
 # diagnostic and calibration rows) is bundled in `data_samples/checkpoints/synthetic/eval_test.json`.
 #
