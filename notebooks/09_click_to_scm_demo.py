@@ -230,7 +230,7 @@ compare
 # (`RefineConfig.strict()`: the skin kept 1.5 mm off the surface, 80 steps) and keeps the lowest-energy ones
 # (`generate(best_of=4, rank="refined", ...)`, `clickdiff_lite.demo.demo_generate_kwargs`). Over 8 grasps x 3 seeds
 # that is 3.9 mm from the clicks and 1.4 % of the hand inside the mug (`tests/test_demo.py`), for about 4x the time
-# of one refined sample (`benchmarks/bench_click_to_grasp.py`: 1.50 s against 0.35 s).
+# of one refined sample (`benchmarks/bench_click_to_grasp.py`: 1.54 s against 0.35 s).
 # The same clicks, the same seed:
 
 # %%
