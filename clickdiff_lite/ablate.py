@@ -53,6 +53,7 @@ from .constants import N_FINGERS
 from .errors import DataError, InputError
 from .models.contact_module import ContactModule
 from .models.dual import DEFAULT_MODE
+from .refine import RefineConfig
 
 __all__ = ["AblateConfig", "Variant", "TABLES", "PAPER", "SIZES", "AblationResult", "SingleStage", "run_ablation",
            "FingerContactModule", "condition_table", "dual_table", "losses_table", "sampling_variants", "format_table", "claim_verdicts",
@@ -376,6 +377,17 @@ class _InputAsContactMap:
 
 
 # ------------------------------------------------------------------------------------------------- training cache
+def score_spec(modules: list, eval_config: dict, sampling: dict, seed: int) -> dict:
+    """What a variant's cached scores depend on (hashed into the cache file's name): its modules, the evaluation
+    config, its sampling settings and the seed, and, when it refines or ranks candidates (best-of-K), the
+    refinement's config (so a change of :class:`~clickdiff_lite.refine.RefineConfig`'s defaults re-scores those
+    variants, and only those)."""
+    spec = {"modules": modules, "eval": eval_config, "sampling": sampling, "seed": seed}
+    if sampling.get("refine") or int(sampling.get("best_of", 1)) > 1:
+        spec["refine"] = dataclasses.asdict(RefineConfig())
+    return spec
+
+
 def _digest(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
@@ -528,16 +540,19 @@ class _Scorer:
 
     def _best_of(self, model, mano, verts, joints, keep: int):
         """Per condition, the ``keep`` of its candidates with the lowest refinement energy that differ
-        (:func:`clickdiff_lite.refine.select_best_of`); the energy is the one :meth:`ClickDiff.generate` ranks by."""
-        from .refine import GraspEnergy, PointPlaneSDF, select_best_of
+        (:func:`clickdiff_lite.refine.select_best_of`); the energy is the one :meth:`ClickDiff.generate` ranks by
+        (``rank="raw"``: of each candidate as the refinement starts it, rigidly aligned onto the SCM)."""
+        from .refine import GraspEnergy, PointPlaneSDF, rigid_align, select_best_of
 
         hand = model.hand()
         picks = []
+        cfg = RefineConfig()
         for j, r in enumerate(self.rows.tolist()):
             pts, nrm = self.metric.obj_points[r], self.metric.obj_normals[r]
-            energy = GraspEnergy(hand, pts, self.metric.scm[r], sdf=PointPlaneSDF(pts, nrm))
+            energy = GraspEnergy(hand, pts, self.metric.scm[r], sdf=PointPlaneSDF(pts, nrm), config=cfg)
             with torch.no_grad():
-                e = energy.total(mano[j].to(model.device)).cpu()
+                cand = mano[j].to(model.device)
+                e = energy.total(rigid_align(cand, energy) if cfg.align else cand).cpu()
             picks.append(select_best_of(e, joints[j], keep))
         idx = torch.stack(picks)
         take = lambda x: torch.stack([x[j, idx[j]] for j in range(len(idx))])  # noqa: E731
@@ -603,7 +618,7 @@ def run_ablation(tables=("condition",), cfg: AblateConfig = AblateConfig()) -> A
     scores: dict[tuple[str, str, int], dict[str, float]] = {}
     for t, v, s in tqdm(jobs, desc="ablation variants", disable=not cfg.progress, dynamic_ncols=True):
         keys = [k for k, _, _ in trainer.specs(v, s)]
-        cache = root / "scores" / f"{_digest({'modules': keys, 'eval': ecfg, 'sampling': v.sampling, 'seed': s})}.json"
+        cache = root / "scores" / f"{_digest(score_spec(keys, ecfg, v.sampling, s))}.json"
         if cache.is_file():
             trainer.cached.extend(k for k in keys if k not in trainer.cached)
             scores[(t, v.key, s)] = json.loads(cache.read_text())

@@ -140,3 +140,22 @@ def test_clicked_scm_rebuilds_the_touched_patches_and_moves_with_the_jitter(toy)
     iou_moved = np.nanmean(per_finger_iou(moved, scm)[fingers])
     assert iou_same > 0.3 and iou_moved < iou_same, (iou_same, iou_moved)
     torch.testing.assert_close(A.clicked_scm(pts, nrm, scm, jitter=0.02, seed=1), moved)  # seeded
+
+
+def test_refined_scores_are_keyed_by_the_refinement_config(monkeypatch):
+    """A change of the refinement's defaults must re-score the variants that refine or rank candidates (their
+    cached scores would otherwise be read back silently), and only those."""
+    import dataclasses
+
+    from clickdiff_lite import ablate
+    from clickdiff_lite.refine import RefineConfig
+
+    plain = ablate.score_spec(["m"], {"steps": 40}, {}, 0)
+    refined = ablate.score_spec(["m"], {"steps": 40}, {"refine": True}, 0)
+    ranked = ablate.score_spec(["m"], {"steps": 40}, {"best_of": 4}, 0)
+    assert "refine" not in plain and refined["refine"] == dataclasses.asdict(RefineConfig()) and "refine" in ranked
+    before = ablate._digest(refined), ablate._digest(plain)
+    monkeypatch.setattr(ablate, "RefineConfig", lambda: RefineConfig(steps=7))
+    after = (ablate._digest(ablate.score_spec(["m"], {"steps": 40}, {"refine": True}, 0)),
+             ablate._digest(ablate.score_spec(["m"], {"steps": 40}, {}, 0)))
+    assert after[0] != before[0] and after[1] == before[1]
