@@ -195,7 +195,7 @@ def export_checkpoint(src, dst, *, extra_meta: Optional[dict[str, Any]] = None) 
 
 # ------------------------------------------------------------------------------------------------- the widget
 def widget_generate_fn(model_or_checkpoint=None, *, steps: Optional[int] = None, sampler: str = "ddim",
-                       **generate_kwargs) -> GenerateFn:
+                       best_of: Optional[int] = None, **generate_kwargs) -> GenerateFn:
     """The :class:`~clickdiff_lite.grasps.GenerateFn` ``(obj_points (N, 3), scm (N, 5) or None, n_samples, seed) ->
     Grasps`` of :class:`clickdiff_lite.viz.widget.ClickWidget`, running a trained ClickDiff (the Dual Generation
     Framework, paper Sec. 4.2) through :meth:`ClickDiff.generate`.
@@ -204,6 +204,12 @@ def widget_generate_fn(model_or_checkpoint=None, *, steps: Optional[int] = None,
     bundled checkpoint, a name such as "grab", or a folder); a missing checkpoint raises
     :class:`~clickdiff_lite.errors.CheckpointError` naming the missing file, so callers can fall back to the
     widget's placeholder *visibly*. ``steps`` / ``sampler`` and ``generate_kwargs`` go to :meth:`ClickDiff.generate`.
+    How the grasps are chosen: as ``clickdiff-lite demo`` does (``best_of`` candidates per grasp, default
+    :data:`clickdiff_lite.demo.DEMO_BEST_OF`, each refined with :meth:`~clickdiff_lite.refine.RefineConfig.strict`,
+    the lowest-energy ones kept: :func:`clickdiff_lite.demo.demo_generate_kwargs`), unless ``generate_kwargs``
+    set ``refine`` / ``rank`` themselves; ``best_of=1``: one refined sample per grasp, :meth:`ClickDiff.generate`'s
+    defaults (about 4x faster; on the demo's mug 8 % of the hand's vertices end up inside its thin wall, against
+    1.4 %, and the hand often hooks over the rim: ``benchmarks/bench_click_to_grasp.py``).
 
     The result is :meth:`ClickDiff.generate`'s :class:`~clickdiff_lite.grasps.Grasps` (``vertices`` (S, 778, 3),
     ``joints``, ``mano`` (S, 61), ``contact_maps`` (S, N) or None for the unconditioned baseline, the hand's
@@ -212,6 +218,12 @@ def widget_generate_fn(model_or_checkpoint=None, *, steps: Optional[int] = None,
     and takes an optional ``normals`` (N, 3) keyword (``accepts_normals``: the widget passes its points' normals, so
     the refinement, on by default, has its penetration term).
     """
+    from .demo import DEMO_BEST_OF, demo_generate_kwargs
+
+    choose = demo_generate_kwargs(DEMO_BEST_OF if best_of is None else best_of)
+    if "refine" in generate_kwargs or "rank" in generate_kwargs:
+        choose = {"best_of": choose["best_of"]} if choose else {}
+    generate_kwargs = {**choose, **generate_kwargs}
     model = model_or_checkpoint if isinstance(model_or_checkpoint, ClickDiff) else \
         ClickDiff.from_pretrained(model_or_checkpoint)
     sources = getattr(model, "sources", {}) or {}

@@ -83,8 +83,9 @@ assert points.shape == (2048, 3) and np.abs(points.mean(0)).max() < 0.01  # cent
 # ## The widget
 # `generate_fn(obj_points (N,3), scm (N,5), n_samples, seed) -> Grasps` (`clickdiff_lite.grasps`: `vertices` (S,778,3),
 # the hand's faces and labels, a `label`) is pluggable: `clickdiff_lite.pipeline.widget_generate_fn()` loads the
-# bundled ClickDiff checkpoint (generate's fast default: one refined sample per grasp); without one, the
-# placeholder (labelled).
+# bundled ClickDiff checkpoint and chooses its grasps as `clickdiff-lite demo` does (4 refined candidates per grasp,
+# the lowest-energy ones kept: see "Choosing a better posture" below; `widget_generate_fn(best_of=1)` for
+# `ClickDiff.generate`'s faster one sample per grasp); without one, the placeholder (labelled).
 
 # %%
 # NBVAL_IGNORE_OUTPUT
@@ -204,7 +205,8 @@ else:
 #
 # What refinement alone does not fix: it moves the fingertips onto the clicks, not the hand into a better posture;
 # with one sample per grasp the hand tends to come over the mug's rim and parts of the fingers pass through the
-# thin wall (about 8 % of the hand's vertices inside the mug). The next section chooses a better one.
+# thin wall (about 8 % of the hand's vertices inside the mug). That is why the widget draws several candidates and
+# keeps the best (next section).
 
 # %%
 if TRAINED:
@@ -212,13 +214,14 @@ if TRAINED:
     raw_dev = click_deviation(raw.vertices, w.clicks, hand.scm_labels)
     header = "  ".join(f"{FINGERS[f]:>7}" for f in clicked)
     print(f"mean click deviation over the 4 grasps (mm)   {header}     all")
-    for name, d in (("raw diffusion sample (no refinement)", raw_dev), ("refined (the default, beyond the paper)", dev)):
+    for name, d in (("raw diffusion sample (no refinement)", raw_dev),
+                    ("refined (the widget's: best of 4, strict)", dev)):
         print(f"{name:<44} " + "  ".join(f"{v:7.1f}" for v in d.mean(0)) + f"  {d.mean():6.1f}")
     compare = gallery_figure(
         [dict(obj=mesh, hand_vertices=g.vertices[0].numpy(), hand_faces=hand.faces, finger_labels=hand.finger_labels,
               scm=scm, obj_points=points, click_points=[p for p, _ in clicks], click_fingers=clicked,
               title=f"{label}: {d[0].mean():.1f} mm")
-         for label, g, d in (("raw sample", raw, raw_dev), ("refined (default)", out, dev))],
+         for label, g, d in (("raw sample", raw, raw_dev), ("refined (best of 4)", out, dev))],
         title=f"refinement: beyond the paper (grasp 1; mean click deviation; {HAND})")
 else:
     compare = grasp_figure(mesh, title="placeholder generator: no raw sample to compare (no trained checkpoint)")
@@ -226,29 +229,31 @@ compare
 
 # %% [markdown]
 # ## Choosing a better posture: best of 4 (beyond the paper)
-# `clickdiff-lite demo` generates 4 candidates per grasp, refines every one with a firmer penetration term
+# The widget, like `clickdiff-lite demo`, generates 4 candidates per grasp, refines every one with a firmer penetration term
 # (`RefineConfig.strict()`: the skin kept 1.5 mm off the surface, 80 steps) and keeps the lowest-energy ones
 # (`generate(best_of=4, rank="refined", ...)`, `clickdiff_lite.demo.demo_generate_kwargs`). Over 8 grasps x 3 seeds
 # that is 3.9 mm from the clicks and 1.4 % of the hand inside the mug (`tests/test_demo.py`), for about 4x the time
-# of one refined sample (`benchmarks/bench_click_to_grasp.py`: 1.54 s against 0.35 s).
-# The same clicks, the same seed:
+# of one refined sample (`benchmarks/bench_click_to_grasp.py`: 1.54 s against 0.35 s). Against `ClickDiff.generate`'s
+# own default (one refined sample per grasp), the same clicks, the same seed:
 
 # %%
 if TRAINED:
-    best = generate_fn.model.generate(points, scm, 4, seed=0, normals=normals, **demo_generate_kwargs())
+    best = out  # the widget's grasps: generate(..., **demo_generate_kwargs())
+    assert best.info["best_of"] == demo_generate_kwargs()["best_of"] and best.info["rank"] == "refined"
+    one = generate_fn.model.generate(points, scm, 4, seed=0, normals=normals)  # one refined sample per grasp
     grid = sdf_grid(mesh)
     with torch.no_grad():
         inside = {name: float((grid.query(g.vertices.float()) < 0).float().mean() * 100)
-                  for name, g in (("one sample (default)", out), ("best of 4, strict", best))}
-    best_dev = click_deviation(best.vertices, w.clicks, hand.scm_labels)
-    for name, g, d in (("one sample (default)", out, dev), ("best of 4, strict", best, best_dev)):
+                  for name, g in (("one sample (default)", one), ("best of 4, strict", best))}
+    one_dev = click_deviation(one.vertices, w.clicks, hand.scm_labels)
+    for name, g, d in (("one sample (default)", one, one_dev), ("best of 4, strict", best, dev)):
         print(f"{name:<22} {d.mean():5.1f} mm from the clicks, {inside[name]:4.1f} % of the hand inside the mug")
     assert inside["best of 4, strict"] < inside["one sample (default)"]
     chosen = gallery_figure(
         [dict(obj=mesh, hand_vertices=g.vertices[0].numpy(), hand_faces=hand.faces, finger_labels=hand.finger_labels,
               scm=scm, obj_points=points, click_points=[p for p, _ in clicks], click_fingers=clicked,
               title=f"{name}: {inside[name]:.1f} % inside")
-         for name, g in (("one sample (default)", out), ("best of 4, strict", best))],
+         for name, g in (("one sample (default)", one), ("best of 4, strict", best))],
         title=f"grasp 1, one sample vs the best of 4 (beyond the paper; {HAND})")
 else:
     chosen = grasp_figure(mesh, title="placeholder generator: no candidates to choose from (no trained checkpoint)")

@@ -144,7 +144,9 @@ def test_widget_generate_fn(model, samples, hand):
     fn = widget_generate_fn(model, steps=3)
     out = fn(samples.obj_points[0].numpy(), samples.scm[0].numpy(), 2, 1)
     assert out.vertices.shape == (2, 778, 3) and out.faces.shape == (1538, 3) and "ClickDiff" in out.label
-    assert out.contact_maps.shape == (2, N) and np.allclose(out.vertices, hand(torch.as_tensor(out.mano)).vertices)
+    # the hand of the kept params (posed in a batch of 8 candidates: float32 rounding differs from a batch of 2)
+    assert out.contact_maps.shape == (2, N)
+    assert np.allclose(out.vertices, hand(torch.as_tensor(out.mano)).vertices, atol=1e-6)
 
 
 def test_generate_input_errors(model, samples):

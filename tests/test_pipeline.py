@@ -147,8 +147,16 @@ def test_widget_generate_fn_returns_grasps_with_the_hand_mesh_and_label(samples,
     assert isinstance(out, Grasps) and isinstance(gen, GenerateFn) and out.label == gen.label
     assert out.faces.shape == (1538, 3) and out.finger_labels.shape == out.scm_labels.shape == (778,)
     assert out.mano.shape == (2, 61) and out.joints.shape == (2, 21, 3) and out.contact_maps.shape == (2, N)
-    ref = model.generate(pts, scm, 2, seed=3, steps=2)
+    # the demo's way of choosing (best of 4 refined candidates, strict refinement) unless told otherwise
+    from clickdiff_lite.demo import demo_generate_kwargs
+
+    ref = model.generate(pts, scm, 2, seed=3, steps=2, **demo_generate_kwargs())
     assert np.allclose(out.vertices, ref.vertices, atol=1e-6) and out.info["steps"] == 2 and out.seconds > 0
+    assert out.info["best_of"] == 4 and out.info["rank"] == "refined"
+    one = widget_generate_fn(model, steps=2, best_of=1)(pts, scm, 2, 3)
+    assert np.allclose(one.vertices, model.generate(pts, scm, 2, seed=3, steps=2).vertices, atol=1e-6)
+    raw = widget_generate_fn(model, steps=2, refine=False)(pts, scm, 2, 3)
+    assert not raw.refined and raw.info["best_of"] == 4
     base = ClickDiff(None, ContactModule(n_points=N, timesteps=T, hand=hand, use_contact_map=False)
                      .fit_normalizer(samples.mano).eval())
     out = widget_generate_fn(base, steps=2)(pts, None, 2, 0)
