@@ -205,8 +205,8 @@ def widget_generate_fn(model_or_checkpoint=None, *, steps: Optional[int] = None,
     :class:`~clickdiff_lite.errors.CheckpointError` naming the missing file, so callers can fall back to the
     widget's placeholder *visibly*. ``steps`` / ``sampler`` and ``generate_kwargs`` go to :meth:`ClickDiff.generate`.
     How the grasps are chosen: as ``clickdiff-lite demo`` does (``best_of`` candidates per grasp, default
-    :data:`clickdiff_lite.demo.DEMO_BEST_OF`, each refined with :meth:`~clickdiff_lite.refine.RefineConfig.strict`,
-    the lowest-energy ones kept: :func:`clickdiff_lite.demo.demo_generate_kwargs`), unless ``generate_kwargs``
+    :data:`clickdiff_lite.refine.CHOOSE_BEST_OF`, each refined with :meth:`~clickdiff_lite.refine.RefineConfig.strict`,
+    the lowest-energy ones kept: :func:`clickdiff_lite.refine.choose_kwargs`), unless ``generate_kwargs``
     set ``refine`` / ``rank`` themselves; ``best_of=1``: one refined sample per grasp, :meth:`ClickDiff.generate`'s
     defaults (about 4x faster; on the demo's mug 8 % of the hand's vertices end up inside its thin wall, against
     1.4 %, and the hand often hooks over the rim: ``benchmarks/bench_click_to_grasp.py``).
@@ -218,9 +218,9 @@ def widget_generate_fn(model_or_checkpoint=None, *, steps: Optional[int] = None,
     and takes an optional ``normals`` (N, 3) keyword (``accepts_normals``: the widget passes its points' normals, so
     the refinement, on by default, has its penetration term).
     """
-    from .demo import DEMO_BEST_OF, demo_generate_kwargs
+    from .refine import CHOOSE_BEST_OF, choose_kwargs
 
-    choose = demo_generate_kwargs(DEMO_BEST_OF if best_of is None else best_of)
+    choose = choose_kwargs(CHOOSE_BEST_OF if best_of is None else best_of)
     if "refine" in generate_kwargs or "rank" in generate_kwargs:
         choose = {"best_of": choose["best_of"]} if choose else {}
     generate_kwargs = {**choose, **generate_kwargs}

@@ -50,7 +50,7 @@ from .constants import BETAS, GLOBAL_ORIENT, HAND_POSE, N_FINGERS, N_MANO, TRANS
 from .errors import InputError, check_shape
 
 __all__ = ["RefineConfig", "PointPlaneSDF", "GraspEnergy", "rigid_align", "refine_grasps", "select_best_of",
-           "RefineResult"]
+           "RefineResult", "CHOOSE_BEST_OF", "choose_kwargs"]
 
 #: Length unit of the energies (cm): distances are divided by it.
 UNIT = 0.01
@@ -446,6 +446,20 @@ def refine_grasps(params: Tensor, energy: GraspEnergy) -> RefineResult:
         terms, _ = energy.terms(final, pose0)  # the energy of the config's weights (pen factor 1)
         after = sum(terms.values())
     return RefineResult(final.detach(), before, after.detach(), {k: v.detach() for k, v in terms.items()})
+
+
+#: Candidates per grasp when grasps are chosen for a person to look at (the demo and the click widget).
+CHOOSE_BEST_OF = 4
+
+
+def choose_kwargs(best_of: int = CHOOSE_BEST_OF) -> dict:
+    """The keyword arguments of :meth:`ClickDiff.generate` that choose each grasp among ``best_of`` candidates, every
+    one refined with :meth:`RefineConfig.strict` and the lowest-energy ones kept (``rank="refined"``): how the demo
+    (``clickdiff_lite.demo.demo_generate_kwargs``) and the click widget (``pipeline.widget_generate_fn``) generate.
+    ``best_of=1``: {} (generate's defaults, one refined sample per grasp)."""
+    if isinstance(best_of, bool) or not isinstance(best_of, (int, np.integer)) or best_of < 1:
+        raise InputError(f"best_of must be a positive int (candidates per grasp), got {best_of!r}.")
+    return dict(best_of=int(best_of), refine=RefineConfig.strict(), rank="refined") if best_of > 1 else {}
 
 
 def select_best_of(energy: Tensor, joints: Tensor, keep: int, min_distance: float = 0.01) -> Tensor:

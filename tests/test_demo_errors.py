@@ -128,6 +128,10 @@ def test_demo_best_of_is_checked_and_labelled():
     assert kw["best_of"] == 4 and kw["refine"] == RefineConfig.strict() and kw["rank"] == "refined"
     assert kw["refine"].w_pen > RefineConfig().w_pen and kw["refine"].pen_margin > 0
     assert demo_generate_kwargs(1) == {}
+    from clickdiff_lite.demo import DEMO_BEST_OF
+    from clickdiff_lite.refine import CHOOSE_BEST_OF, choose_kwargs
+
+    assert DEMO_BEST_OF == CHOOSE_BEST_OF and demo_generate_kwargs() == choose_kwargs()  # the widget's choice too
     for bad in (0, -2, 2.5, True):
         with pytest.raises(InputError, match="best_of"):
             demo_generate_kwargs(bad)
