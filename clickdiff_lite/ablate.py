@@ -542,17 +542,15 @@ class _Scorer:
         """Per condition, the ``keep`` of its candidates with the lowest refinement energy that differ
         (:func:`clickdiff_lite.refine.select_best_of`); the energy is the one :meth:`ClickDiff.generate` ranks by
         (``rank="raw"``: of each candidate as the refinement starts it, rigidly aligned onto the SCM)."""
-        from .refine import GraspEnergy, PointPlaneSDF, rigid_align, select_best_of
+        from .refine import GraspEnergy, PointPlaneSDF, select_best_of, starting_params
 
         hand = model.hand()
         picks = []
-        cfg = RefineConfig()
         for j, r in enumerate(self.rows.tolist()):
             pts, nrm = self.metric.obj_points[r], self.metric.obj_normals[r]
-            energy = GraspEnergy(hand, pts, self.metric.scm[r], sdf=PointPlaneSDF(pts, nrm), config=cfg)
+            energy = GraspEnergy(hand, pts, self.metric.scm[r], sdf=PointPlaneSDF(pts, nrm))
             with torch.no_grad():
-                cand = mano[j].to(model.device)
-                e = energy.total(rigid_align(cand, energy) if cfg.align else cand).cpu()
+                e = energy.total(starting_params(mano[j].to(model.device), energy)).cpu()
             picks.append(select_best_of(e, joints[j], keep))
         idx = torch.stack(picks)
         take = lambda x: torch.stack([x[j, idx[j]] for j in range(len(idx))])  # noqa: E731

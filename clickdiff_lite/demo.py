@@ -56,6 +56,7 @@ import numpy as np
 
 from .errors import CheckpointError, InputError
 from .grasps import json_safe
+from .refine import CHOOSE_BEST_OF, choose_kwargs
 
 log = logging.getLogger(__name__)
 
@@ -72,7 +73,7 @@ TRAIN_COMMAND = "bash tools/train_bundled.sh synthetic"
 #: refinement (:meth:`clickdiff_lite.refine.RefineConfig.strict`), which keeps the fingers out of thin walls, every
 #: candidate refined and the lowest-energy ones kept. It costs about K times one refined sample;
 #: ``ClickDiff.generate``'s own default is K = 1 with the default refinement (fast).
-DEMO_BEST_OF = 4  # = clickdiff_lite.refine.CHOOSE_BEST_OF (tests/test_demo_errors.py)
+DEMO_BEST_OF = CHOOSE_BEST_OF  # the click widget's too (clickdiff_lite.refine.choose_kwargs)
 #: Click radius of the default clicks (m), about a finger pad.
 CLICK_RADIUS = 0.01
 #: Voxel size of the intersection volume (m), and the share of hand vertices inside the object (%) above which
@@ -205,8 +206,6 @@ def demo_generate_kwargs(best_of: int = DEMO_BEST_OF) -> dict:
     """The keyword arguments the demo adds to ``ClickDiff.generate_from_clicks``: ``best_of`` candidates, each
     refined with the strict refinement and the lowest-energy ones kept (``rank="refined"``), when ``best_of > 1``;
     else nothing (generate's defaults). The same as the click widget's (:func:`clickdiff_lite.refine.choose_kwargs`)."""
-    from .refine import choose_kwargs
-
     return choose_kwargs(best_of)
 
 

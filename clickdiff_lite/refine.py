@@ -49,8 +49,8 @@ from torch import Tensor
 from .constants import BETAS, GLOBAL_ORIENT, HAND_POSE, N_FINGERS, N_MANO, TRANSL
 from .errors import InputError, check_shape
 
-__all__ = ["RefineConfig", "PointPlaneSDF", "GraspEnergy", "rigid_align", "refine_grasps", "select_best_of",
-           "RefineResult", "CHOOSE_BEST_OF", "choose_kwargs"]
+__all__ = ["RefineConfig", "PointPlaneSDF", "GraspEnergy", "rigid_align", "starting_params", "refine_grasps",
+           "select_best_of", "RefineResult", "CHOOSE_BEST_OF", "choose_kwargs"]
 
 #: Length unit of the energies (cm): distances are divided by it.
 UNIT = 0.01
@@ -205,7 +205,8 @@ class PointPlaneSDF:
                 if len(sel):
                     _, idx = self._tree.query(q[sel], k=1)
                     self._idx = self._idx.clone()
-                    self._idx[torch.as_tensor(sel, device=self.points.device)] = torch.as_tensor(idx, device=self.points.device)
+                    dev = self.points.device
+                    self._idx[torch.as_tensor(sel, device=dev)] = torch.as_tensor(idx, device=dev)
             self._planes = (self.points[self._idx], self.normals[self._idx])
         return self._planes
 
@@ -347,9 +348,9 @@ def rigid_align(params: Tensor, energy: "GraspEnergy") -> Tensor:
     For each hand, the rotation R and translation s that best map the pad centroids H_f of the SCM's touching
     fingers (:func:`clickdiff_lite.tgc.finger_centroids`) onto the means T_f of their SCM points, in the
     least-squares sense: ``min sum_f |R H_f + s - T_f|^2`` (Kabsch's SVD solution, no reflection) with three or
-    more touching fingers; with one or two (a rotation about their axis is free), the translation only. The hand's vertices become ``R v + s``:
-    the global orientation becomes ``R R_orient`` and the translation follows from the root joint, about which
-    MANO rotates (``transl' = R root + s - (root - transl)``).
+    more touching fingers; with one or two (a rotation about their axis is free), the translation only. The
+    hand's vertices become ``R v + s``: the global orientation becomes ``R R_orient`` and the translation follows
+    from the root joint, about which MANO rotates (``transl' = R root + s - (root - transl)``).
 
     Why: the sampled finger pose is usually plausible while the whole hand sits centimetres and tens of degrees
     off its clicks, which the Adam steps (at most ``lr_orient`` radians a step) undo only slowly. Measured on the
@@ -382,6 +383,20 @@ def rigid_align(params: Tensor, energy: "GraspEnergy") -> Tensor:
     return out_params
 
 
+def starting_params(params: Tensor, energy: "GraspEnergy") -> Tensor:
+    """MANO params (S, 61) as :func:`refine_grasps` starts from them: rigidly aligned onto the SCM
+    (:func:`rigid_align`) when ``energy.config.align``, else as given. Best-of-K ranks candidates by the energy of
+    these. After the alignment the energy's SDF forgets its cached nearest points (``reset``, a
+    :class:`PointPlaneSDF`'s): the hands moved by centimetres."""
+    if not energy.config.align:
+        return params
+    out = rigid_align(params, energy)
+    reset = getattr(energy.sdf, "reset", None)
+    if callable(reset):
+        reset()
+    return out
+
+
 def _pen_scale(c: RefineConfig, step: int) -> float:
     """The penetration weight's factor at ``step``: pen_start -> 1 over the first pen_ramp of the steps, then
     1 -> pen_final at the last step before the settle steps (which keep pen_final)."""
@@ -406,11 +421,7 @@ def refine_grasps(params: Tensor, energy: GraspEnergy) -> RefineResult:
         before = energy.total(p0, pose0)
     if c.steps == 0:
         return RefineResult(p0.clone(), before, before.clone(), {})
-    if c.align:
-        p0 = rigid_align(p0, energy)
-        reset = getattr(energy.sdf, "reset", None)
-        if callable(reset):
-            reset()  # the hands moved by centimetres: a cached nearest-point search (PointPlaneSDF) is stale
+    p0 = starting_params(p0, energy)
     orient = p0[:, GLOBAL_ORIENT].clone().requires_grad_(True)
     pose = pose0.clone().requires_grad_(True)
     transl = p0[:, TRANSL].clone().requires_grad_(True)

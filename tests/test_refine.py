@@ -274,3 +274,20 @@ def test_any_hand_layer_refines_like_the_hand_model(hand):
         a = refine_grasps(start, GraspEnergy(hand, obj, scm, config=cfg)).params
         b = refine_grasps(start, GraspEnergy(layer, obj, scm, config=cfg)).params
     torch.testing.assert_close(a, b, atol=1e-4, rtol=0)
+
+
+def test_starting_params_align_only_when_configured_and_forget_the_sdf_cache(hand):
+    """What refine_grasps starts from, and best-of-K ranks by: aligned (a rigid fit) when config.align, the
+    point-plane SDF's cached nearest points forgotten (the hands moved); as given otherwise."""
+    from clickdiff_lite.refine import rigid_align, starting_params
+
+    p_star, obj, scm = _targets(hand, fingers=(0, 1, 2))
+    start = _rotate_hands(hand, p_star, [0.0, 0.4, 0.0], [0.02, 0.0, 0.0])
+    pts, nrm = _sphere()
+    sdf = PointPlaneSDF(pts, nrm)
+    on = GraspEnergy(hand, obj, scm, sdf=sdf, config=RefineConfig())
+    sdf(hand(start).vertices)  # a search: nearest points cached
+    assert sdf._idx is not None
+    assert torch.equal(starting_params(start, on), rigid_align(start, on)) and sdf._idx is None
+    off = GraspEnergy(hand, obj, scm, sdf=sdf, config=RefineConfig(align=False))
+    assert starting_params(start, off) is start

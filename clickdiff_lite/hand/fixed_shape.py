@@ -11,9 +11,10 @@ only the pose-dependent part of linear blend skinning:
     v       = sum_j w_vj (G_j v_posed - G_j J_j) + transl
 
 The chain is walked level by level (MANO's tree is 1 root + 5 fingers x 3 joints: 3 levels below the root), which
-is 3 small batched products instead of smplx's 15 one-joint products, and the skinning blends each vertex's rotation and
-shift in one matrix product and applies them elementwise (no 4 x 4 matrices, no batched 3 x 3 products). It gives the same vertices as :class:`~clickdiff_lite.hand.mano.HandModel`
-(``tests/test_fixed_shape.py``: to 1e-6 m, and the same gradients), about twice as fast forward + backward.
+is 3 small batched products instead of smplx's 15 one-joint products, and the skinning blends each vertex's
+rotation and shift in one matrix product and applies them elementwise (no 4 x 4 matrices, no batched 3 x 3
+products). It gives the same vertices as :class:`~clickdiff_lite.hand.mano.HandModel` (``tests/test_fixed_shape.py``:
+to 1e-6 m, and the same gradients), about twice as fast forward + backward.
 """
 from __future__ import annotations
 

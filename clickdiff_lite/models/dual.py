@@ -507,18 +507,14 @@ class ClickDiff(nn.Module):
         if K > 1 and (rank == "raw" or rcfg is None):  # rank the raw samples, refine only the kept ones
             from ..refine import select_best_of
 
-            def candidate_energy(part):  # each candidate as the refinement starts it: rigidly aligned (when on)
+            from ..refine import starting_params
+
+            def candidate_energy(part):  # each candidate as the refinement would start it (rigidly aligned)
                 p = _shift(part, -centre).to(self.device)
-                if rcfg is not None and rcfg.align:
-                    from ..refine import rigid_align
+                return energy_fn.total(starting_params(p, energy_fn) if rcfg is not None else p).cpu()
 
-                    p = rigid_align(p, energy_fn)
-                    reset = getattr(energy_fn.sdf, "reset", None)
-                    if callable(reset):
-                        reset()
-                return energy_fn.total(p).cpu()
-
-            e_raw = torch.cat([candidate_energy(raw["mano"][i:i + GENERATE_CHUNK]) for i in range(0, total, GENERATE_CHUNK)])
+            e_raw = torch.cat([candidate_energy(raw["mano"][i:i + GENERATE_CHUNK])
+                               for i in range(0, total, GENERATE_CHUNK)])
             keep = select_best_of(e_raw, raw["joints"], n_samples, diverse_mm / 1000.0)
             info["energy_candidates_mean"] = float(e_raw.mean())
         raw = {k: (None if v is None else v[keep]) for k, v in raw.items()}
