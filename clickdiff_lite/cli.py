@@ -102,6 +102,9 @@ def _configure_make_data(p: argparse.ArgumentParser) -> None:
     p.add_argument("--objects-test", nargs="*", default=None, help="test objects (default: the library's)")
     p.add_argument("--workers", type=T.int_in(1, 64, "parallel processes"), default=2,
                    help="parallel processes, one object each (default 2)")
+    p.add_argument("--power-prob", type=T.float_in(0.0, 1.0, what="a probability"), default=0.0,
+                   help="fraction of power grasps (all five fingers and the palm on the object; "
+                        "SynthesisConfig.power_prob; default 0, the bundled dataset's fingertip grasps)")
     p.add_argument("--force", action="store_true",
                    help="regenerate the bundled dataset (data_samples/synthetic, the default --out then), or replace "
                         "a grasps.npz of another spec in --out")
@@ -158,13 +161,16 @@ def _make_data_target(args: argparse.Namespace, spec):
 def cmd_make_data(args: argparse.Namespace) -> int:
     """Synthesise a grasp dataset (resumable), then write its datasheet. Writes ``./runs/synthetic_data`` by
     default; the bundled ``data_samples/synthetic`` only with ``--force`` (nothing is replaced silently)."""
-    from .data.bundle import FILE_NAME, BundleSpec, make_bundle
+    from dataclasses import replace
+
+    from .data.bundle import BUNDLE_SYNTHESIS, FILE_NAME, BundleSpec, make_bundle
 
     if getattr(args, "bimanual", False):
         return _make_bimanual_data(args)
     spec = None if args.datasheet_only else BundleSpec(
         per_train_object=args.per_train_object, per_test_object=args.per_test_object, seed=args.seed,
-        objects_train=tuple(args.objects_train or ()), objects_test=tuple(args.objects_test or ()))
+        objects_train=tuple(args.objects_train or ()), objects_test=tuple(args.objects_test or ()),
+        synthesis=replace(BUNDLE_SYNTHESIS, power_prob=args.power_prob))
     out = _make_data_target(args, spec)
     if not args.datasheet_only:
         path = make_bundle(spec, out, workers=args.workers)

@@ -98,3 +98,50 @@ def test_bundle_is_reproducible(tmp_path):
             assert np.array_equal(a[k], b[k]), k
     assert a["meta"]["key"] == b["meta"]["key"] and a["meta"]["counts"] == b["meta"]["counts"]
     assert set(a["split"]) <= {"train", "val", "test"} and (a["split"][a["object"] == "box_small"] == "test").all()
+
+
+def test_power_grasps_touch_with_the_palm_and_all_fingers(hand):
+    """power_prob=1 (issue 12's power grasps): every kept grasp has all five fingers chosen and a palmar palm
+    vertex within palm_tol of the surface, measured with the independent exact distance; the fingertip-only
+    stream (power_prob=0) is the default's, draw for draw."""
+    from clickdiff_lite.data.synthetic import _hand_kit
+
+    torch.set_num_threads(1)
+    obj = "sphere_medium"
+    r = synthesize_grasps(obj, 3, seed=0, hand=hand, max_attempts=16, progress=False, batch_size=16, steps=120,
+                          power_prob=1.0)
+    assert len(r) >= 2, f"too few power grasps kept to check: {r.report}"
+    assert r.chosen.all(), "a power grasp chooses all five fingers"
+    mesh = load_object(obj)
+    sdist = SurfaceDistance(mesh.vertices, mesh.faces)
+    with torch.no_grad():
+        verts = hand(torch.as_tensor(r.params)).vertices.double().numpy()
+    palmar = _hand_kit(hand, SynthesisConfig().n_components).palmar_ids.numpy()
+    palm_d = np.stack([sdist(v[palmar])[0] for v in verts]).min(1)
+    assert (palm_d <= SynthesisConfig().palm_tol + 1e-5).all(), f"palm off the surface: {palm_d * 1000} mm"
+    kw = dict(hand=hand, max_attempts=4, progress=False, batch_size=4, steps=10)
+    a, b = synthesize_grasps(OBJECT, 2, seed=3, **kw), synthesize_grasps(OBJECT, 2, seed=3, power_prob=0.0, **kw)
+    assert np.array_equal(a.params, b.params)
+    with pytest.raises(Exception, match="power_prob"):
+        SynthesisConfig(power_prob=1.5)
+
+
+def test_power_fields_leave_the_fingertip_bundle_key_alone():
+    """The dataset key of a spec without power grasps is the one it had before SynthesisConfig had the power
+    fields (bundle.POWER_FIELDS); with power grasps the key changes (another dataset)."""
+    import hashlib
+    import json
+
+    from clickdiff_lite.data.bundle import POWER_FIELDS, BundleSpec
+    from clickdiff_lite.data.synthetic import SYNTHESIS_VERSION
+    from clickdiff_lite.hand.standin import _cache_key
+
+    spec = BundleSpec(objects_train=("bowl",), objects_test=("mug",))
+    d = dataclasses.asdict(spec)
+    for k in POWER_FIELDS:
+        d["synthesis"].pop(k)
+    old = hashlib.sha1(json.dumps({"spec": d, "v": SYNTHESIS_VERSION, "hand": _cache_key()}, sort_keys=True,
+                                  default=str).encode()).hexdigest()[:12]
+    assert spec.key() == old
+    power = dataclasses.replace(spec, synthesis=dataclasses.replace(spec.synthesis, power_prob=0.3))
+    assert power.key() != old

@@ -45,6 +45,8 @@ from .synthetic import SYNTHESIS_VERSION, SynthesisConfig, synthesize_grasps
 log = logging.getLogger(__name__)
 
 BUNDLE_FORMAT = "clickdiff_lite.synthetic_grasps/1"
+#: SynthesisConfig fields of the power grasps (issue 12), left out of a spec's key when power_prob is 0.
+POWER_FIELDS = ("power_prob", "w_palm", "palm_tol")
 FILE_NAME = "grasps.npz"
 
 #: Synthesis settings of the bundled dataset: the quality bar tightened to >= 3 fingers with a pad vertex within
@@ -86,8 +88,12 @@ def _spec_key(spec) -> str:
     """12 hex digits that change with the spec (a dataclass), the synthesis version and the stand-in hand."""
     from ..hand.standin import _cache_key
 
-    blob = json.dumps({"spec": asdict(spec), "v": SYNTHESIS_VERSION, "hand": _cache_key()}, sort_keys=True,
-                      default=str)
+    d = asdict(spec)
+    syn = d.get("synthesis")
+    if isinstance(syn, dict) and not syn.get("power_prob"):  # without power grasps, the keys made before they existed
+        for k in POWER_FIELDS:
+            syn.pop(k, None)
+    blob = json.dumps({"spec": d, "v": SYNTHESIS_VERSION, "hand": _cache_key()}, sort_keys=True, default=str)
     return hashlib.sha1(blob.encode()).hexdigest()[:12]
 
 

@@ -19,6 +19,10 @@ weights ``w_v`` and ``V`` all 778 hand vertices:
       E_contact = sum_{f in F} [ softmin_{v in P_f} phi(v) ]^2 + 0.1 [ sum_{v in P_f} w_v relu(phi(v)) ]^2
 
   ``softmin`` with temperature 1 mm; the second term lays the pad flat rather than touching with its rim;
+- palm (power grasps only, ``SynthesisConfig.power_prob``, off by default; issue 12: grasps that hold rather
+  than graze): all five fingers are chosen and ``w_palm [ softmin_{v in palm} phi(v) ]^2`` pulls the palm's palmar
+  vertices onto the surface too; a power grasp is kept only with a palm vertex within ``palm_tol`` (8 mm: with
+  the fingers on the surface as well, the palm of this hand rarely gets closer on a box's flat side);
 - penetration (no hand vertex inside the object)::
 
       E_pen = sum_{v in V} relu(-phi(v)) + relu(-phi(v))^2
@@ -104,6 +108,11 @@ class SynthesisConfig:
         max_self_overlap: quality bar, finger sphere-chain overlap (m).
         sdf_pitch: target SDF grid pitch (m); the resolution follows, capped by ``sdf_max_resolution``.
         init_tilt_deg: largest tilt of the palm normal away from the surface normal at the start.
+        power_prob: fraction of attempts that are **power grasps** (0 = off, the bundled dataset's setting): all
+            five fingers touch and the palm is pulled onto the surface too, by ``w_palm * E_palm`` with
+            ``E_palm = [softmin_{v in palm} phi(v)]^2`` (mm^2, the palm's palmar vertices, temperature 1 mm); a
+            power attempt is kept only if a palm vertex ends within ``palm_tol`` of the surface.
+        w_palm, palm_tol: the palm term's weight and the power grasps' quality bar (m).
     """
 
     batch_size: int = 64
@@ -135,6 +144,9 @@ class SynthesisConfig:
     init_tilt_deg: float = 25.0
     init_open: tuple = (0.2, 0.7)
     init_depth: tuple = (0.0, 0.02)
+    power_prob: float = 0.0
+    w_palm: float = 2.0
+    palm_tol: float = 0.008
 
     def __post_init__(self):
         p = np.asarray(self.finger_count_probs, dtype=np.float64)
@@ -147,6 +159,8 @@ class SynthesisConfig:
             raise InputError(f"min_scm_fingers must be in 0..5, got {self.min_scm_fingers}.")
         if not 2 <= self.min_touching <= 5:
             raise InputError(f"min_touching must be in 2..5 (touching fingers a kept grasp needs), got {self.min_touching}.")
+        if not 0.0 <= self.power_prob <= 1.0:
+            raise InputError(f"power_prob must be a probability in [0, 1] (0 = fingertip grasps only), got {self.power_prob}.")
         if not 1 <= self.n_components <= 45:
             raise InputError(f"n_components must be in 1..45, got {self.n_components}.")
 
@@ -256,6 +270,7 @@ class _HandKit:
     chain_r: torch.Tensor         # (S,) radius (m)
     chain_f: torch.Tensor         # (S,) finger id
     palm_ids: list                # joints whose mean is the palm centre
+    palmar_ids: torch.Tensor      # (P,) the palm's vertices on its palmar side (the power grasps' E_palm)
 
 
 def _segment_points(f: int):
@@ -319,12 +334,28 @@ def _hand_kit(hand, n_components: int) -> _HandKit:
         chain_a=torch.tensor(a_list), chain_b=torch.tensor(b_list), chain_t=torch.tensor(t_list, dtype=torch.float32),
         chain_r=torch.tensor(r_list, dtype=torch.float32), chain_f=torch.tensor(f_list),
         palm_ids=[0] + [FINGER_JOINTS[f][0] for f in range(1, 5)],
+        palmar_ids=torch.as_tensor(_palmar_vertices(V, J, fl)),
     )
     _KIT_CACHE[key] = kit
     return kit
 
 
 _KIT_CACHE: dict = {}
+
+
+def _palmar_vertices(V: np.ndarray, J: np.ndarray, finger_labels: np.ndarray) -> np.ndarray:
+    """Ids of the rest hand's palm vertices (no finger label) on the palmar side: more than 3 mm in front of
+    the plane through the wrist and the index and pinky MCPs (its normal signed toward the thumb, as
+    :func:`clickdiff_lite.hand.parts.pad_directions`) and beyond the wrist's first 2 cm."""
+    wrist = J[0]
+    n = np.cross(J[1] - wrist, J[7] - wrist)
+    n /= np.linalg.norm(n)
+    if n @ (J[[13, 14, 15, 16]].mean(0) - wrist) < 0:
+        n = -n
+    along = J[4] - wrist
+    along /= np.linalg.norm(along)
+    ids = np.nonzero((finger_labels < 0) & ((V - wrist) @ n > 0.003) & ((V - wrist) @ along > 0.02))[0]
+    return ids if len(ids) else np.nonzero(finger_labels < 0)[0]
 
 
 def _sphere_chain(kit: _HandKit, joints: torch.Tensor) -> torch.Tensor:
@@ -447,6 +478,9 @@ def _initial_state(kit: _HandKit, pts: torch.Tensor, nrm: torch.Tensor, g: torch
     idx = torch.randint(0, pts.shape[0], (B,), generator=g)
     s, n = pts[idx], _unit(nrm[idx])
     chosen = _choose_fingers(g, B, cfg)
+    # power grasps (cfg.power_prob; drawn only when on, so the fingertip-only stream of draws is unchanged)
+    power = (torch.rand(B, generator=g) < cfg.power_prob) if cfg.power_prob > 0 else torch.zeros(B, dtype=torch.bool)
+    chosen[power] = True
     betas = torch.zeros(B, 10)
     rnd = torch.rand(B, generator=g) >= cfg.betas_zero_prob
     betas[rnd] = (cfg.betas_std * torch.randn(int(rnd.sum()), 10, generator=g)).clamp(-1.0, 1.0)
@@ -496,7 +530,7 @@ def _initial_state(kit: _HandKit, pts: torch.Tensor, nrm: torch.Tensor, g: torch
         ok = pen <= 0.001
         first = torch.where(ok.any(1), ok.float().argmax(1), torch.full((B,), len(offsets) - 1))
         params[:, TRANSL] = t + n * offsets[first][:, None]
-    return {"params": params, "chosen": chosen, "coeffs": c0, "approach": n, "surface_point": s}
+    return {"params": params, "chosen": chosen, "coeffs": c0, "approach": n, "surface_point": s, "power": power}
 
 
 def _softmin(x: torch.Tensor, tau: float, mask: torch.Tensor) -> torch.Tensor:
@@ -508,8 +542,8 @@ def _softmin(x: torch.Tensor, tau: float, mask: torch.Tensor) -> torch.Tensor:
 
 
 def _energies(kit: _HandKit, sdf, params: torch.Tensor, coeffs: torch.Tensor, chosen: torch.Tensor,
-              w_pen: float, cfg: SynthesisConfig):
-    """Per-attempt energy terms (B,) and the hand output."""
+              w_pen: float, cfg: SynthesisConfig, power: torch.Tensor | None = None):
+    """Per-attempt energy terms (B,) and the hand output; ``power`` (B,) bool: the attempts with E_palm."""
     out = kit.hand(params)
     v, j = out.vertices, out.joints
     B = v.shape[0]
@@ -530,6 +564,11 @@ def _energies(kit: _HandKit, sdf, params: torch.Tensor, coeffs: torch.Tensor, ch
     total = (cfg.w_contact * e_contact + w_pen * e_pen + cfg.w_self * e_self + cfg.w_prior * e_prior
              + cfg.w_limit * e_limit)
     terms = {"contact": e_contact, "pen": e_pen, "self": e_self, "prior": e_prior, "limit": e_limit}
+    if power is not None and bool(power.any()):
+        palm_phi = phi[:, kit.palmar_ids]
+        e_palm = _softmin(palm_phi, 1.0, torch.ones_like(palm_phi, dtype=torch.bool)) ** 2 * power
+        total = total + cfg.w_palm * e_palm
+        terms["palm"] = e_palm
     return total, terms, out
 
 
@@ -560,7 +599,7 @@ def _optimise(kit: _HandKit, sdf, init: dict, cfg: SynthesisConfig, trace_every:
         frac = step / max(cfg.steps - 1, 1)
         w_pen = cfg.w_pen_start + (cfg.w_pen - cfg.w_pen_start) * min(1.0, 1.5 * frac)
         params = assemble()
-        total, terms, _ = _energies(kit, sdf, params, coeffs, init["chosen"].float(), w_pen, cfg)
+        total, terms, _ = _energies(kit, sdf, params, coeffs, init["chosen"].float(), w_pen, cfg, init.get("power"))
         if trace_every and step % trace_every == 0:
             trace.append((step, params.detach().clone(), {k: v.detach().clone() for k, v in terms.items()}))
         opt.zero_grad(set_to_none=True)
@@ -630,7 +669,7 @@ def synthesize_grasps(mesh, n: int, seed: int = 0, *, hand=None, config: Synthes
         if b == 0 and trace_every:
             trace = [(s, p, t) for s, p, t in tr] + [(cfg.steps, params.clone(), None)]
             trace = {"steps": trace, "init": init}
-        verdict = _judge(kit, sdf, mesh, params, cfg)
+        verdict = _judge(kit, sdf, mesh, params, cfg, init["power"].numpy())
         report.attempted += B
         report.batches += 1
         for i in range(B):
@@ -668,8 +707,9 @@ def synthesize_grasps(mesh, n: int, seed: int = 0, *, hand=None, config: Synthes
     )
 
 
-def _judge(kit: _HandKit, sdf, mesh, params: torch.Tensor, cfg: SynthesisConfig) -> dict:
-    """Clamp poses to the joint limits and check the quality bar with exact distances; reason per attempt."""
+def _judge(kit: _HandKit, sdf, mesh, params: torch.Tensor, cfg: SynthesisConfig, power=None) -> dict:
+    """Clamp poses to the joint limits and check the quality bar with exact distances; reason per attempt
+    (``power`` (B,) bool: attempts that also need the palm within ``cfg.palm_tol`` of the surface)."""
     pose = params[:, HAND_POSE]
     excess = torch.maximum(pose - kit.upper, kit.lower - pose).amax(-1).clamp_min(0).numpy()
     final = params.clone()
@@ -683,11 +723,15 @@ def _judge(kit: _HandKit, sdf, mesh, params: torch.Tensor, cfg: SynthesisConfig)
                       region_labels=np.asarray(kit.hand.scm_labels))
     touching = q["finger_distance"] <= cfg.contact_tol
     scm_touching = q["region_distance"] <= cfg.scm_tau
+    palm_off = np.zeros(len(final), dtype=bool)
+    if power is not None and bool(np.asarray(power).any()):
+        pal = grasp_quality(out.vertices, mesh, kit.palmar_ids[None], sdf=sdf)  # (B, 1): the palm's nearest vertex
+        palm_off = np.asarray(power, dtype=bool) & (pal["finger_distance"][:, 0] > cfg.palm_tol)
     reasons = []
     for i in range(len(final)):
         if not finite[i]:
             reasons.append("nonfinite")
-        elif touching[i].sum() < cfg.min_touching or scm_touching[i].sum() < cfg.min_scm_fingers:
+        elif touching[i].sum() < cfg.min_touching or scm_touching[i].sum() < cfg.min_scm_fingers or palm_off[i]:
             reasons.append("contact")
         elif q["penetration"][i] > cfg.max_penetration:
             reasons.append("penetration")
