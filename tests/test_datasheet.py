@@ -55,7 +55,9 @@ def test_stats_come_from_the_file(tmp_path, hand):
     assert st["penetration_mm"]["median"] == pytest.approx(float(np.median(pen)), abs=1e-5)
     assert st["total_report"]["attempted"] == 192 and st["total_report"]["passed"] == 12 + 6
     assert st["command"] == ("clickdiff-lite make-data --per-train-object 5 --per-test-object 3 --seed 3 "
-                             "--objects-train sphere_small box_small --objects-test cylinder_can --workers 2")
+                             "--objects-train sphere_small box_small --objects-test cylinder_can --workers 2 "
+                             f"--out {path.parent}")  # not the bundled folder: the command names where it goes
+    assert not st["bundled"]
     bars = {name: ok for name, ok, _ in st["bars"]}
     assert bars["median deepest penetration <= 3.0 mm"] and not bars[">= 3000 grasps"]
     assert st["pose"]["finger_pose_mean_std_rad"] > 0 and set(st["pose"]["diversity_mm_per_object"]) == {

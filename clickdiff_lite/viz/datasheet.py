@@ -26,7 +26,7 @@ def _view_for(hand_vertices: np.ndarray) -> tuple:
 
 
 def render_gallery(npz_path, path, *, n_objects: int = 8, per_object: int = 1, columns: int = 4, seed: int = 0,
-                   hand=None, dpi: int = 90) -> Path:
+                   hand=None, dpi: int = 90, title: str = "Bundled synthetic grasps") -> Path:
     """PNG of ``per_object`` grasps on each of ``n_objects`` objects (training and unseen test objects), the hand
     coloured by finger; returns the path. The grasps are a seeded random choice (not the best ones)."""
     import torch
@@ -60,7 +60,7 @@ def render_gallery(npz_path, path, *, n_objects: int = 8, per_object: int = 1, c
     handles = [Patch(color=C.FINGER_RGB[f], label=nm) for f, nm in enumerate(FINGERS)] + [Patch(color=C.PALM_RGB, label="palm")]
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
     label = "stand-in hand, not MANO" if getattr(hand, "is_standin", True) else "MANO hand"
-    fig.suptitle(f"Bundled synthetic grasps, seeded random picks ({label}); letters = touching fingers", fontsize=10)
+    fig.suptitle(f"{title}, seeded random picks ({label}); letters = touching fingers", fontsize=10)
     fig.tight_layout(rect=(0, 0.05, 1, 0.95))
     return save_png(fig, path, dpi=dpi)
 
@@ -78,7 +78,8 @@ def write_datasheet(npz_path, readme=None, gallery=None, *, hand=None, with_gall
     st = datasheet_stats(npz, hand=hand)
     rel = None
     if with_gallery and st["n"]:
-        render_gallery(npz, gallery, hand=hand)
+        render_gallery(npz, gallery, hand=hand,
+                       title="Bundled synthetic grasps" if st.get("bundled", True) else f"Synthetic grasps ({npz.parent})")
         try:
             rel = gallery.resolve().relative_to(readme.parent.resolve()).as_posix()
         except ValueError:
