@@ -315,9 +315,10 @@ assert after < L_semantic
 # The same step, repeated by the readable loop `clickdiff_lite.train.train`: Adam, warm-up then cosine learning
 # rate, EMA weights for sampling, z-rotation augmentation of object and hand. The quick preset's network is small.
 #
-# *Beyond the paper:* `prior_map="scm"` (`SemanticModuleConfig`'s default, through `"auto"`) makes the network
-# predict a *correction* to the map computed from the SCM alone (1 on the touched points, 0 from 5 mm);
-# `prior_map="none"` is the paper's module, which predicts the whole map. A training run takes it from
+# *Beyond the paper, an option:* `prior_map="scm"` makes the network predict a *correction* to the map computed
+# from the SCM alone (1 on the touched points, 0 from 5 mm); `prior_map="none"` (the default) is the paper's
+# module, which predicts the whole map: the option did not beat it (`clickdiff_lite/models/semantic_module.py`
+# has the numbers), so it is not the default. A training run takes it from
 # `TrainConfig.prior_map` (printed below). The network's input also holds each finger's proximity field
 # (`cond_features="proximity"`, beyond the paper too; `"raw"` is the paper's).
 
