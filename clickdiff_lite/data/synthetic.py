@@ -345,13 +345,11 @@ _KIT_CACHE: dict = {}
 
 def _palmar_vertices(V: np.ndarray, J: np.ndarray, finger_labels: np.ndarray) -> np.ndarray:
     """Ids of the rest hand's palm vertices (no finger label) on the palmar side: more than 3 mm in front of
-    the plane through the wrist and the index and pinky MCPs (its normal signed toward the thumb, as
-    :func:`clickdiff_lite.hand.parts.pad_directions`) and beyond the wrist's first 2 cm."""
-    wrist = J[0]
-    n = np.cross(J[1] - wrist, J[7] - wrist)
-    n /= np.linalg.norm(n)
-    if n @ (J[[13, 14, 15, 16]].mean(0) - wrist) < 0:
-        n = -n
+    the plane through the wrist and the index and pinky MCPs (:func:`clickdiff_lite.hand.parts.palm_normal`) and
+    beyond the wrist's first 2 cm."""
+    from ..hand.parts import palm_normal
+
+    wrist, n = J[0], palm_normal(J)
     along = J[4] - wrist
     along /= np.linalg.norm(along)
     ids = np.nonzero((finger_labels < 0) & ((V - wrist) @ n > 0.003) & ((V - wrist) @ along > 0.02))[0]

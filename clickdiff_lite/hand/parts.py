@@ -36,6 +36,19 @@ def labels_from_weights(weights):
     return finger, segment, scm
 
 
+def palm_normal(rest_joints) -> np.ndarray:
+    """Unit vector (3,): the normal of the plane through the wrist and the index and pinky MCPs of the rest
+    skeleton (21, 3), signed toward the thumb (which sits on the palm side: -y in MANO's canonical frame, for both
+    hands): the direction the palm faces."""
+    J = np.asarray(rest_joints, dtype=np.float64)
+    if J.ndim != 2 or J.shape[0] < 21 or J.shape[1] != 3:
+        raise InputError(f"rest_joints must have shape (21, 3), got {J.shape}.")
+    wrist = J[0]
+    n = np.cross(J[1] - wrist, J[7] - wrist)
+    n /= np.linalg.norm(n)
+    return -n if n @ (J[[13, 14, 15, 16]].mean(0) - wrist) < 0 else n
+
+
 def pad_directions(rest_joints) -> np.ndarray:
     """Unit vectors (5, 3): the direction each finger's pad faces at rest, thumb..pinky (from the skeleton only).
 
@@ -44,13 +57,7 @@ def pad_directions(rest_joints) -> np.ndarray:
     normal made orthogonal to its distal bone; the thumb's pad faces the index finger's PIP.
     """
     J = np.asarray(rest_joints, dtype=np.float64)
-    if J.ndim != 2 or J.shape[0] < 21 or J.shape[1] != 3:
-        raise InputError(f"rest_joints must have shape (21, 3), got {J.shape}.")
-    wrist = J[0]
-    n = np.cross(J[1] - wrist, J[7] - wrist)
-    n /= np.linalg.norm(n)
-    if n @ (J[[13, 14, 15, 16]].mean(0) - wrist) < 0:
-        n = -n
+    n = palm_normal(J)
     out = np.zeros((N_FINGERS, 3))
     for f, chain in enumerate(FINGER_JOINTS):
         d = J[16 + f] - J[chain[2]]
