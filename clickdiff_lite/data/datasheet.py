@@ -132,11 +132,12 @@ def datasheet_stats(npz_path, hand=None) -> dict:
     test_objs = [n for n in names if counts[n]["test"] > 0]
     import hashlib
 
+    bundled = _is_bundled(npz)
     st = {"path": str(npz), "file": {"name": npz.name, "bytes": npz.stat().st_size,
                                      "sha256": hashlib.sha256(npz.read_bytes()).hexdigest()},
           "n": S, "counts": counts, "split_counts": {s: int((split == s).sum()) for s in ("train", "val", "test")},
-          "train_objects": train_objs, "test_objects": test_objs, "meta": meta, "bundled": _is_bundled(npz),
-          "command": _command(meta) + (" --force" if _is_bundled(npz) else f" --out {npz.parent}")}
+          "train_objects": train_objs, "test_objects": test_objs, "meta": meta, "bundled": bundled,
+          "command": _command(meta) + (" --force" if bundled else f" --out {npz.parent}")}
     for key, label in (("touching", "pad"), ("scm_touching", "scm")):
         if key in b:
             t = np.asarray(b[key], bool)
@@ -230,6 +231,8 @@ def _hist_table(hist: list, title: str) -> list:
 
 
 def render_markdown(st: dict, gallery_rel: str | None) -> str:
+    from .bundle import POWER_FIELDS
+
     meta = st["meta"]
     bundled = st.get("bundled", True)
     again = "`clickdiff-lite make-data --datasheet-only --force`" if bundled else \
@@ -259,7 +262,7 @@ def render_markdown(st: dict, gallery_rel: str | None) -> str:
     if syn:
         keys = [k for k in ("batch_size", "steps", "min_touching", "min_scm_fingers", "contact_tol", "max_penetration",
                             "max_limit_excess", "max_self_overlap", "w_pen_start", "w_pen", "finger_count_probs") if k in syn]
-        keys += [k for k in ("power_prob", "w_palm", "palm_tol") if syn.get("power_prob")]
+        keys += [k for k in POWER_FIELDS if syn.get("power_prob")]
         L += ["Synthesis settings: " + ", ".join(f"`{k}={syn[k]}`" for k in keys) + ".", ""]
     L += ["## Issue bars", "", "| bar | value | |", "|---|---:|---|"]
     L += [f"| {name} | {val} | {'pass' if ok else '**FAIL**'} |" for name, ok, val in st["bars"]]

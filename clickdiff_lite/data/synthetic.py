@@ -414,7 +414,7 @@ def _choose_fingers(g: torch.Generator, B: int, cfg: SynthesisConfig) -> torch.T
 
 # ----------------------------------------------------------------------------------------- quality check
 def grasp_quality(hand_vertices, mesh, pads_ids, pads_w=None, *, sdf=None, near: float = 0.006,
-                  region_labels=None) -> dict:
+                  region_labels=None, palm_ids=None) -> dict:
     """Exact quality numbers of grasps of one object.
 
     Args:
@@ -424,11 +424,13 @@ def grasp_quality(hand_vertices, mesh, pads_ids, pads_w=None, *, sdf=None, near:
         sdf: optional grid; vertices whose grid value exceeds ``near`` keep the grid value (they are far from
             the surface either way), the rest get the exact distance.
         region_labels: optional (778,) finger id per vertex (-1 = none), e.g. ``HandModel.scm_labels``.
+        palm_ids: optional (P,) vertex ids (the power grasps' palmar palm vertices).
     Returns:
         dict of numpy arrays: ``finger_distance`` (B, 5) m, nearest pad vertex to the surface per finger (negative
         inside); ``penetration`` (B,) m, deepest vertex inside (>= 0); with ``region_labels`` also
         ``region_distance`` (B, 5) m, the smallest signed distance of finger f's labelled vertices (a finger
-        "touches" in the SCM's sense when this is <= tau: some fingertip vertex is within tau of the surface).
+        "touches" in the SCM's sense when this is <= tau: some fingertip vertex is within tau of the surface);
+        with ``palm_ids`` also ``palm_distance`` (B,) m, the smallest signed distance of those vertices.
     """
     from ..objects import signed_distance
 
@@ -451,6 +453,8 @@ def grasp_quality(hand_vertices, mesh, pads_ids, pads_w=None, *, sdf=None, near:
     pad_d = d[:, ids]  # (B, 5, K)
     pad_d = torch.where(mask[None], pad_d, torch.full_like(pad_d, float("inf")))
     out = {"finger_distance": pad_d.amin(-1).numpy(), "penetration": (-d.amin(1)).clamp_min(0).numpy()}
+    if palm_ids is not None:
+        out["palm_distance"] = d[:, torch.as_tensor(palm_ids)].amin(1).numpy()
     if region_labels is not None:
         lab = torch.as_tensor(np.asarray(region_labels))
         out["region_distance"] = torch.stack(
@@ -717,14 +721,12 @@ def _judge(kit: _HandKit, sdf, mesh, params: torch.Tensor, cfg: SynthesisConfig,
     with torch.no_grad():
         out = kit.hand(safe)
         ov = self_overlap(kit, out.joints).amax((1, 2)).numpy()
+    power = np.zeros(len(final), dtype=bool) if power is None else np.asarray(power, dtype=bool)
     q = grasp_quality(out.vertices, mesh, kit.pads_ids, kit.pads_w, sdf=sdf,
-                      region_labels=np.asarray(kit.hand.scm_labels))
+                      region_labels=np.asarray(kit.hand.scm_labels), palm_ids=kit.palmar_ids if power.any() else None)
     touching = q["finger_distance"] <= cfg.contact_tol
     scm_touching = q["region_distance"] <= cfg.scm_tau
-    palm_off = np.zeros(len(final), dtype=bool)
-    if power is not None and bool(np.asarray(power).any()):
-        pal = grasp_quality(out.vertices, mesh, kit.palmar_ids[None], sdf=sdf)  # (B, 1): the palm's nearest vertex
-        palm_off = np.asarray(power, dtype=bool) & (pal["finger_distance"][:, 0] > cfg.palm_tol)
+    palm_off = power & (q["palm_distance"] > cfg.palm_tol) if power.any() else power
     reasons = []
     for i in range(len(final)):
         if not finite[i]:
