@@ -19,7 +19,7 @@ LAYERS = {
     # 1: what the paper's objects are made of
     "hand": 1, "objects": 1, "grasps": 1,
     # 2: contact maps, SCMs and what is computed from them
-    "contact": 2, "tgc": 2, "metrics": 2, "refine": 2,
+    "contact": 2, "tgc": 2, "metrics": 2, "refine": 2, "headroom": 2,
     # 3: datasets
     "data": 3, "io": 3,
     # 4: what ClickDiff is: the losses, the networks, the diffusion process, the two modules; the generic loop
