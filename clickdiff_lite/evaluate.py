@@ -278,8 +278,8 @@ def generate_for_conditions(model, cond_samples, rows: torch.Tensor, cfg: EvalCo
     for k, r in enumerate(tqdm(chunks, desc="generating", disable=not progress, leave=False)):
         rep = r.repeat_interleave(K)
         pts = cond_samples.obj_points[rep]
-        cond = None
-        if model.semantic is not None and contact_maps is None:
+        cond = None  # given maps: the semantic chain does not run, but a contact module with scm_condition reads it
+        if model.semantic is not None and (contact_maps is None or getattr(model.contact, "scm_condition", False)):
             cond = model.semantic.condition_from_batch({f: getattr(cond_samples, f)[rep]
                                                         for f in ("scm", "binary", "gaussian")})
         g = torch.Generator().manual_seed(cfg.seed + k)

@@ -80,6 +80,11 @@ def configure_train(p: argparse.ArgumentParser) -> None:
                    help="resume <out>/last.pt even when its saved config differs in fields that break an exact "
                         "resume (batch size, lr, seed, ...; see clickdiff_lite.train.RESUME_FREE_FIELDS)")
     p.add_argument("--no-augment", action="store_true", help="no random z-rotation of the training grasps")
+    p.add_argument("--contact-pool", default=None, choices=["max", "moments"],
+                   help="contact module: how its encoder pools the object and the contact map (max: the paper's "
+                        "max-pool; moments: also the contact region's moments, beyond the paper)")
+    p.add_argument("--scm-condition", action="store_true",
+                   help="contact module: also condition on the SCM beside the contact map (beyond the paper)")
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -106,6 +111,10 @@ def cmd_train(args: argparse.Namespace) -> int:
                              "--condition scm (conditioned on the contact map: the dual model's second stage) or "
                              "none (the unconditioned single-stage baseline).")
         over.update(use_contact_map=cond == "scm")
+        if args.contact_pool is not None:
+            over["net"] = {"contact_pool": args.contact_pool}
+        if args.scm_condition:
+            over["scm_condition"] = True
     else:
         over.update(condition=cond)
     bimanual = args.data in BIMANUAL_DATA

@@ -99,6 +99,7 @@ class TrainConfig:
     # module options (checkpoints written before these fields stored them in ``extra``: :func:`upgrade_config_dict`)
     denoiser: str = "point"             # semantic: "point" (per-point, any N) | "flat" (official layout, fixed N)
     use_contact_map: bool = True        # contact: condition on the contact map (False: the unconditioned baseline)
+    scm_condition: bool = False         # contact: also condition on the SCM (beyond the paper's Eq. 3)
     unit: float = DEFAULT_UNIT          # contact: length unit of L_V and L_TGC in metres (0.01 = cm)
     net: dict[str, Any] = field(default_factory=dict)  # overrides of the denoiser's config fields
     cond_features: str = "proximity"    # semantic: "raw" (the paper) | "proximity" (+ the SCM's proximity field)

@@ -12,8 +12,8 @@ import torch
 
 from clickdiff_lite.errors import InputError
 from clickdiff_lite.models.denoisers import (
-    ContactDenoiser, ContactDenoiserConfig, FlatSemanticDenoiser, FlatSemanticDenoiserConfig, ParamNormalizer,
-    SemanticDenoiser, SemanticDenoiserConfig,
+    N_MOMENTS, ContactDenoiser, ContactDenoiserConfig, FlatSemanticDenoiser, FlatSemanticDenoiserConfig,
+    ParamNormalizer, SemanticDenoiser, SemanticDenoiserConfig, contact_moments,
 )
 from clickdiff_lite.models.diffusion import NoiseSchedule, ddim_sample, randn, x0_prediction_loss
 from clickdiff_lite.models.pointnet import PointNetEncoder, knn_indices, timestep_embedding
@@ -239,6 +239,43 @@ def test_condition_is_used_and_ignored_when_unconditioned():
     con0.load_state_dict(con.state_dict())
 
 
+# ------------------------------------------------------------------------------------- contact_pool="moments"
+def test_contact_moments_of_a_known_region():
+    # 4 points; points 0 and 1 in contact (heat 1 -> weight 1), point 2 at heat 0.75 (weight 0.5), point 3 none.
+    pts = torch.tensor([[[0.01, 0.0, 0.0], [-0.01, 0.0, 0.0], [0.0, 0.02, 0.0], [0.0, 0.0, 0.05]]],
+                       dtype=torch.float64)
+    heat = torch.tensor([[[1.0], [1.0], [0.75], [0.0]]], dtype=torch.float64)
+    feats = torch.tensor([[[1.0, 0.0], [3.0, 0.0], [0.0, 5.0], [100.0, 100.0]]], dtype=torch.float64)
+    out = contact_moments(pts, heat, feats, xyz_scale=10.0)
+    assert out.shape == (1, N_MOMENTS + 2)
+    w = torch.tensor([1.0, 1.0, 0.5, 0.0], dtype=torch.float64) / 2.5
+    mean = (w[:, None] * pts[0]).sum(0)                           # (0, 0.004, 0)
+    assert out[0, 0] == pytest.approx(2.5 / 4)                     # mass: mean weight
+    assert torch.allclose(out[0, 1:4], mean * 10.0)
+    d = pts[0] - mean
+    cov = (w[:, None, None] * d[:, :, None] * d[:, None, :]).sum(0)
+    want = torch.stack([cov[0, 0], cov[1, 1], cov[2, 2], cov[0, 1], cov[0, 2], cov[1, 2]]) * 50.0 ** 2
+    assert torch.allclose(out[0, 4:10], want)
+    assert cov[0, 0] * 2500 == pytest.approx((2 * 0.01 ** 2 / 2.5) * 2500)   # x spread of the two contacts
+    assert torch.allclose(out[0, 10:], torch.tensor([(1 + 3) / 2.5, 0.5 * 5 / 2.5], dtype=torch.float64))
+    # no contact at all: zeros but the mass (0), no NaN
+    assert torch.equal(contact_moments(pts, torch.zeros_like(heat), feats, 10.0), torch.zeros(1, N_MOMENTS + 2,
+                                                                                               dtype=torch.float64))
+
+
+def test_moments_pool_sees_where_the_contact_is_and_stays_permutation_invariant():
+    d = make_inputs(2, 150)
+    net = seeded(ContactDenoiser, contact_pool="moments").eval()
+    perm = torch.randperm(150)
+    y = net(d["m_t"], d["t"], d["pts"], d["contact"])
+    assert (y - net(d["m_t"], d["t"], d["pts"][:, perm], d["contact"][:, perm])).abs().max() < 1e-5
+    assert net.proj.in_features == seeded(ContactDenoiser).proj.in_features + N_MOMENTS + 64  # quick: 64 point feats
+    # the unconditioned baseline has no contact region: the option changes nothing there
+    assert seeded(ContactDenoiser, contact_pool="moments", use_contact_map=False).moments is False
+    with pytest.raises(InputError, match="contact_pool must be one of"):
+        ContactDenoiserConfig(contact_pool="mean")
+
+
 # --------------------------------------------------------------------------------------------------- overfitting
 def _overfit(net, call, x0, t, noise, steps=300, lr=3e-3):
     sched = NoiseSchedule.cosine(1000)
@@ -255,7 +292,8 @@ def _overfit(net, call, x0, t, noise, steps=300, lr=3e-3):
 
 
 @pytest.mark.parametrize("name,min_ratio",
-                         [("semantic", 50.0), ("flat", 1e3), ("contact", 1e3), ("contact-uncond", 1e3)])
+                         [("semantic", 50.0), ("flat", 1e3), ("contact", 1e3), ("contact-moments", 1e3),
+                          ("contact-uncond", 1e3)])
 def test_each_denoiser_overfits_one_batch(name, min_ratio):
     """x0-prediction on one fixed batch (fixed t and noise): the loss drops by a large factor in 300 Adam steps.
     Semantic: random per-point targets, the hardest case for a per-point network."""
@@ -270,8 +308,9 @@ def test_each_denoiser_overfits_one_batch(name, min_ratio):
     elif name == "flat":
         net, x0 = seeded(FlatSemanticDenoiser, n_points=N), target_map
         call = lambda n, x, t: n(x, t, d["pts"], d["scm"])  # noqa: E731
-    elif name == "contact":
-        net, x0 = seeded(ContactDenoiser), target_mano
+    elif name in ("contact", "contact-moments"):
+        net = seeded(ContactDenoiser, contact_pool="moments" if name == "contact-moments" else "max")
+        x0 = target_mano
         call = lambda n, x, t: n(x, t, d["pts"], d["contact"])  # noqa: E731
     else:
         net, x0 = seeded(ContactDenoiser, use_contact=False), target_mano

@@ -225,3 +225,39 @@ def test_semantic_prior_map_starts_at_the_scm_derived_map(toy):
         SemanticModule(n_points=64, condition="gm", prior_map="scm")
     with pytest.raises(InputError, match="prior_map"):
         SemanticModule(n_points=64, prior_map="heat")
+
+
+def test_contact_module_with_the_scm_condition(samples, hand, tmp_path):
+    """scm_condition (beyond the paper): the SCM is read beside the map, changes the prediction, is required, and
+    the option survives training, a checkpoint and the dual loop."""
+    torch.manual_seed(0)
+    con = ContactModule(n_points=N, hand=hand, scm_condition=True, net={"contact_pool": "moments"})
+    con.fit_normalizer(samples.mano)
+    assert con.net_config.contact_channels == 6 and "scm" in con.batch_fields
+    batch = samples.tensors()
+    pts, m, t = batch["obj_points"][:2], torch.randn(2, 61), torch.tensor([10, 500])
+    heat = batch["contact_heatmap"][:2]
+    a = con.model_fn(pts, batch["scm"][:2])(m, t, heat)
+    b = con.model_fn(pts, batch["scm"][:2].flip(-1))(m, t, heat)            # the same touches, other fingers
+    assert (a - b).abs().max() > 1e-4
+    with pytest.raises(InputError, match="scm_condition=True"):
+        con.model_fn(pts)
+    with pytest.raises(InputError, match="one hand"):
+        ContactModuleConfig(scm_condition=True, use_contact_map=False)
+    before = fixed_loss(con, batch)
+    assert fixed_loss(overfit(con, batch, 60), batch) < 0.7 * before
+    # TrainConfig -> module -> checkpoint -> back, and the dual loop hands the SCM to it
+    cfg = TrainConfig.preset("quick", module="contact", n_points=N, batch_size=4, steps=2, warmup_steps=1, log_every=1,
+                             scm_condition=True, out_dir=str(tmp_path / "scm"))
+    res = train_module(cfg, samples, hand=hand, progress=False)
+    back = ContactModule.from_checkpoint(res.checkpoint)
+    assert back.scm_condition and back.net_config.contact_channels == 6
+    from clickdiff_lite.models.dual import ClickDiff
+
+    model = ClickDiff(SemanticModule(n_points=N), back)
+    heats, params = model.sample_batch(pts, batch["scm"][:2], steps=2)
+    assert params.shape == (2, 61) and torch.isfinite(params).all()
+    _, given = model.sample_batch(pts, batch["scm"][:2], steps=2, contact_map=heat)
+    assert torch.isfinite(given).all()
+    with pytest.raises(InputError, match="semantic module conditioned on the SCM"):
+        model.sample_batch(pts, None, steps=2, contact_map=heat)

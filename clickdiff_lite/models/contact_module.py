@@ -27,7 +27,7 @@ from typing import Any, ClassVar, Optional
 import torch
 from torch import Tensor, nn
 
-from ..constants import N_MANO
+from ..constants import N_FINGERS, N_MANO
 from ..errors import InputError
 from ..losses import DEFAULT_UNIT, LossWeights, contact_loss
 from .checkpoint import checkpoint_extra, module_from_state
@@ -52,10 +52,14 @@ class ContactModuleConfig(DiffusionModuleConfig):
     see :mod:`clickdiff_lite.losses`). hand_side: "right" | "left". net: overrides of the denoiser config.
     hands: 1 (61 params of the ``hand_side`` hand) | 2 (the bimanual model, paper Sec. 5 / Table 2: right | left
     params (2, 61) denoised as one 122-vector given both hands' maps; :class:`~.bimanual.BimanualContactModule`);
-    a stored config without the field is 1.
+    a stored config without the field is 1. scm_condition: also condition on the SCM (B, N, 5) beside the contact
+    map, per point ``[C, SCM]`` (6 channels; beyond the paper, whose Eq. 3 sees C and O only: the map says where
+    the hand touches, not which finger touches where, so a map touched on two opposite sides fits a hand turned
+    either way - ``docs/headroom.md``); one hand only; a stored config without the field is False.
     """
 
     use_contact_map: bool = True
+    scm_condition: bool = False
     lambda_theta: float = 1.0
     unit: float = DEFAULT_UNIT
     hand_side: str = "right"
@@ -70,6 +74,9 @@ class ContactModuleConfig(DiffusionModuleConfig):
             raise InputError(f"unit must be a positive length in metres (0.01 = cm), got {self.unit}.")
         if self.hands not in (1, 2):
             raise InputError(f"hands must be 1 (one hand) or 2 (both hands, paper Table 2), got {self.hands!r}.")
+        if self.scm_condition and (self.hands != 1 or not self.use_contact_map):
+            raise InputError("scm_condition=True needs one hand (hands=1) and the contact map (use_contact_map=True), "
+                             f"got hands={self.hands}, use_contact_map={self.use_contact_map}.")
 
 
 class ContactModule(nn.Module):
@@ -92,8 +99,9 @@ class ContactModule(nn.Module):
         if c.hands != self.HANDS:
             raise InputError(f"{type(self).__name__} builds hands={self.HANDS}, the config says hands={c.hands}: for "
                              f"two hands use clickdiff_lite.models.bimanual.BimanualContactModule.")
+        channels = c.hands * (1 + N_FINGERS if c.scm_condition else 1)
         self.net_config = ContactDenoiserConfig.preset(c.width, use_contact_map=c.use_contact_map,
-                                                       n_params=N_MANO * c.hands, contact_channels=c.hands, **c.net)
+                                                       n_params=N_MANO * c.hands, contact_channels=channels, **c.net)
         self.net = ContactDenoiser(self.net_config)
         self.normalizer = ParamNormalizer(N_MANO * c.hands)
         self.schedule = NoiseSchedule.make(c.schedule, c.timesteps)
@@ -111,8 +119,8 @@ class ContactModule(nn.Module):
         return cls(ContactModuleConfig(
             use_contact_map=bool(cfg.use_contact_map), width=cfg.width, n_points=cfg.n_points,
             timesteps=cfg.timesteps, schedule=cfg.schedule, lambda_alpha=cfg.lambda_alpha,
-            lambda_beta=cfg.lambda_beta, lambda_theta=cfg.lambda_theta, unit=float(cfg.unit), net=dict(cfg.net)),
-            hand=hand)
+            lambda_beta=cfg.lambda_beta, lambda_theta=cfg.lambda_theta, unit=float(cfg.unit), net=dict(cfg.net),
+            scm_condition=bool(getattr(cfg, "scm_condition", False))), hand=hand)
 
     def checkpoint_extra(self) -> dict[str, Any]:
         """What :func:`clickdiff_lite.train.save_checkpoint` stores beside the weights to rebuild this module
@@ -182,10 +190,28 @@ class ContactModule(nn.Module):
         return self.config.n_points
 
     # ---------------------------------------------------------------------------------------------- network
-    def model_fn(self, obj_points: Tensor):
+    @property
+    def scm_condition(self) -> bool:
+        """Whether the module also reads the SCM (``ContactModuleConfig.scm_condition``, beyond the paper)."""
+        return bool(self.config.scm_condition)
+
+    def model_fn(self, obj_points: Tensor, scm: Optional[Tensor] = None):
         """The x0 predictor ``fn(m_t (B, 61), t (B,), contact (B, N) | None) -> m0_hat (B, 61)`` (standardised)
-        for fixed object points (B, N, 3)."""
-        return lambda m, t, contact=None: self.net(m, t, obj_points, contact if self.use_contact_map else None)
+        for fixed object points (B, N, 3) and, with :attr:`scm_condition`, a fixed SCM (B, N, 5) in {0, 1}."""
+        if not self.scm_condition:
+            return lambda m, t, contact=None: self.net(m, t, obj_points, contact if self.use_contact_map else None)
+        if scm is None or tuple(scm.shape) != (*obj_points.shape[:2], N_FINGERS):
+            got = None if scm is None else tuple(scm.shape)
+            raise InputError(f"this contact module is conditioned on the SCM too (scm_condition=True): pass scm of "
+                             f"shape ({obj_points.shape[0]}, {obj_points.shape[1]}, {N_FINGERS}), got {got}.")
+        scm = scm.to(obj_points.dtype)
+
+        def fn(m, t, contact=None):
+            if contact is None:
+                raise InputError("this contact module needs the contact map (B, N) beside the SCM.")
+            c = contact[..., None] if contact.dim() == 2 else contact
+            return self.net(m, t, obj_points, torch.cat([c.to(scm.dtype), scm], dim=-1))
+        return fn
 
     #: Batch fields :meth:`training_loss` reads when a batch has them: none (all it reads is :attr:`batch_fields`).
     optional_batch_fields: tuple[str, ...] = ()
@@ -201,7 +227,7 @@ class ContactModule(nn.Module):
             fields.append("contact_heatmap")
         if self.weights.beta > 0:
             fields.append("hand_vertices")
-        if self.weights.theta > 0:
+        if self.weights.theta > 0 or self.scm_condition:
             fields.append("scm")
         return tuple(fields)
 
@@ -213,7 +239,7 @@ class ContactModule(nn.Module):
                              "train_samples.mano) before training (before train(), which copies it into the EMA).")
         pts = batch["obj_points"]
         contact = batch["contact_heatmap"] if self.use_contact_map else None
-        fn = self.model_fn(pts)
+        fn = self.model_fn(pts, batch["scm"] if self.scm_condition else None)
         x0 = self.normalizer.normalize(batch["mano"])
         pred = x0_prediction_loss(self.schedule, lambda m, t: fn(m, t, contact), x0, generator=generator)
         w = self.weights
@@ -229,14 +255,15 @@ class ContactModule(nn.Module):
     @torch.no_grad()
     def sample(self, obj_points: Tensor, contact: Optional[Tensor] = None, *, sampler: str = "ddim",
                steps: Optional[int] = None, eta: Optional[float] = None, generator: Optional[torch.Generator] = None,
-               seed: Optional[int] = None, progress: bool = False) -> Tensor:
+               seed: Optional[int] = None, progress: bool = False, scm: Optional[Tensor] = None) -> Tensor:
         """Sample MANO params (B, 61) (physical units) for object points (B, N, 3) and a fixed contact map (B, N)
-        (ignored when ``use_contact_map=False``), without the semantic module."""
+        (ignored when ``use_contact_map=False``), without the semantic module; ``scm`` (B, N, 5) with
+        :attr:`scm_condition`."""
         if self.use_contact_map and contact is None:
             raise InputError("this contact module is conditioned on a contact map: pass contact (B, N) in [0, 1].")
         if generator is None:
             generator = torch.Generator().manual_seed(0 if seed is None else int(seed))
-        fn = self.model_fn(obj_points)
+        fn = self.model_fn(obj_points, scm)
         z = diffusion_sample(self.schedule, lambda m, t: fn(m, t, contact), (obj_points.shape[0], self.normalizer.dim),
                              kind=sampler, steps=steps, eta=eta, generator=generator, device=obj_points.device,
                              progress=progress)

@@ -35,6 +35,7 @@ from .pointnet import PointNetEncoder, TimestepEmbedding, PointLayer
 __all__ = [
     "SemanticDenoiserConfig", "FlatSemanticDenoiserConfig", "ContactDenoiserConfig",
     "SemanticDenoiser", "FlatSemanticDenoiser", "ContactDenoiser", "ParamNormalizer", "ResBlock",
+    "CONTACT_POOLS", "N_MOMENTS", "contact_moments",
 ]
 
 _ACTIVATIONS = (None, "sigmoid", "tanh")
@@ -138,12 +139,17 @@ class ContactDenoiserConfig(_PresetConfig):
 
     contact_channels: per-point channels of the contact condition (1: the contact map). use_contact_map: False
     gives the unconditioned baseline (same architecture, the contact channels are fed zeros; ``use_contact`` is its
-    old name). xyz_scale: as in :class:`SemanticDenoiserConfig`.
+    old name). xyz_scale: as in :class:`SemanticDenoiserConfig`. contact_pool: how the object and its contact map
+    become the global feature g: "max" (the PointNet's max-pool over the points, as the paper's encoder) or
+    "moments" (beyond the paper: also, per contact channel, what :func:`contact_moments` computes - where the
+    contact region is, how it spreads, how large it is, and the contact-weighted mean of the per-point features;
+    the max-pool alone has to find the contact region through its one maximum per feature).
     """
 
     n_params: int = N_MANO
     contact_channels: int = 1
     use_contact_map: bool = True
+    contact_pool: str = "max"
     use_normals: bool = False
     xyz_scale: float = 10.0
     point_widths: tuple[int, ...] = (32, 64)
@@ -163,6 +169,39 @@ class ContactDenoiserConfig(_PresetConfig):
         if self.n_params < 1 or self.contact_channels < 1:
             raise InputError(f"n_params and contact_channels must be >= 1, got {self.n_params}, "
                              f"{self.contact_channels}.")
+        if self.contact_pool not in CONTACT_POOLS:
+            raise InputError(f"contact_pool must be one of {CONTACT_POOLS} ('max': the paper's max-pool; "
+                             f"'moments': also the contact region's moments), got {self.contact_pool!r}.")
+
+
+#: :attr:`ContactDenoiserConfig.contact_pool` values.
+CONTACT_POOLS = ("max", "moments")
+#: Features :func:`contact_moments` adds per contact channel besides the pooled per-point features: mass (1),
+#: centroid (3), covariance (6 distinct entries).
+N_MOMENTS = 10
+
+
+def contact_moments(points: Tensor, contact: Tensor, per_point: Tensor, xyz_scale: float) -> Tensor:
+    """The contact region's moments, per contact channel (beyond the paper; ``contact_pool="moments"``).
+
+    points (B, N, 3) metres (object frame); contact (B, N, K) heat in [0, 1] (paper Sec. 4.1: 1 at contact, 0 at
+    2 cm); per_point (B, N, F) the encoder's per-point features. The weights ``w = clip(2 heat - 1, 0, 1)`` keep
+    the points within 1 cm of the hand. Per channel: the mass ``mean(w)``; the w-weighted centroid times
+    ``xyz_scale``; the w-weighted covariance (xx, yy, zz, xy, xz, yz) times ``(5 xyz_scale)^2`` (a 2 cm region ->
+    O(1)); the w-weighted mean of the per-point features. A channel without contact gives zeros but its mass.
+    Returns (B, K * (N_MOMENTS + F)).
+    """
+    w = (2.0 * contact.clamp(0.0, 1.0) - 1.0).clamp_min(0.0)                  # (B, N, K)
+    total = w.sum(1)                                                           # (B, K)
+    wn = w / total[:, None].clamp_min(1e-6)                                   # sums to 1 (or 0) over N
+    mean = torch.einsum("bnk,bnc->bkc", wn, points)                           # (B, K, 3)
+    d = points[:, :, None] - mean[:, None]                                    # (B, N, K, 3)
+    cov = torch.einsum("bnk,bnki,bnkj->bkij", wn, d, d)                        # (B, K, 3, 3)
+    iu = torch.tensor([[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]], device=points.device)
+    feats = torch.einsum("bnk,bnf->bkf", wn, per_point)                       # (B, K, F)
+    out = torch.cat([(total / points.shape[1])[..., None], mean * xyz_scale,
+                     cov[..., iu[0], iu[1]] * (5.0 * xyz_scale) ** 2, feats], dim=-1)
+    return out.flatten(1)
 
 
 # ------------------------------------------------------------------------------------------------ input checks
@@ -357,7 +396,9 @@ class ContactDenoiser(nn.Module):
         in_ch = 3 + (3 if c.use_normals else 0) + c.contact_channels
         self.time_embed = TimestepEmbedding(c.time_dim)
         self.encoder = PointNetEncoder(in_ch, c.point_widths, c.global_dim, norm=c.norm)
-        ctx = c.time_dim + self.encoder.global_dim
+        self.moments = c.contact_pool == "moments" and c.use_contact_map
+        extra = c.contact_channels * (N_MOMENTS + self.encoder.point_dim) if self.moments else 0
+        ctx = c.time_dim + self.encoder.global_dim + extra
         self.proj = nn.Linear(c.n_params + ctx, c.hidden)
         self.blocks = nn.ModuleList(ResBlock(c.hidden, ctx) for _ in range(c.n_blocks))
         self.out = nn.Sequential(nn.LayerNorm(c.hidden), nn.SiLU(), nn.Linear(c.hidden, c.n_params))
@@ -376,7 +417,9 @@ class ContactDenoiser(nn.Module):
             parts.append(_per_point("contact", contact, B, N, c.contact_channels, obj_points))
         else:
             parts.append(obj_points.new_zeros(B, N, c.contact_channels))
-        _, g = self.encoder(torch.cat(parts, dim=-1))
+        per_point, g = self.encoder(torch.cat(parts, dim=-1))
+        if self.moments:
+            g = torch.cat([g, contact_moments(obj_points, parts[-1], per_point, c.xyz_scale)], dim=-1)
         temb = self.time_embed(_batch_t(t, B, obj_points.device))
         ctx = torch.cat([temb, g], dim=-1)
         h = self.proj(torch.cat([x_t.to(obj_points.dtype), ctx], dim=-1))

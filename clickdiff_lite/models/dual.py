@@ -341,7 +341,7 @@ class ClickDiff(nn.Module):
         eta = con.schedule.default_eta(sampler) if eta is None else float(eta)
         pairs = con.schedule.sampling_timesteps(sampler, steps, spacing)
         sem_fn = sem.model_fn(obj_points, cond) if sem is not None else None
-        con_fn = con.model_fn(obj_points)
+        con_fn = con.model_fn(obj_points, self._scm_for_contact(cond))
         c = randn((B, n), g, device=dev) if sem is not None else None
         m = randn((B, N_MANO), g, device=dev)
         try:
@@ -387,6 +387,16 @@ class ClickDiff(nn.Module):
                 m = con_step(m, t, tp, c_final)
         heat = sem.to_heatmap(c).clamp(0.0, 1.0)
         return heat, con.normalizer.denormalize(m)
+
+    def _scm_for_contact(self, cond: Optional[Tensor]) -> Optional[Tensor]:
+        """The SCM (B, n, 5) a contact module with ``scm_condition`` reads (beyond the paper): the semantic module's
+        condition when that is the SCM; None for a contact module that reads the contact map only."""
+        if not getattr(self.contact, "scm_condition", False):
+            return None
+        if self.semantic is None or self.semantic.condition != "scm" or cond is None:
+            raise InputError("this contact module is conditioned on the SCM too (scm_condition=True): it needs a "
+                             "semantic module conditioned on the SCM and the SCM as cond (B, n, 5).")
+        return cond
 
     @torch.no_grad()
     def generate(self, obj_points, scm=None, n_samples: int = 8, *, sampler: str = "ddim",
