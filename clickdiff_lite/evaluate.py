@@ -505,8 +505,10 @@ def map_quality(pred: torch.Tensor, gt: torch.Tensor, threshold: float = 0.75) -
 # ------------------------------------------------------------------------------------------ methods
 def default_methods(data: str = "synthetic", folder=None, device="cpu") -> dict[str, Any]:
     """The methods of the table, loaded from ``folder`` (default ``data_samples/checkpoints/<data>``):
-    "ClickDiff (SCM, dual)" and "No contact condition (single stage)"; also "Dual, unconditioned semantic module"
-    when ``semantic_none.pt`` is there, and :data:`CVAE_LABEL` (the GrabNet-style baseline,
+    "ClickDiff (SCM, dual)" and "No contact condition (single stage)"; also :data:`MAP_ONLY_LABEL` (the paper's
+    contact module, which reads the contact map only) when ``contact.pt`` reads the SCM too and the folder holds the
+    map-only module as :data:`MAP_ONLY_FILE`; "Dual, unconditioned semantic module" when ``semantic_none.pt`` is
+    there, and :data:`CVAE_LABEL` (the GrabNet-style baseline,
     :mod:`clickdiff_lite.models.cvae`) when ``cvae.pt`` is: its "+ refinement" row is the GraspTTA-style baseline
     (the CVAE's grasp fitted at test time to the contacts, here the SCM, as GraspTTA fits to its predicted map)."""
     from .models.checkpoint import bundled_checkpoint_dir
@@ -514,8 +516,13 @@ def default_methods(data: str = "synthetic", folder=None, device="cpu") -> dict[
 
     folder = Path(folder) if folder is not None else bundled_checkpoint_dir(data)
     methods = {"ClickDiff (SCM, dual)": ClickDiff.from_pretrained(folder, condition="scm", device=device)}
+    if (folder / MAP_ONLY_FILE).is_file():
+        methods[MAP_ONLY_LABEL] = ClickDiff.from_pretrained(folder, condition="scm", contact_file=MAP_ONLY_FILE,
+                                                            device=device)
     if (folder / "semantic_none.pt").is_file():
+        map_only = MAP_ONLY_FILE if (folder / MAP_ONLY_FILE).is_file() else None  # the SCM-reading one needs an SCM
         methods["Dual, no SCM (unconditioned semantic)"] = ClickDiff.from_pretrained(folder, condition="none",
+                                                                                      contact_file=map_only,
                                                                                       device=device)
     methods["No contact condition (single stage)"] = ClickDiff.from_pretrained(
         folder, condition="none", contact_file="contact_none.pt", device=device)
@@ -525,6 +532,12 @@ def default_methods(data: str = "synthetic", folder=None, device="cpu") -> dict[
         methods[CVAE_LABEL] = GraspCVAE.from_checkpoint(folder / "cvae.pt", map_location=device).eval()
     return methods
 
+
+#: The contact module of paper Eq. 3 (the contact map and the object only) in a folder whose ``contact.pt`` also
+#: reads the SCM (``ContactModuleConfig.scm_condition``, beyond the paper), and the name of its rows.
+MAP_ONLY_FILE = "contact_map_only.pt"
+MAP_ONLY_LABEL = "ClickDiff (SCM, dual), the paper's contact module (map only)"
+MAP_ONLY_GT_LABEL = "The paper's contact module (map only) given the GT map (diagnostic)"
 
 #: The name of the GrabNet-style CVAE baseline's rows (paper Table 1's "GN"; + refinement: "GA", GraspTTA-style).
 CVAE_LABEL = "GrabNet-style CVAE (baseline, object only)"
@@ -592,6 +605,11 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
             maps["SCM-derived map (distance to the touched points, 5 mm)"] = map_quality(scm_maps[rows][:, None],
                                                                                        gt_rows)
             maps["Ground-truth map"] = map_quality(gt_rows, gt_rows)
+        elif cfg.diagnostics and name == MAP_ONLY_LABEL:  # the paper's contact module on the same GT maps
+            _, dv, dj, ds = generate_for_conditions(model, cond, rows, cfg, progress,
+                                                    contact_maps=cond.contact_heatmap)
+            results[MAP_ONLY_GT_LABEL] = {**score(dv, dj, metric, rows, sdfs, volume=cfg.volume,
+                                                  simulate=cfg.simulate), "seconds": ds, "condition": "given map"}
     if cfg.calibration:
         results.update(calibration_rows(metric, rows, sdfs, cfg.seed, volume=cfg.volume, simulate=cfg.simulate))
 
@@ -616,6 +634,11 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
         notes.append("'+ refinement' rows: the same samples refined (clickdiff_lite.refine, beyond the paper: TGC + "
                      "touch + penetration + pose prior, Adam); the rows without it are the raw diffusion samples (the paper's "
                      "interleaved loop: the row so named).")
+    first = next(iter(methods.values()), None)
+    if getattr(getattr(first, "contact", None), "scm_condition", False):
+        notes.append("The default contact module reads the SCM beside the contact map (ContactModuleConfig."
+                     "scm_condition, beyond the paper's Eq. 3): its 'given the GT map' row gets the ground truth's "
+                     f"SCM too; '{MAP_ONLY_LABEL}' rows: the module of Eq. 3, the map only (docs/headroom.md).")
     if CVAE_LABEL in results:
         notes.append(f"'{CVAE_LABEL}': GrabNet's CoarseNet re-made (clickdiff_lite.models.cvae: object -> grasp, no "
                      "contact condition); its '+ refinement' row is the GraspTTA-style baseline (the grasp fitted to the "

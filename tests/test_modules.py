@@ -261,3 +261,5 @@ def test_contact_module_with_the_scm_condition(samples, hand, tmp_path):
     assert torch.isfinite(given).all()
     with pytest.raises(InputError, match="semantic module conditioned on the SCM"):
         model.sample_batch(pts, None, steps=2, contact_map=heat)
+    with pytest.raises(InputError, match="contact_map_only.pt"):
+        ClickDiff(SemanticModule(n_points=N, condition="bm"), back)

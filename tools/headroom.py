@@ -1,7 +1,7 @@
 """How far a change could take issue 12's unmet numbers: oracle bounds for the contact and the semantic module.
 
-    python tools/headroom.py [--data grab|synthetic] [--checkpoint DIR] [--per-object 30] [--k 16]
-                             [--train-per-object 10] [--threads 1]
+    python tools/headroom.py [--data grab|synthetic] [--checkpoint DIR] [--contact-file contact_map_only.pt]
+                             [--per-object 30] [--k 16] [--train-per-object 10] [--threads 1]
 
 1. The contact module given the ground-truth contact map (the "given the GT map" row of ``clickdiff-lite eval``,
    raw DDIM-40 samples, no refinement): K samples per condition, then
@@ -108,6 +108,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", default="grab", choices=("grab", "synthetic"))
     ap.add_argument("--checkpoint", default=None, help="checkpoint folder (default: the bundled one of --data)")
+    ap.add_argument("--contact-file", default=None,
+                    help="the contact module's file in the folder (default contact.pt; contact_map_only.pt: the "
+                         "paper's)")
     ap.add_argument("--per-object", type=int, default=30, help="test conditions per object (the eval's default)")
     ap.add_argument("--k", type=int, default=16, help="samples per condition for the best-of-k oracle")
     ap.add_argument("--train-per-object", type=int, default=10, help="train conditions per object (maps only)")
@@ -117,7 +120,7 @@ def main(argv=None) -> int:
 
     from clickdiff_lite.models.dual import ClickDiff
 
-    model = ClickDiff.from_pretrained(args.checkpoint or args.data)
+    model = ClickDiff.from_pretrained(args.checkpoint or args.data, contact_file=args.contact_file)
     print(f"{args.data}, stand-in hand, raw DDIM-40 samples, seed 0")
     _print("1. contact module given the ground-truth map (test)",
            contact_rows(model, args.data, args.per_object, args.k))

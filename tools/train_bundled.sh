@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Train the bundled ClickDiff checkpoints of one dataset and write them to data_samples/checkpoints/<data>/:
 #   semantic_scm.pt   Semantic Conditional Module conditioned on the SCM
-#   contact.pt        Contact Conditional Module conditioned on the contact map (the dual model's second stage)
+#   contact.pt        Contact Conditional Module conditioned on the contact map and the SCM (the dual model's second
+#                     stage; CON_FLAGS: beyond the paper, docs/headroom.md)
+#   contact_map_only.pt  the same conditioned on the contact map only (paper Eq. 3; CON_FLAGS="" gives it as contact.pt)
 #   contact_none.pt   the same contact architecture trained without any contact condition (unconditioned baseline)
 #   semantic_none.pt  (only with WITH_SEMANTIC_NONE=1) the semantic module without a condition
 #   training_curves.png, README.md (sizes, steps, times and the exact command of each checkpoint)
@@ -24,6 +26,7 @@ SEM_BATCH=${SEM_BATCH:-32}
 SEM_LAMBDA_BETA=${SEM_LAMBDA_BETA:-0}
 CON_STEPS=${CON_STEPS:-20000}
 CON_BATCH=${CON_BATCH:-64}
+CON_FLAGS=${CON_FLAGS:---contact-pool moments --scm-condition}
 EMA=${EMA:-0.999}
 THREADS=${THREADS:-1}
 mkdir -p "$OUT" "$RUNS"
@@ -41,9 +44,13 @@ start=$(date +%s)
 train semantic_scm --module semantic --condition scm --steps "$SEM_STEPS" --batch-size "$SEM_BATCH" \
   --lambda-beta "$SEM_LAMBDA_BETA" &
 p1=$!
-train contact --module contact --condition scm --steps "$CON_STEPS" --batch-size "$CON_BATCH" &
+# shellcheck disable=SC2086 - CON_FLAGS is a list of flags
+train contact --module contact --condition scm --steps "$CON_STEPS" --batch-size "$CON_BATCH" $CON_FLAGS &
 p2=$!
 wait $p2
+if [ -n "$CON_FLAGS" ]; then  # the paper's map-only module beside it, while the semantic module trains
+  train contact_map_only --module contact --condition scm --steps "$CON_STEPS" --batch-size "$CON_BATCH"
+fi
 train contact_none --module contact --condition none --steps "$CON_STEPS" --batch-size "$CON_BATCH" &
 p3=$!
 wait $p1
@@ -59,7 +66,7 @@ echo "all trainings: $(( $(date +%s) - start )) s wall"
   echo
   echo "EMA weights only (\`clickdiff_lite.pipeline.export_checkpoint\`). Stand-in hand (not MANO)."
   echo "Trained with \`bash tools/train_bundled.sh $DATA\` (SEM_STEPS=$SEM_STEPS SEM_BATCH=$SEM_BATCH SEM_LAMBDA_BETA=$SEM_LAMBDA_BETA"
-  echo "CON_STEPS=$CON_STEPS CON_BATCH=$CON_BATCH EMA=$EMA, two runs at a time, $THREADS torch thread each);"
+  echo "CON_STEPS=$CON_STEPS CON_BATCH=$CON_BATCH CON_FLAGS=\"$CON_FLAGS\" EMA=$EMA, two runs at a time, $THREADS torch thread each);"
   echo "the exact command of each file is below. Evaluate with \`clickdiff-lite eval --data $DATA --split test\`."
   echo
   tail -n +2 "$RUNS/summary.md"

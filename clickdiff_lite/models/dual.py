@@ -225,6 +225,12 @@ class ClickDiff(nn.Module):
         if semantic is None and contact.use_contact_map:
             raise InputError("this contact module is conditioned on a contact map, so ClickDiff needs the semantic "
                              "module that generates it; only a use_contact_map=False module runs without one.")
+        if getattr(contact, "scm_condition", False) and (semantic is None or semantic.condition != "scm"):
+            got = ("no semantic module" if semantic is None else
+                   f"a semantic module conditioned on {semantic.condition!r}")
+            raise InputError(f"this contact module reads the SCM beside the contact map (scm_condition=True), so it "
+                             f"needs a semantic module conditioned on the SCM, got {got}; pair the other semantic "
+                             f"modules with a map-only contact module (contact_file='contact_map_only.pt').")
         if semantic is not None and semantic.schedule.T != contact.schedule.T:
             raise InputError(f"the two modules must share the number of diffusion steps T for the dual loop, got "
                              f"semantic T={semantic.schedule.T} and contact T={contact.schedule.T}.")
