@@ -233,7 +233,7 @@ compare
 # (`RefineConfig.strict()`: the skin kept 1.5 mm off the surface, 80 steps) and keeps the lowest-energy ones
 # (`generate(best_of=4, rank="refined", ...)`, `clickdiff_lite.demo.demo_generate_kwargs`). Over 8 grasps x 3 seeds
 # that is 3.6 mm from the clicks and 0.8 % of the hand inside the mug (`tests/test_demo.py`), for about 4.5x the time
-# of one refined sample (`benchmarks/bench_click_to_grasp.py`: 1.62 s against 0.36 s). Against `ClickDiff.generate`'s
+# of one refined sample (`benchmarks/bench_click_to_grasp.py`: 1.01 s against 0.23 s). Against `ClickDiff.generate`'s
 # own default (one refined sample per grasp), the same clicks, the same seed:
 
 # %%

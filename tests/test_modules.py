@@ -263,3 +263,27 @@ def test_contact_module_with_the_scm_condition(samples, hand, tmp_path):
         model.sample_batch(pts, None, steps=2, contact_map=heat)
     with pytest.raises(InputError, match="contact_map_only.pt"):
         ClickDiff(SemanticModule(n_points=N, condition="bm"), back)
+
+
+def test_model_fn_encodes_a_fixed_contact_map_once_when_sampling(samples, hand):
+    """The encoder sees neither m_t nor t: while sampling with one map tensor it runs once, and the predictions are
+    those of the uncached network exactly; another tensor (or training, with gradients) encodes again."""
+    torch.manual_seed(0)
+    con = ContactModule(n_points=N, hand=hand, scm_condition=True).fit_normalizer(samples.mano)
+    batch = samples.tensors()
+    pts, scm, heat = batch["obj_points"][:2], batch["scm"][:2], batch["contact_heatmap"][:2]
+    calls = []
+    encode = con.net.encode
+    con.net.encode = lambda *a, **k: calls.append(1) or encode(*a, **k)
+    m1, m2, t = torch.randn(2, 61), torch.randn(2, 61), torch.tensor([10, 500])
+    fn = con.model_fn(pts, scm)
+    with torch.no_grad():
+        a, b = fn(m1, t, heat), fn(m2, t, heat)
+        assert len(calls) == 1
+        full = torch.cat([heat[..., None], scm], -1)
+        assert torch.equal(a, con.net(m1, t, pts, full)) and torch.equal(b, con.net(m2, t, pts, full))
+        assert len(calls) == 3          # the two uncached net calls encode each time
+        fn(m1, t, heat.clone())
+        assert len(calls) == 4          # another map tensor: encoded again
+    fn(m1, t, heat).sum().backward()    # with gradients: no cache, the encoder is part of the graph
+    assert len(calls) == 5 and con.net.encoder.layers[0].parameters().__next__().grad is not None

@@ -197,20 +197,34 @@ class ContactModule(nn.Module):
 
     def model_fn(self, obj_points: Tensor, scm: Optional[Tensor] = None):
         """The x0 predictor ``fn(m_t (B, 61), t (B,), contact (B, N) | None) -> m0_hat (B, 61)`` (standardised)
-        for fixed object points (B, N, 3) and, with :attr:`scm_condition`, a fixed SCM (B, N, 5) in {0, 1}."""
-        if not self.scm_condition:
-            return lambda m, t, contact=None: self.net(m, t, obj_points, contact if self.use_contact_map else None)
-        if scm is None or tuple(scm.shape) != (*obj_points.shape[:2], N_FINGERS):
+        for fixed object points (B, N, 3) and, with :attr:`scm_condition`, a fixed SCM (B, N, 5) in {0, 1}.
+
+        Without gradients (sampling), the encoding of the object and its contact map (``ContactDenoiser.encode``,
+        which sees neither m_t nor t) is kept while ``fn`` is called with the same contact tensor: a sampler that
+        passes one fixed map to every step (the mean-map loop, a given map) encodes it once, not once a step."""
+        if self.scm_condition and (scm is None or tuple(scm.shape) != (*obj_points.shape[:2], N_FINGERS)):
             got = None if scm is None else tuple(scm.shape)
             raise InputError(f"this contact module is conditioned on the SCM too (scm_condition=True): pass scm of "
                              f"shape ({obj_points.shape[0]}, {obj_points.shape[1]}, {N_FINGERS}), got {got}.")
-        scm = scm.to(obj_points.dtype)
+        scm = scm.to(obj_points.dtype) if self.scm_condition else None
+        last: list = []  # [the contact tensor, its encoding] of the last call without gradients
 
-        def fn(m, t, contact=None):
+        def condition(contact):
+            if not self.use_contact_map:
+                return None
+            if scm is None:
+                return contact
             if contact is None:
                 raise InputError("this contact module needs the contact map (B, N) beside the SCM.")
             c = contact[..., None] if contact.dim() == 2 else contact
-            return self.net(m, t, obj_points, torch.cat([c.to(scm.dtype), scm], dim=-1))
+            return torch.cat([c.to(scm.dtype), scm], dim=-1)
+
+        def fn(m, t, contact=None):
+            if torch.is_grad_enabled():
+                return self.net(m, t, obj_points, condition(contact))
+            if not last or last[0] is not contact:
+                last[:] = [contact, self.net.encode(obj_points, condition(contact))]
+            return self.net(m, t, obj_points, encoded=last[1])
         return fn
 
     #: Batch fields :meth:`training_loss` reads when a batch has them: none (all it reads is :attr:`batch_fields`).

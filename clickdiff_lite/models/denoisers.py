@@ -403,13 +403,13 @@ class ContactDenoiser(nn.Module):
         self.blocks = nn.ModuleList(ResBlock(c.hidden, ctx) for _ in range(c.n_blocks))
         self.out = nn.Sequential(nn.LayerNorm(c.hidden), nn.SiLU(), nn.Linear(c.hidden, c.n_params))
 
-    def forward(self, x_t: Tensor, t, obj_points: Tensor, contact: Optional[Tensor] = None,
-                normals: Optional[Tensor] = None) -> Tensor:
+    def encode(self, obj_points: Tensor, contact: Optional[Tensor] = None,
+               normals: Optional[Tensor] = None) -> Tensor:
+        """The global object / contact feature g (B, G) that :meth:`forward` reads (inputs as there). It sees
+        neither x_t nor t, so a sampler whose contact map stays fixed computes it once and passes it to every step
+        as ``forward(..., encoded=g)``."""
         c = self.config
         B, N = _check_points(obj_points, normals, c.use_normals)
-        if tuple(x_t.shape) != (B, c.n_params):
-            raise InputError(f"x_t (the noisy MANO params) must have shape (B, {c.n_params}) = ({B}, {c.n_params}) "
-                             f"with B matching obj_points, got {tuple(x_t.shape)}.")
         parts = [obj_points * c.xyz_scale]
         if c.use_normals:
             parts.append(normals.to(obj_points.dtype))
@@ -420,6 +420,16 @@ class ContactDenoiser(nn.Module):
         per_point, g = self.encoder(torch.cat(parts, dim=-1))
         if self.moments:
             g = torch.cat([g, contact_moments(obj_points, parts[-1], per_point, c.xyz_scale)], dim=-1)
+        return g
+
+    def forward(self, x_t: Tensor, t, obj_points: Tensor, contact: Optional[Tensor] = None,
+                normals: Optional[Tensor] = None, encoded: Optional[Tensor] = None) -> Tensor:
+        c = self.config
+        B, _ = _check_points(obj_points, normals, c.use_normals)
+        if tuple(x_t.shape) != (B, c.n_params):
+            raise InputError(f"x_t (the noisy MANO params) must have shape (B, {c.n_params}) = ({B}, {c.n_params}) "
+                             f"with B matching obj_points, got {tuple(x_t.shape)}.")
+        g = self.encode(obj_points, contact, normals) if encoded is None else encoded
         temb = self.time_embed(_batch_t(t, B, obj_points.device))
         ctx = torch.cat([temb, g], dim=-1)
         h = self.proj(torch.cat([x_t.to(obj_points.dtype), ctx], dim=-1))

@@ -363,9 +363,8 @@ class ClickDiff(nn.Module):
                 trace.append(("semantic", t, c0))
             return sem.schedule.step(c, c0, t, tp, eta=eta, generator=g), c0
 
-        def con_step(m, t, tp, c0):
+        def con_step(m, t, tp, heat0):  # heat0: the heatmap of C~0; one tensor for a fixed map (encoded once)
             tb = torch.full((B,), t, dtype=torch.long, device=dev)
-            heat0 = sem.to_heatmap(c0) if c0 is not None else None
             if trace is not None:
                 trace.append(("contact", t, heat0))
             m0 = con_fn(m, tb, heat0)                                 # M~0 = CGM_cont(M~n | C~0, O)
@@ -376,21 +375,21 @@ class ClickDiff(nn.Module):
                 m = con_step(m, t, tp, None)
             return None, con.normalizer.denormalize(m)
         if contact_map is not None:                                   # the contact module on a given map
-            fixed = sem.to_diffusion(contact_map.to(dev).float().clamp(0.0, 1.0))
+            fixed = sem.to_heatmap(sem.to_diffusion(contact_map.to(dev).float().clamp(0.0, 1.0)))
             for t, tp in it:
                 m = con_step(m, t, tp, fixed)
             return contact_map.to(dev).float(), con.normalizer.denormalize(m)
         if mode == "interleaved":
             for t, tp in it:
                 c, c0 = sem_step(c, t, tp)
-                m = con_step(m, t, tp, c0)
+                m = con_step(m, t, tp, sem.to_heatmap(c0))
         else:  # sequential: the semantic chain first ("mean-map": one step, t = T-1 -> clean)
             sem_pairs = pairs if mode == "sequential" else sem.schedule.sampling_timesteps(sampler, 1)
             for t, tp in sem_pairs:
                 c, c0 = sem_step(c, t, tp)
-            c_final = c.clamp(-1.0, 1.0)
+            fixed = sem.to_heatmap(c.clamp(-1.0, 1.0))
             for t, tp in pairs:
-                m = con_step(m, t, tp, c_final)
+                m = con_step(m, t, tp, fixed)
         heat = sem.to_heatmap(c).clamp(0.0, 1.0)
         return heat, con.normalizer.denormalize(m)
 
