@@ -516,11 +516,11 @@ def default_methods(data: str = "synthetic", folder=None, device="cpu") -> dict[
 
     folder = Path(folder) if folder is not None else bundled_checkpoint_dir(data)
     methods = {"ClickDiff (SCM, dual)": ClickDiff.from_pretrained(folder, condition="scm", device=device)}
-    if (folder / MAP_ONLY_FILE).is_file():
-        methods[MAP_ONLY_LABEL] = ClickDiff.from_pretrained(folder, condition="scm", contact_file=MAP_ONLY_FILE,
+    map_only = MAP_ONLY_FILE if (folder / MAP_ONLY_FILE).is_file() else None
+    if map_only:
+        methods[MAP_ONLY_LABEL] = ClickDiff.from_pretrained(folder, condition="scm", contact_file=map_only,
                                                             device=device)
-    if (folder / "semantic_none.pt").is_file():
-        map_only = MAP_ONLY_FILE if (folder / MAP_ONLY_FILE).is_file() else None  # the SCM-reading one needs an SCM
+    if (folder / "semantic_none.pt").is_file():  # with the map-only contact module when there is one (no SCM here)
         methods["Dual, no SCM (unconditioned semantic)"] = ClickDiff.from_pretrained(folder, condition="none",
                                                                                       contact_file=map_only,
                                                                                       device=device)

@@ -398,7 +398,7 @@ class ClickDiff(nn.Module):
         condition when that is the SCM; None for a contact module that reads the contact map only."""
         if not getattr(self.contact, "scm_condition", False):
             return None
-        if self.semantic is None or self.semantic.condition != "scm" or cond is None:
+        if cond is None:  # the semantic module is SCM-conditioned: __init__ checks it
             raise InputError("this contact module is conditioned on the SCM too (scm_condition=True): it needs a "
                              "semantic module conditioned on the SCM and the SCM as cond (B, n, 5).")
         return cond
