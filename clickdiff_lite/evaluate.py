@@ -307,14 +307,17 @@ def refine_for_conditions(model, mano: torch.Tensor, metric_samples, rows: torch
     from tqdm.auto import tqdm
 
     from .refine import GraspEnergy, PointPlaneSDF, RefineConfig, refine_grasps
+    from .tgc import compute_pads
 
     cfg = config if config is not None else RefineConfig()
     hand = model.hand()
+    contact = getattr(model, "contact", None)  # the hand's TGC pads, once (a ClickDiff keeps them; the CVAE not)
+    pads = contact.pads() if hasattr(contact, "pads") else compute_pads(hand)
     t0 = time.perf_counter()
     out = []
     for j, r in enumerate(tqdm(rows.tolist(), desc="refining", disable=not progress, leave=False)):
         pts, nrm = metric_samples.obj_points[r], metric_samples.obj_normals[r]
-        energy = GraspEnergy(hand, pts, metric_samples.scm[r], sdf=PointPlaneSDF(pts, nrm), config=cfg)
+        energy = GraspEnergy(hand, pts, metric_samples.scm[r], sdf=PointPlaneSDF(pts, nrm), config=cfg, pads=pads)
         with torch.enable_grad():
             out.append(refine_grasps(mano[j].to(model.device), energy).params.cpu())
     seconds = time.perf_counter() - t0
@@ -632,7 +635,7 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
         notes.append(f"Paper (GRAB, Table 1): MPJPE 40.57 mm, CDev 52.05 mm, SR 72.85 % - {PAPER_NOTE}.")
     if cfg.refine:
         notes.append("'+ refinement' rows: the same samples refined (clickdiff_lite.refine, beyond the paper: TGC + "
-                     "touch + penetration + pose prior, Adam); the rows without it are the raw diffusion samples (the paper's "
+                     "touch + cover + penetration + depth + pose prior, Adam); the rows without it are the raw diffusion samples (the paper's "
                      "interleaved loop: the row so named).")
     first = next(iter(methods.values()), None)
     if getattr(getattr(first, "contact", None), "scm_condition", False):

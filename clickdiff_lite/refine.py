@@ -7,7 +7,9 @@ diffusion output; every table shows both, labelled). The energy, per grasp, with
 
     E = w_tgc   L_TGC(H, O, SCM)                 paper Eq. 5: each finger's pad centroid to its SCM points (cm)
       + w_touch mean_f min_v |T_f - v|           each touching finger's skin to its SCM patch centre T_f (cm)
+      + w_cover mean_(i,f) relu(min_v |o_i - v| - cover_tol)   every SCM point of finger f to f's fingertip (cm)
       + w_pen   sum_v (d_v + d_v^2), d = relu(-sdf) hand vertices inside the object (d in cm, the object SDF)
+      + w_depth max_v d_v                        the deepest vertex inside (cm): what the penetration metric reads
       + w_limit sum_j relu(beyond limit_j)^2     finger joints past the grasp prior's limits (rad^2)
       + w_prior |(pose - mean) / sigma|^2 / 45   the grasp prior's Mahalanobis distance (PCA, hand.prior)
       + w_stay  |pose - pose_0|^2                stay near the sampled pose (rad^2): refine, do not replace
@@ -17,10 +19,19 @@ minimised over the global orientation, the finger pose and the translation (the 
 ``RefineConfig.pen_start``), all samples of a call in one batch, after a closed-form rigid alignment of each hand
 onto the SCM (``RefineConfig.align``, :func:`rigid_align`: Kabsch's rotation and translation that best map the
 touching fingers' pad centroids onto their SCM patches). The alignment does in one step what the Adam steps did
-slowly (turn the whole hand by tens of degrees), so 30 steps after it do better than 80 without it: on the GRAB test
-split (150 conditions x 4 grasps) CDev 20.4 -> 19.1 mm and MPJPE 78.4 -> 67.1 mm, penetration 3.0 -> 3.1 mm; on the
-synthetic one (210 x 4) CDev 24.5 -> 22.2 mm and MPJPE 87.2 -> 81.6 mm, penetration 2.4 -> 3.3 mm (35 steps: 19.1 /
-67.2 and 21.9 / 81.4 mm; 80: 18.4 / 67.7 on GRAB). The object's signed
+slowly (turn the whole hand by tens of degrees), so 30 steps after it did better than 80 without it (GRAB test
+split, 150 conditions x 4 grasps, the map-only contact module: CDev 20.4 -> 19.1 mm, MPJPE 78.4 -> 67.1 mm).
+
+The cover and depth terms (2026-12-17) let 16 steps do what 30 did: every point of a finger's SCM patch wants
+some vertex of that finger's fingertip within ``cover_tol`` (the SCM's own definition, paper Sec. 4.1: a point is
+touched by finger f when f's fingertip is that near), which turns the pad onto the patch instead of pulling one
+vertex to its centre; the depth term pushes the deepest vertex out, which the summed penetration term (small
+while only a few vertices are inside) leaves in. Measured with the bundled contact modules (the tuning script's
+numbers; ``clickdiff-lite eval`` prints them): GRAB test (150 x 4) CDev 18.0 -> 17.7 mm, penetration 3.2 -> 2.8 mm,
+SR IoU 19.4 -> 18.8 %; synthetic test (210 x 4) CDev 19.8 -> 19.5 mm, penetration 2.6 -> 2.4 mm (the old
+defaults, 30 steps, no cover or depth term -> these); 16 steps without them: synthetic CDev 20.4 mm. A stronger
+penetration term trades CDev for depth (synthetic, 20 steps: w_depth 60 gives 1.9 mm at CDev 20.3 mm; the
+settle phase, ``settle_steps``, lifts the fingers off: SR IoU 20 -> 9 %). The object's signed
 distance comes from an :class:`~clickdiff_lite.objects.SDFGrid` when one is given (a mesh's), else from the
 object points and their normals (:class:`PointPlaneSDF`: signed distance to the tangent plane of the nearest
 point, accurate to a fraction of the point spacing near the surface, which is where the term acts).
@@ -65,7 +76,9 @@ class RefineConfig:
     take the Adam steps. lr_orient / lr_pose (rad), lr_transl (m): initial Adam step sizes,
     decayed by a cosine to 10 %. w_tgc (per cm), w_pen (per cm^2 summed over vertices), w_limit (per rad^2),
     w_prior (per unit of the mean squared Mahalanobis distance), w_stay (per rad^2 summed over the 45 pose values):
-    the energy weights. pen_margin: a vertex counts as inside below this signed distance (m; slightly > 0 keeps
+    the energy weights. w_cover (per cm, the mean over the SCM's touched points of the distance beyond cover_tol
+    (m) to the nearest fingertip vertex of their finger), w_depth (per cm of the deepest vertex's depth): the
+    cover and depth terms (module docstring). pen_margin: a vertex counts as inside below this signed distance (m; slightly > 0 keeps
     the skin off the surface by a hair instead of in it). pen_start, pen_ramp: the penetration weight starts at
     ``pen_start * w_pen`` and grows linearly to ``w_pen`` over the first ``pen_ramp`` of the steps (then on to
     ``pen_final * w_pen`` at the last step), so the
@@ -80,14 +93,17 @@ class RefineConfig:
     fresh Adam at ``settle_lr`` times the initial step sizes (the main phase decays them by a cosine to 10 %).
     """
 
-    steps: int = 30
+    steps: int = 16
     align: bool = True
-    lr_orient: float = 0.03
-    lr_pose: float = 0.04
+    lr_orient: float = 0.035
+    lr_pose: float = 0.05
     lr_transl: float = 0.004
     w_tgc: float = 2.0
     w_touch: float = 20.0
-    w_pen: float = 1.0
+    w_cover: float = 60.0
+    cover_tol: float = 0.002
+    w_pen: float = 3.0
+    w_depth: float = 20.0
     w_limit: float = 10.0
     w_prior: float = 0.05
     w_stay: float = 0.01
@@ -120,15 +136,15 @@ class RefineConfig:
 
     @classmethod
     def strict(cls, **overrides) -> "RefineConfig":
-        """The defaults with a firm penetration term (``w_pen`` 4, ``pen_margin`` 1.5 mm) and 80 steps: the skin is
+        """The defaults with a firm penetration term (``w_pen`` 6, ``pen_margin`` 1.5 mm) and 80 steps: the skin is
         kept off the surface, which keeps finger segments out of thin walls (a mug's 3 mm) at the cost of some click
         distance. Meant with best-of-K on the refined candidates (``generate(best_of=4, rank="refined")``), which
         picks the samples whose grasp mode allows both; the demo's setting (``clickdiff_lite.demo.
         demo_generate_kwargs``). Measured (bundled synthetic checkpoint, mug, 3 default clicks, 8 grasps x seeds
-        0-2, rigid alignment on): clicked fingers 3.9 mm from their clicks, worst click 6.4 mm on average over the
-        grasps, 1.4 % of hand vertices inside (1 mm margin: 2.8 / 4.7 mm / 2.1 %; ranking the raw candidates
-        instead of the refined ones: 2.7 / 4.3 mm / 3.3 %; the defaults with K = 1: 2.4 mm and 8.6 % inside)."""
-        return replace(cls(w_pen=4.0, pen_margin=0.0015, steps=80), **overrides)
+        0-2, rigid alignment on, 2026-12-17): clicked fingers 2.0 mm from their clicks, worst click 3.4 mm on
+        average over the grasps, 1.6 % of hand vertices inside (``w_pen`` 4: 1.9 / 3.4 mm / 1.9 %; 8: 3.0 / 6.6 mm /
+        1.1 %); the defaults with K = 1 put 6 % of the vertices inside (``benchmarks/bench_click_to_grasp.py``)."""
+        return replace(cls(w_pen=6.0, pen_margin=0.0015, steps=80), **overrides)
 
     @classmethod
     def coerce(cls, refine) -> Optional["RefineConfig"]:
@@ -158,14 +174,14 @@ class PointPlaneSDF:
     under-estimates |distance| (the tangent plane), which keeps its sign. ``refresh``: the nearest points are
     searched again every ``refresh`` calls with the same number of query points (an optimisation moves the hand
     by millimetres a step; between searches the tangent planes of the last ones are used), and on every call
-    with another number (or after :meth:`reset`). ``near`` (m), ``full_every``: of those searches only every
-    ``full_every``-th searches all the queries; the others only the queries that were within ``near`` of the
-    object at the last full one (a vertex 2 cm away cannot reach the surface in the few steps between full searches,
-    and its tangent plane keeps the sign right): in the refinement, 13 % less time, the same grasps to 0.1 mm of
-    CDev (synthetic test, 42 conditions x 4). ``near=0``: every search is full.
+    with another number (or after :meth:`reset`). ``near`` (m): those searches look only within ``near`` of each
+    query (a k-d tree search bounded by ``distance_upper_bound``, a third of a full one's time on a hand beside an
+    object); a query with no point that near keeps its last tangent plane (it is more than ``near`` from the
+    surface: in the few steps between searches it cannot cross it, and the plane keeps its sign). So every query
+    within ``near`` of the object gets its exact nearest point at each search. ``near=0``: every search is full.
     """
 
-    def __init__(self, points, normals, refresh: int = 4, near: float = 0.02, full_every: int = 4):
+    def __init__(self, points, normals, refresh: int = 4, near: float = 0.015):
         p = torch.as_tensor(np.asarray(points) if not isinstance(points, Tensor) else points).float()
         n = torch.as_tensor(np.asarray(normals) if not isinstance(normals, Tensor) else normals).float()
         check_shape("points", p, (None, 3), "Pass the object's surface points (N, 3) in metres.")
@@ -174,16 +190,17 @@ class PointPlaneSDF:
             raise InputError("PointPlaneSDF: points and normals must be finite.")
         self.points = p
         self.normals = n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-        if int(refresh) < 1 or int(full_every) < 1 or not (math.isfinite(float(near)) and float(near) >= 0):
-            raise InputError(f"PointPlaneSDF: refresh and full_every must be >= 1 and near >= 0 (m), got refresh="
-                             f"{refresh!r}, full_every={full_every!r}, near={near!r}.")
-        self.refresh, self.near, self.full_every = int(refresh), float(near), int(full_every)
+        if isinstance(refresh, bool) or not isinstance(refresh, (int, np.integer)) or refresh < 1:
+            raise InputError(f"PointPlaneSDF: refresh must be an int >= 1, got {refresh!r}.")
+        if not (isinstance(near, (int, float)) and math.isfinite(near) and near >= 0):
+            raise InputError(f"PointPlaneSDF: near must be a distance >= 0 (m), got {near!r}.")
+        self.refresh, self.near = int(refresh), float(near)
         self._tree = None  # a cKDTree of the points, built on the first query
-        self._idx, self._calls, self._planes, self._dist, self._searches = None, 0, None, None, 0
+        self._idx, self._calls, self._planes, self._searches = None, 0, None, 0
 
     def reset(self) -> None:
         """Forget the last nearest points: the next call searches again (after the queries moved far)."""
-        self._idx, self._planes, self._dist = None, None, None
+        self._idx, self._planes = None, None
 
     def planes(self, flat: Tensor) -> tuple[Tensor, Tensor]:
         """The tangent planes of the queries flat (M, 3): their nearest points' positions and normals, (M, 3) each,
@@ -197,16 +214,14 @@ class PointPlaneSDF:
         if fresh or self._calls % self.refresh == 0:
             q = flat.detach().cpu().double().numpy()
             self._searches = 0 if fresh else self._searches + 1
-            if fresh or self.near <= 0 or self._searches % self.full_every == 0:
-                dist, idx = self._tree.query(q, k=1)
-                self._idx, self._dist = torch.as_tensor(idx, device=self.points.device), dist
-            else:  # only the queries that were within `near` of the object at the last full search
-                sel = np.nonzero(self._dist < self.near)[0]
-                if len(sel):
-                    _, idx = self._tree.query(q[sel], k=1)
-                    self._idx = self._idx.clone()
-                    dev = self.points.device
-                    self._idx[torch.as_tensor(sel, device=dev)] = torch.as_tensor(idx, device=dev)
+            dev = self.points.device
+            if fresh or self.near <= 0:
+                _, idx = self._tree.query(q, k=1)
+                self._idx = torch.as_tensor(idx, device=dev)
+            else:  # within `near` only; a query with no point that near (index N) keeps its last one
+                _, idx = self._tree.query(q, k=1, distance_upper_bound=self.near)
+                idx = torch.as_tensor(idx, device=dev)
+                self._idx = torch.where(idx < self.points.shape[0], idx, self._idx)
             self._planes = (self.points[self._idx], self.normals[self._idx])
         return self._planes
 
@@ -283,6 +298,13 @@ class GraspEnergy:
             v = torch.as_tensor(np.nonzero(tips == f)[0])
             ids[r, :len(v)], mask[r, :len(v)] = v, True
         self.touch_ids, self.touch_mask = ids, mask
+        # the cover term: per touching finger its SCM points (padded to the largest patch)
+        patches = [self.obj[self.scm[:, f] > 0.5] for f in self.touch_fingers]
+        width = max([len(q) for q in patches], default=1)
+        self.cover_points = self.obj.new_zeros(len(patches), width, 3)
+        self.cover_mask = torch.zeros(len(patches), width, dtype=torch.bool)
+        for r, q in enumerate(patches):
+            self.cover_points[r, :len(q)], self.cover_mask[r, :len(q)] = q, True
         if sdf is not None and config.tgc_offset > 0 and len(pairs) and config.w_tgc > 0:
             self.pair_points = self.pair_points + config.tgc_offset * surface_normals(sdf, self.pair_points)
 
@@ -311,9 +333,19 @@ class GraspEnergy:
             d = (tip - self.touch_targets[None, :, None].to(v.dtype)).pow(2).sum(-1)
             d = torch.where(self.touch_mask[None], d, d.new_full((), 1.0)).amin(-1).clamp_min(1e-12).sqrt()
             t["touch"] = tgc_scale * c.w_touch * d.mean(1) / UNIT
-        if c.w_pen > 0 and self.sdf is not None:
+        if c.w_cover > 0 and len(self.touch_fingers):  # every SCM point of finger f near some fingertip-f vertex
+            tip = v[:, self.touch_ids]  # (B, F', M, 3)
+            d = (self.cover_points[None, :, :, None].to(v.dtype) - tip[:, :, None]).pow(2).sum(-1)  # (B, F', P, M)
+            d = torch.where(self.touch_mask[None, :, None], d, d.new_full((), 1.0)).amin(-1)
+            d = torch.relu(d.clamp_min(1e-12).sqrt() - c.cover_tol)                             # (B, F', P)
+            m = self.cover_mask[None].to(v.dtype)
+            t["cover"] = tgc_scale * c.w_cover * (d * m).sum((1, 2)) / m.sum() / UNIT
+        if (c.w_pen > 0 or c.w_depth > 0) and self.sdf is not None:
             inside = torch.relu(c.pen_margin - self.sdf(v)) / UNIT  # (B, V) cm
-            t["pen"] = pen_scale * c.w_pen * (inside + inside ** 2).sum(-1)
+            if c.w_pen > 0:
+                t["pen"] = pen_scale * c.w_pen * (inside + inside ** 2).sum(-1)
+            if c.w_depth > 0:  # the deepest vertex: what the penetration depth metric reads
+                t["depth"] = pen_scale * c.w_depth * inside.amax(-1)
         pose = params[:, HAND_POSE]
         p = self.prior
         if c.w_limit > 0:
@@ -333,8 +365,9 @@ class GraspEnergy:
 
 @dataclass
 class RefineResult:
-    """params (S, 61) refined; energy_before / energy_after (S,) the total energy (without the stay term at
-    the start, where it is 0); terms_after: dict of (S,) weighted terms at the end."""
+    """params (S, 61) refined; energy_before / energy_after (S,) the total energy where the Adam steps start (the
+    samples rigidly aligned onto the SCM when ``RefineConfig.align``: what best-of-K ranks; the stay term is 0
+    there) and where they end; terms_after: dict of (S,) weighted terms at the end."""
 
     params: Tensor
     energy_before: Tensor
@@ -342,7 +375,7 @@ class RefineResult:
     terms_after: dict
 
 
-def rigid_align(params: Tensor, energy: "GraspEnergy") -> Tensor:
+def rigid_align(params: Tensor, energy: "GraspEnergy", posed=None) -> Tensor:
     """Move whole hands rigidly onto the SCM: MANO params (S, 61) -> (S, 61), the finger pose and shape unchanged.
 
     For each hand, the rotation R and translation s that best map the pad centroids H_f of the SCM's touching
@@ -364,9 +397,13 @@ def rigid_align(params: Tensor, energy: "GraspEnergy") -> Tensor:
     if not fingers:
         return params
     with torch.no_grad():
-        out = energy.hand(params)
-        root = out.joints[:, 0]                                                         # (S, 3)
-        H = finger_centroids(out.vertices, energy.pads)[:, fingers]                     # (S, F, 3)
+        if posed is not None:  # a FixedShapeHand of these shapes: the same vertices; MANO's root is J_0 + transl
+            verts = posed(params[:, GLOBAL_ORIENT], params[:, HAND_POSE], params[:, TRANSL])
+            root = posed.joints[:, 0] + params[:, TRANSL]
+        else:
+            out = energy.hand(params)
+            verts, root = out.vertices, out.joints[:, 0]                                # (S, V, 3), (S, 3)
+        H = finger_centroids(verts, energy.pads)[:, fingers]                            # (S, F, 3)
         T = torch.stack([energy.pair_points[energy.pair_fingers == f].mean(0) for f in fingers]).to(H.dtype)
         S = params.shape[0]
         cH, cT = H.mean(1), T.mean(0).expand(S, 3)                                      # (S, 3)
@@ -383,14 +420,15 @@ def rigid_align(params: Tensor, energy: "GraspEnergy") -> Tensor:
     return out_params
 
 
-def starting_params(params: Tensor, energy: "GraspEnergy") -> Tensor:
+def starting_params(params: Tensor, energy: "GraspEnergy", posed=None) -> Tensor:
     """MANO params (S, 61) as :func:`refine_grasps` starts from them: rigidly aligned onto the SCM
     (:func:`rigid_align`) when ``energy.config.align``, else as given. Best-of-K ranks candidates by the energy of
     these. After the alignment the energy's SDF forgets its cached nearest points (``reset``, a
-    :class:`PointPlaneSDF`'s): the hands moved by centimetres."""
+    :class:`PointPlaneSDF`'s): the hands moved by centimetres. ``posed``: a
+    :class:`~clickdiff_lite.hand.fixed_shape.FixedShapeHand` of the params' shapes (the same hands, faster)."""
     if not energy.config.align:
         return params
-    out = rigid_align(params, energy)
+    out = rigid_align(params, energy, posed)
     reset = getattr(energy.sdf, "reset", None)
     if callable(reset):
         reset()
@@ -417,44 +455,51 @@ def refine_grasps(params: Tensor, energy: GraspEnergy) -> RefineResult:
     c = energy.config
     p0 = params.detach().float()
     pose0 = p0[:, HAND_POSE]
-    with torch.no_grad():
-        before = energy.total(p0, pose0)
-    if c.steps == 0:
-        return RefineResult(p0.clone(), before, before.clone(), {})
-    p0 = starting_params(p0, energy)
-    orient = p0[:, GLOBAL_ORIENT].clone().requires_grad_(True)
-    pose = pose0.clone().requires_grad_(True)
-    transl = p0[:, TRANSL].clone().requires_grad_(True)
     betas = p0[:, BETAS]
-    def adam(scale: float):
-        return torch.optim.Adam([{"params": [orient], "lr": c.lr_orient * scale},
-                                 {"params": [pose], "lr": c.lr_pose * scale},
-                                 {"params": [transl], "lr": c.lr_transl * scale}])
-
     from .hand.fixed_shape import FixedShapeHand
 
     # the shape is fixed: its blend shapes and rest joints once (a hand layer without MANO's buffers: posed whole)
     posed = FixedShapeHand(energy.hand, betas) if hasattr(energy.hand, "mano") else None
+
+    def vertices(x: Tensor) -> Tensor:  # (S, >= 51) [orient | pose | transl | ...] -> (S, V, 3)
+        if posed is None:
+            return energy.hand(torch.cat([x[:, :TRANSL.stop], betas], dim=1)).vertices
+        return posed(x[:, GLOBAL_ORIENT], x[:, HAND_POSE], x[:, TRANSL])
+
+    def total(x: Tensor) -> Tensor:
+        with torch.no_grad():
+            return sum(energy.terms_of(x, vertices(x), pose0).values(), x.new_zeros(x.shape[0]))
+
+    if c.steps == 0:
+        before = total(p0)
+        return RefineResult(p0.clone(), before, before.clone(), {})
+    p0 = starting_params(p0, energy, posed)
+    before = total(p0)  # where the Adam steps start (the SDF's search here serves the first step too)
+    # one Adam over the moved parameters (S, 51) = [orient | pose | transl], as offsets u from the start scaled
+    # per column by its group's step size: x = x_0 + lr_group * u. Adam's steps are invariant to the gradient's
+    # scale, so a step of size 1 on u is a step of lr_group on x (per-group step sizes, one optimiser tensor)
+    moved = p0[:, :TRANSL.stop].clone()
+    moved[:, HAND_POSE] = pose0
+    scale = torch.cat([torch.full((3,), c.lr_orient), torch.full((45,), c.lr_pose),
+                       torch.full((3,), c.lr_transl)]).to(moved)
+    u = torch.zeros_like(moved, requires_grad=True)
     main = c.steps - c.settle_steps
-    opt = adam(1.0)
-    base = [g["lr"] for g in opt.param_groups]
+    opt = torch.optim.Adam([u], lr=1.0)
     for step in range(c.steps):
-        if step == main:  # the settle phase: a fresh optimiser (no momentum toward the SCM points), half the rates
-            opt = adam(c.settle_lr)
+        if step == main:  # the settle phase: a fresh optimiser (no momentum toward the SCM points), smaller steps
+            opt = torch.optim.Adam([u], lr=c.settle_lr)
         elif step < main:  # cosine decay to 10 % over the main phase
-            decay = 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * step / max(1, main)))
-            for g, lr in zip(opt.param_groups, base):
-                g["lr"] = lr * decay
-        cur = torch.cat([orient, pose, transl, betas], dim=1)
-        v = posed(orient, pose, transl) if posed is not None else energy.hand(cur).vertices
-        terms = energy.terms_of(cur, v, pose0, _pen_scale(c, step), c.settle_tgc if step >= main else 1.0)
+            opt.param_groups[0]["lr"] = 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * step / max(1, main)))
+        x = moved + scale * u
+        cur = torch.cat([x, betas], dim=1)
+        terms = energy.terms_of(cur, vertices(x), pose0, _pen_scale(c, step), c.settle_tgc if step >= main else 1.0)
         total = sum(terms.values())
         opt.zero_grad(set_to_none=True)
         total.sum().backward()
         opt.step()
     with torch.no_grad():
-        final = torch.cat([orient, pose, transl, betas], dim=1)
-        terms, _ = energy.terms(final, pose0)  # the energy of the config's weights (pen factor 1)
+        final = torch.cat([moved + scale * u, betas], dim=1)
+        terms = energy.terms_of(final, vertices(final), pose0)  # the energy of the config's weights (pen factor 1)
         after = sum(terms.values())
     return RefineResult(final.detach(), before, after.detach(), {k: v.detach() for k, v in terms.items()})
 

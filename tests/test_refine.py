@@ -53,23 +53,26 @@ def test_point_plane_sdf_matches_a_sphere_near_its_surface():
     assert bool(((sdf(x) < 0) == torch.as_tensor(depth[:, 0] < -0.0015)).numpy()[np.abs(depth[:, 0]) > 0.0015].all())
 
 
-def test_point_plane_sdf_near_searches_match_full_ones_where_it_matters():
-    """Between full searches only the queries near the object are searched again: along a path of small moves the
-    values agree with searching all of them every time for every query within 2 cm of the sphere (far ones keep
-    a stale tangent plane, whose value stays positive: no penetration)."""
+def test_point_plane_sdf_bounded_searches_match_full_ones_where_it_matters():
+    """Between fresh searches each search looks only within `near` of the queries: along a path of small moves the
+    values equal those of a full search every time for every query within `near` of the sphere (exact nearest
+    points there); farther ones keep a stale tangent plane, whose sign stays right."""
     pts, nrm = _sphere(4000)
     g = torch.Generator().manual_seed(2)
     d = torch.randn(600, 3, generator=g)
-    x = d / d.norm(dim=-1, keepdim=True) * (0.04 + torch.rand(600, 1, generator=g) * 0.06)  # 0-6 cm out
-    near, full = PointPlaneSDF(pts, nrm, refresh=1, near=0.02), PointPlaneSDF(pts, nrm, refresh=1, near=0.0)
+    x = d / d.norm(dim=-1, keepdim=True) * (0.03 + torch.rand(600, 1, generator=g) * 0.07)  # 1 cm in .. 6 cm out
+    near, full = PointPlaneSDF(pts, nrm, refresh=1, near=0.015), PointPlaneSDF(pts, nrm, refresh=1, near=0.0)
     step = torch.randn(600, 3, generator=g) * 0.0005  # 0.5 mm a call
     for _ in range(12):
         x = x + step
         a, b = near(x), full(x)
-        close = b < 0.015
+        close = b.abs() < 0.013  # within near, less a point spacing (the nearest sample lies off the plane)
+        assert close.sum() > 100 and (~close).sum() > 100
         assert torch.allclose(a[close], b[close], atol=1e-6)
-        assert bool((a[~close] > 0).all())
+        assert bool(((a > 0) == (b > 0))[~close].all())
     assert near._searches == 11 and full._searches == 11
+    with pytest.raises(InputError, match="refresh"):
+        PointPlaneSDF(pts, nrm, refresh=0)
 
 
 def test_point_plane_sdf_is_differentiable():
@@ -105,13 +108,15 @@ def test_refinement_brings_the_fingers_to_their_scm_points(hand):
     # the Adam steps alone (no rigid alignment first): the target pose is far from the grasp prior (its term is
     # 656 at the start), so the alignment's 4.4 mm start is pulled off by the prior term (8.5 mm after 35 steps):
     # a property of this artificial target, not of a grasp (see test_rigid_align_*)
-    energy = GraspEnergy(hand, obj, scm, sdf=None, config=RefineConfig(steps=80, align=False))
+    # a click's distance (a fingertip to its patch's centre) is what the touch term pulls; the cover term (every
+    # patch point to its fingertip) spreads the tip over the patch (test_cover_term_*), so it is off here
+    energy = GraspEnergy(hand, obj, scm, sdf=None, config=RefineConfig(steps=80, align=False, w_cover=0.0))
     with torch.enable_grad():
         res = refine_grasps(start, energy)
     clicks = [(obj[scm[:, f] > 0].mean(0).numpy(), f) for f in (0, 1)]
     before = metrics.click_deviation(hand(start).vertices.detach(), clicks, hand.scm_labels).mean()
     after = metrics.click_deviation(hand(res.params).vertices.detach(), clicks, hand.scm_labels).mean()
-    assert before > 25.0 and after < 8.0, (before, after)  # 27.7 -> 5.9 mm when written
+    assert before > 25.0 and after < 8.0, (before, after)  # 27.7 -> 6.3 mm when written
     assert bool((res.energy_after < res.energy_before).all())
     assert torch.equal(res.params[:, 51:], start[:, 51:])  # betas fixed
 
@@ -179,6 +184,40 @@ def test_penetration_term_pushes_the_hand_out(hand):
         res = refine_grasps(p, energy)
     inside1 = int((sdf(hand(res.params).vertices.detach()) < 0).sum())
     assert inside0 > 50 and inside1 < inside0 * 0.1, (inside0, inside1)
+
+
+def test_cover_term_reads_every_scm_point_against_its_fingers_tip(hand):
+    """The cover term: each SCM point of a touching finger to the nearest fingertip vertex of that finger, less
+    cover_tol, mean over the SCM's points (cm). SCM points on the fingertips' skin cost nothing; one of them moved
+    3 mm off the skin, along the skin's outward side, costs (3 mm - tol) / n_points."""
+    p_star, obj, scm = _targets(hand, fingers=(0, 1))
+    cfg = RefineConfig(w_tgc=0.0, w_touch=0.0, w_cover=1.0, cover_tol=0.001, w_limit=0.0, w_prior=0.0, w_stay=0.0)
+    on = GraspEnergy(hand, obj, scm, config=cfg)
+    assert float(on.total(p_star)) < 1e-6
+    touched = torch.nonzero(scm[:, 0] > 0.5)[:, 0]
+    n = int((scm[:, :2] > 0.5).sum())  # the SCM points of the two touching fingers
+    tips = np.asarray(hand.scm_labels)
+    v = hand(p_star).vertices[0].detach()
+    thumb = v[torch.as_tensor(tips == 0)]
+    i = int(touched[0])
+    # move the point away from every thumb-tip vertex: along the direction from the thumb tip's centre out
+    out = (obj[i] - thumb.mean(0)) / (obj[i] - thumb.mean(0)).norm()
+    moved = obj.clone()
+    moved[i] = obj[i] + 0.003 * out
+    far = (thumb - moved[i]).norm(dim=-1).min()
+    e = GraspEnergy(hand, moved, scm, config=cfg).total(p_star)
+    assert float(e) == pytest.approx(float(far - 0.001) / 0.01 / n, rel=1e-4)
+
+
+def test_depth_term_reads_the_deepest_vertex(hand):
+    """The depth term: w_depth times the deepest hand vertex's depth inside the object (cm)."""
+    p = torch.zeros(1, 61)
+    v = hand(p).vertices.detach()[0]
+    top = v[:, 1].max()
+    sdf = lambda x: top - 0.004 - x[..., 1]  # noqa: E731 - a half-space: the hand's top 4 mm inside it
+    cfg = RefineConfig(w_tgc=0.0, w_touch=0.0, w_pen=0.0, w_depth=2.0, w_limit=0.0, w_prior=0.0, w_stay=0.0)
+    energy = GraspEnergy(hand, torch.zeros(8, 3), torch.zeros(8, 5), sdf=sdf, config=cfg)
+    assert float(energy.total(p)) == pytest.approx(2.0 * 0.4, rel=1e-4)
 
 
 def test_zero_steps_returns_the_input(hand):

@@ -490,7 +490,7 @@ class ClickDiff(nn.Module):
 
             energy_fn = GraspEnergy(hand, (pts - centre).to(self.device), (scm_t if scm_t is not None else
                                     torch.zeros(N, N_FINGERS)).to(self.device),
-                                    sdf=surface_sdf, config=rcfg or RefineConfig())
+                                    sdf=surface_sdf, config=rcfg or RefineConfig(), pads=self.contact.pads())
         parts = []
         try:
             for S in sizes:  # one generator throughout: chunk after chunk
