@@ -195,17 +195,18 @@ else:
 # %% [markdown]
 # ## Refinement: beyond the paper
 # `ClickDiff.generate` refines each diffusion sample by default: it first turns and moves the whole hand so that
-# the clicked fingers' pads best match their clicks (a closed-form rigid fit, `refine.rigid_align`), then takes 35
+# the clicked fingers' pads best match their clicks (a closed-form rigid fit, `refine.rigid_align`), then takes 16
 # Adam steps on its MANO parameters that pull each clicked finger onto its click (the paper's L_TGC, Eq. 5, plus a
-# *touch* term on the fingertip's skin), push the hand out of the object (through the object's signed distance) and
-# keep the pose plausible and near the sample (`clickdiff_lite.refine`). **The raw diffusion sample** is `grasps.unrefined()`,
+# *touch* term on the fingertip's skin and a *cover* term that lays the fingertip over its whole SCM patch), push
+# the hand out of the object (through the object's signed distance, and its deepest vertex on its own) and keep
+# the pose plausible and near the sample (`clickdiff_lite.refine`). **The raw diffusion sample** is `grasps.unrefined()`,
 # `generate(..., refine=False)`, and the widget's **raw sample** box (the paper's exact sampler, the interleaved
 # loop of Eq. 4, is `generate(..., mode="interleaved")`; the default feeds the contact chain the semantic module's
 # one-step mean map, `clickdiff_lite.models.dual`). The two, per click and in a picture.
 #
 # What refinement alone does not fix: it moves the fingertips onto the clicks, not the hand into a better posture;
 # with one sample per grasp the hand tends to come over the mug's rim and parts of the fingers pass through the
-# thin wall (about 8 % of the hand's vertices inside the mug). That is why the widget draws several candidates and
+# thin wall (about 6 % of the hand's vertices inside the mug). That is why the widget draws several candidates and
 # keeps the best (next section).
 
 # %%
@@ -232,8 +233,8 @@ compare
 # The widget, like `clickdiff-lite demo`, generates 4 candidates per grasp, refines every one with a firmer penetration term
 # (`RefineConfig.strict()`: the skin kept 1.5 mm off the surface, 80 steps) and keeps the lowest-energy ones
 # (`generate(best_of=4, rank="refined", ...)`, `clickdiff_lite.demo.demo_generate_kwargs`). Over 8 grasps x 3 seeds
-# that is 3.6 mm from the clicks and 0.8 % of the hand inside the mug (`tests/test_demo.py`), for about 4.5x the time
-# of one refined sample (`benchmarks/bench_click_to_grasp.py`: 1.01 s against 0.23 s). Against `ClickDiff.generate`'s
+# that is 2.0 mm from the clicks and 1.6 % of the hand inside the mug (`tests/test_demo.py`), for about 6x the time
+# of one refined sample (`benchmarks/bench_click_to_grasp.py`: 1.14 s against 0.19 s). Against `ClickDiff.generate`'s
 # own default (one refined sample per grasp), the same clicks, the same seed:
 
 # %%

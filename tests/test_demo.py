@@ -203,15 +203,15 @@ def test_bundled_checkpoint_follows_the_clicks(click_following):
     mean = float(np.mean([d.mean() for d, _ in click_following]))
     worst_click = float(max(d.mean(0).max() for d, _ in click_following))
     print(f"\nmug, 3 clicks, 8 grasps x 3 seeds (demo: best of 4 refined, strict refinement): {mean:.1f} mm mean, "
-          f"worst click {worst_click:.1f} mm (2026-12-16, the contact module reading the SCM: 3.6 and 12.4; the paper's "
-          "map-only module: 3.9 and 6.4)")
+          f"worst click {worst_click:.1f} mm (2026-12-17, 16-step refinement with the cover and depth terms, strict "
+          "w_pen 6: 2.0 and 3.4; 2026-12-16, 30 steps: 3.6 and 12.4)")
     assert mean <= FOLLOW_MEAN_MM and worst_click <= FOLLOW_CLICK_MM
 
 
 def test_bundled_checkpoint_grasps_stay_out_of_the_mug(click_following):
-    """Met with the demo's best-of-4 refined candidates and the strict refinement (0.8 %); generate's K = 1 default
-    gives 5.0 %: the fingertips on the clicks and other finger segments through the 3 mm wall."""
+    """Met with the demo's best-of-4 refined candidates and the strict refinement (1.6 %); generate's K = 1 default
+    gives 6 %: the fingertips on the clicks and other finger segments through the 3 mm wall."""
     inside = float(np.mean([i for _, i in click_following]))
-    print(f"\n{inside:.2f} % of hand vertices inside the mug (2026-12-16, the contact module reading the SCM: 0.81; "
-          "the paper's map-only module: 1.38)")
+    print(f"\n{inside:.2f} % of hand vertices inside the mug (2026-12-17: 1.60; 2026-12-16, 30-step refinement, "
+          "strict w_pen 4: 0.81)")
     assert inside <= INSIDE_PCT
