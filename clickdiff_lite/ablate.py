@@ -545,10 +545,11 @@ class _Scorer:
         from .refine import GraspEnergy, PointPlaneSDF, select_best_of, starting_params
 
         hand = model.hand()
+        pads = model.contact.pads()  # the hand's TGC pads, once
         picks = []
         for j, r in enumerate(self.rows.tolist()):
             pts, nrm = self.metric.obj_points[r], self.metric.obj_normals[r]
-            energy = GraspEnergy(hand, pts, self.metric.scm[r], sdf=PointPlaneSDF(pts, nrm))
+            energy = GraspEnergy(hand, pts, self.metric.scm[r], sdf=PointPlaneSDF(pts, nrm), pads=pads)
             with torch.no_grad():
                 e = energy.total(starting_params(mano[j].to(model.device), energy)).cpu()
             picks.append(select_best_of(e, joints[j], keep))

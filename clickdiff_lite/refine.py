@@ -328,13 +328,12 @@ class GraspEnergy:
             H = finger_centroids(v, self.pads)[:, self.pair_fingers]  # (B, P, 3)
             d = (self.pair_points[None].to(v.dtype) - H).pow(2).sum(-1).clamp_min(1e-12).sqrt()
             t["tgc"] = tgc_scale * c.w_tgc * d.mean(1) / UNIT
-        if c.w_touch > 0 and len(self.touch_fingers):
-            tip = v[:, self.touch_ids]  # (B, F', M, 3)
+        tip = v[:, self.touch_ids] if len(self.touch_fingers) else None  # (B, F', M, 3) the touching fingertips
+        if c.w_touch > 0 and tip is not None:
             d = (tip - self.touch_targets[None, :, None].to(v.dtype)).pow(2).sum(-1)
             d = torch.where(self.touch_mask[None], d, d.new_full((), 1.0)).amin(-1).clamp_min(1e-12).sqrt()
             t["touch"] = tgc_scale * c.w_touch * d.mean(1) / UNIT
-        if c.w_cover > 0 and len(self.touch_fingers):  # every SCM point of finger f near some fingertip-f vertex
-            tip = v[:, self.touch_ids]  # (B, F', M, 3)
+        if c.w_cover > 0 and tip is not None:  # every SCM point of finger f near some fingertip-f vertex
             d = (self.cover_points[None, :, :, None].to(v.dtype) - tip[:, :, None]).pow(2).sum(-1)  # (B, F', P, M)
             d = torch.where(self.touch_mask[None, :, None], d, d.new_full((), 1.0)).amin(-1)
             d = torch.relu(d.clamp_min(1e-12).sqrt() - c.cover_tol)                             # (B, F', P)
@@ -357,9 +356,12 @@ class GraspEnergy:
             t["stay"] = c.w_stay * ((pose - pose0) ** 2).sum(-1)
         return t
 
-    def total(self, params: Tensor, pose0: Optional[Tensor] = None) -> Tensor:
-        """(B,) total energy of params (B, 61) (``pose0`` None: the stay term is 0)."""
-        terms, _ = self.terms(params, params[:, HAND_POSE] if pose0 is None else pose0)
+    def total(self, params: Tensor, pose0: Optional[Tensor] = None, vertices: Optional[Tensor] = None) -> Tensor:
+        """(B,) total energy of params (B, 61) (``pose0`` None: the stay term is 0); ``vertices`` (B, 778, 3): the
+        hand of params when already posed (else posed here)."""
+        pose0 = params[:, HAND_POSE] if pose0 is None else pose0
+        v = self.hand(params).vertices if vertices is None else vertices
+        terms = self.terms_of(params, v, pose0)
         return sum(terms.values()) if terms else params.new_zeros(params.shape[0])
 
 
@@ -466,20 +468,17 @@ def refine_grasps(params: Tensor, energy: GraspEnergy) -> RefineResult:
             return energy.hand(torch.cat([x[:, :TRANSL.stop], betas], dim=1)).vertices
         return posed(x[:, GLOBAL_ORIENT], x[:, HAND_POSE], x[:, TRANSL])
 
-    def total(x: Tensor) -> Tensor:
-        with torch.no_grad():
-            return sum(energy.terms_of(x, vertices(x), pose0).values(), x.new_zeros(x.shape[0]))
-
     if c.steps == 0:
-        before = total(p0)
+        with torch.no_grad():
+            before = energy.total(p0, pose0, vertices(p0))
         return RefineResult(p0.clone(), before, before.clone(), {})
     p0 = starting_params(p0, energy, posed)
-    before = total(p0)  # where the Adam steps start (the SDF's search here serves the first step too)
+    with torch.no_grad():  # where the Adam steps start (the SDF's search here serves the first step too)
+        before = energy.total(p0, pose0, vertices(p0))
     # one Adam over the moved parameters (S, 51) = [orient | pose | transl], as offsets u from the start scaled
     # per column by its group's step size: x = x_0 + lr_group * u. Adam's steps are invariant to the gradient's
     # scale, so a step of size 1 on u is a step of lr_group on x (per-group step sizes, one optimiser tensor)
-    moved = p0[:, :TRANSL.stop].clone()
-    moved[:, HAND_POSE] = pose0
+    moved = p0[:, :TRANSL.stop].clone()  # the rigid fit keeps the finger pose: moved[:, HAND_POSE] is pose0
     scale = torch.cat([torch.full((3,), c.lr_orient), torch.full((45,), c.lr_pose),
                        torch.full((3,), c.lr_transl)]).to(moved)
     u = torch.zeros_like(moved, requires_grad=True)
