@@ -417,30 +417,21 @@ class SDFGrid:
             raise InputError(f"points are on {points.device} but the SDF grid is on {self.values.device}: "
                              f"move the grid once with grid = grid.to(points.device).")
         vals = self.values if self.values.dtype == points.dtype else self.values.to(points.dtype)
-        origin = self.origin.to(device=points.device, dtype=points.dtype)
-        dims = torch.tensor(self.shape, device=points.device)
-        g = (points - origin) / self.pitch                      # continuous grid index
-        hi = (dims - 1).to(points.dtype)
-        gc = torch.minimum(torch.clamp(g, min=0.0), hi)
-        out2 = ((g - gc) ** 2).sum(-1) * self.pitch ** 2
-        safe = torch.where(out2 > 0, out2, torch.ones_like(out2))
-        d_out = torch.where(out2 > 0, torch.sqrt(safe), torch.zeros_like(out2))
-        i0 = torch.minimum(gc.detach().floor().long(), dims - 2)
-        t = gc - i0.to(points.dtype)
         nx, ny, nz = self.shape
+        hi = points.new_tensor([nx - 1, ny - 1, nz - 1])
+        g = (points - self.origin.to(device=points.device, dtype=points.dtype)) / self.pitch  # continuous index
+        gc = torch.minimum(g.clamp_min(0.0), hi)
+        d_out = torch.linalg.vector_norm(g - gc, dim=-1) * self.pitch  # distance to the box (0 inside it)
+        i0 = torch.minimum(gc.detach().floor(), hi - 1).long()
+        tx, ty, tz = (gc - i0.to(points.dtype)).unbind(-1)
         flat = vals.reshape(-1)
         base = (i0[..., 0] * ny + i0[..., 1]) * nz + i0[..., 2]
-        tx, ty, tz = t[..., 0], t[..., 1], t[..., 2]
-        res = 0.0
-        for dx in (0, 1):
-            wx = tx if dx else 1 - tx
-            for dy in (0, 1):
-                wy = ty if dy else 1 - ty
-                for dz in (0, 1):
-                    wz = tz if dz else 1 - tz
-                    v = flat[base + (dx * ny + dy) * nz + dz]
-                    res = res + wx * wy * wz * v
-        return res + d_out
+        c = [flat[base + o] for o in (0, 1, nz, nz + 1, ny * nz, ny * nz + 1, (ny + 1) * nz, (ny + 1) * nz + 1)]
+        # trilinear interpolation as nested lerps: along z, then y, then x
+        c00, c01 = c[0] + tz * (c[1] - c[0]), c[2] + tz * (c[3] - c[2])
+        c10, c11 = c[4] + tz * (c[5] - c[4]), c[6] + tz * (c[7] - c[6])
+        c0, c1 = c00 + ty * (c01 - c00), c10 + ty * (c11 - c10)
+        return c0 + tx * (c1 - c0) + d_out
 
     __call__ = query
 
