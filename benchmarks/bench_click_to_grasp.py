@@ -3,8 +3,9 @@
     python benchmarks/bench_click_to_grasp.py [--checkpoint synthetic|grab|DIR] [--object mug] [--calls 5]
                                               [--best-of 4] [--skip-ddpm] [--threads 1]
 
-One call = ``ClickDiff.generate_from_clicks(points, clicks, n_samples=8, normals=...)`` on N = 2048 surface points
-of a library object (default the mug) with the demo's three default clicks (``clickdiff_lite.demo.default_clicks``):
+One call = ``ClickDiff.generate_from_clicks(points, clicks, n_samples=8, normals=..., sdf=sdf_grid(mesh))`` on
+N = 2048 surface points of a library object (default the mug; the refinement's penetration term reads the mesh's SDF
+grid, built once) with the demo's three default clicks (``clickdiff_lite.demo.default_clicks``):
 everything the demo and the click widget do per click set. Variants, each timed in the same rounds (every round
 runs every variant once, so a change of the machine's load affects all alike; medians over ``--calls`` rounds, one
 warm-up call each; seed = round):
@@ -71,7 +72,8 @@ def main(argv=None) -> int:
         pts, nrm = sample_points(mesh, 2048, seed=seed)
         clicks = default_clicks(pts)
         t0 = time.perf_counter()
-        g = model.generate_from_clicks(pts, clicks, args.n_samples, normals=nrm, seed=seed, progress=False, **kw)
+        g = model.generate_from_clicks(pts, clicks, args.n_samples, normals=nrm, sdf=grid, seed=seed, progress=False,
+                                       **kw)
         dt = time.perf_counter() - t0
         d = metrics.click_deviation(g.vertices, clicks, hand.scm_labels)
         with torch.no_grad():

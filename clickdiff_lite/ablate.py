@@ -524,7 +524,7 @@ class _Scorer:
         if K > 1:
             mano, verts, joints = self._best_of(model, mano, verts, joints, n)
         if s.get("refine"):
-            mano, verts, joints, _ = refine_for_conditions(model, mano, self.metric, self.rows)
+            mano, verts, joints, _ = refine_for_conditions(model, mano, self.metric, self.rows, sdfs=self.sdfs)
         seconds = time.perf_counter() - t0
         out = score(verts, joints, self.metric, self.rows, self.sdfs, volume=False)
         return {k: float(out[k]) for k in (*COLUMNS, "contact_ratio_pct", "diversity_mm")} | {"seconds": seconds}
@@ -542,14 +542,14 @@ class _Scorer:
         """Per condition, the ``keep`` of its candidates with the lowest refinement energy that differ
         (:func:`clickdiff_lite.refine.select_best_of`); the energy is the one :meth:`ClickDiff.generate` ranks by
         (``rank="raw"``: of each candidate as the refinement starts it, rigidly aligned onto the SCM)."""
-        from .refine import GraspEnergy, PointPlaneSDF, select_best_of, starting_params
+        from .refine import GraspEnergy, select_best_of, starting_params
 
         hand = model.hand()
         pads = model.contact.pads()  # the hand's TGC pads, once
         picks = []
         for j, r in enumerate(self.rows.tolist()):
-            pts, nrm = self.metric.obj_points[r], self.metric.obj_normals[r]
-            energy = GraspEnergy(hand, pts, self.metric.scm[r], sdf=PointPlaneSDF(pts, nrm), pads=pads)
+            energy = GraspEnergy(hand, self.metric.obj_points[r], self.metric.scm[r], sdf=self.sdfs.for_row(r),
+                                 pads=pads)
             with torch.no_grad():
                 e = energy.total(starting_params(mano[j].to(model.device), energy)).cpu()
             picks.append(select_best_of(e, joints[j], keep))

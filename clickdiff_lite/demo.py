@@ -303,15 +303,16 @@ def run_demo(out_dir="clickdiff_demo", object_name: Optional[str] = None, sample
     pts, nrm = sample_points(mesh, n_points, seed=seed)
     clicks = list(clicks) if clicks is not None else default_clicks(pts)
     t1 = time.perf_counter()
-    grasps = model.generate_from_clicks(pts, clicks, int(samples), normals=nrm, seed=int(seed), steps=steps,
-                                        progress=progress, check_size=check_size, **demo_generate_kwargs(best_of))
+    sdf = sdf_grid(mesh)  # the refinement's penetration term and the report read the mesh's own SDF
+    grasps = model.generate_from_clicks(pts, clicks, int(samples), normals=nrm, sdf=sdf, seed=int(seed),
+                                        steps=steps, progress=progress, check_size=check_size,
+                                        **demo_generate_kwargs(best_of))
     timings["generate_s"] = time.perf_counter() - t1
     info = grasps.info
     clicked = [Click.from_dict(d, k=k) for k, d in enumerate(info["clicks"])]
     verts = grasps.vertices.numpy()
     scm = grasps.scm.numpy() if grasps.scm is not None else None
     t1 = time.perf_counter()
-    sdf = sdf_grid(mesh)
     report = grasp_report(verts, grasps.joints.numpy(), mesh, clicked, hand, sdf=sdf, volume=volume)
     timings["metrics_s"] = time.perf_counter() - t1
     ckpt = getattr(model, "sources", {}).get("semantic") or "an in-memory model"

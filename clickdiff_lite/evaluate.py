@@ -43,7 +43,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 import torch
@@ -207,6 +207,14 @@ class ObjectSDFs:
             self._grids[name] = self._sdf_of(name)
         return self._grids[name]
 
+    def for_row(self, row: int) -> Callable[[torch.Tensor], torch.Tensor]:
+        """The signed distance (m, negative inside) of sample ``row``'s object as a differentiable callable
+        ``points (..., 3) -> (...)`` in the sample's (posed) frame: what the refinement's penetration term reads
+        (:func:`refine_for_conditions`)."""
+        grid = self.grid(self.names[int(row)])
+        R, t = self.rotmat[int(row)], self.transl[int(row)]
+        return lambda x: grid.query((x - t.to(x.dtype)) @ R.T.to(x.dtype))
+
     def for_rows(self, rows: torch.Tensor) -> "_RowsSDF":
         names = {self.names[int(i)] for i in rows}
         if len(names) != 1:
@@ -299,11 +307,14 @@ def generate_for_conditions(model, cond_samples, rows: torch.Tensor, cfg: EvalCo
 
 
 def refine_for_conditions(model, mano: torch.Tensor, metric_samples, rows: torch.Tensor, config=None,
-                          progress: bool = False):
+                          progress: bool = False, sdfs: Optional["ObjectSDFs"] = None):
     """Refine generated grasps (R, K, 61) (:func:`clickdiff_lite.refine.refine_grasps`, beyond the paper) on each
-    condition's object: the ground truth's SCM and the object points with their normals at the metrics' N
-    (:class:`~clickdiff_lite.refine.PointPlaneSDF`: what :meth:`ClickDiff.generate` uses given points and normals).
-    Returns (mano, vertices (R, K, 778, 3), joints (R, K, 21, 3), seconds)."""
+    condition's object: the ground truth's SCM and the object points at the metrics' N. The penetration term reads
+    the object's mesh through ``sdfs`` (:meth:`ObjectSDFs.for_row`: its SDF grid, what :meth:`ClickDiff.
+    generate_from_clicks` uses given a mesh; the object is the method's input, not the ground truth), or without
+    ``sdfs`` the points with their normals (:class:`~clickdiff_lite.refine.PointPlaneSDF`: what
+    :meth:`ClickDiff.generate` uses given points and normals only). Returns (mano, vertices (R, K, 778, 3),
+    joints (R, K, 21, 3), seconds)."""
     from tqdm.auto import tqdm
 
     from .refine import GraspEnergy, PointPlaneSDF, RefineConfig, refine_grasps
@@ -317,7 +328,8 @@ def refine_for_conditions(model, mano: torch.Tensor, metric_samples, rows: torch
     out = []
     for j, r in enumerate(tqdm(rows.tolist(), desc="refining", disable=not progress, leave=False)):
         pts, nrm = metric_samples.obj_points[r], metric_samples.obj_normals[r]
-        energy = GraspEnergy(hand, pts, metric_samples.scm[r], sdf=PointPlaneSDF(pts, nrm), config=cfg, pads=pads)
+        sdf = sdfs.for_row(r) if sdfs is not None else PointPlaneSDF(pts, nrm)
+        energy = GraspEnergy(hand, pts, metric_samples.scm[r], sdf=sdf, config=cfg, pads=pads)
         with torch.enable_grad():
             out.append(refine_grasps(mano[j].to(model.device), energy).params.cpu())
     seconds = time.perf_counter() - t0
@@ -576,7 +588,7 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
                          "seconds": seconds,
                          "condition": model.condition}
         if cfg.refine:
-            _, rv, rj, rs = refine_for_conditions(model, mano, metric, rows, progress=progress)
+            _, rv, rj, rs = refine_for_conditions(model, mano, metric, rows, progress=progress, sdfs=sdfs)
             results[f"{name} + refinement (beyond the paper)"] = {**score(rv, rj, metric, rows, sdfs,
                                                                          volume=cfg.volume,
                                                                          simulate=cfg.simulate),
@@ -635,8 +647,9 @@ def evaluate(data: str = "synthetic", split: str = "test", *, methods: Optional[
         notes.append(f"Paper (GRAB, Table 1): MPJPE 40.57 mm, CDev 52.05 mm, SR 72.85 % - {PAPER_NOTE}.")
     if cfg.refine:
         notes.append("'+ refinement' rows: the same samples refined (clickdiff_lite.refine, beyond the paper: TGC + "
-                     "touch + cover + penetration + depth + pose prior, Adam); the rows without it are the raw diffusion samples (the paper's "
-                     "interleaved loop: the row so named).")
+                     "touch + cover + penetration + depth + pose prior, Adam; the penetration terms read the object "
+                     "mesh's SDF grid); the rows without it are the raw diffusion samples (the paper's interleaved "
+                     "loop: the row so named).")
     first = next(iter(methods.values()), None)
     if getattr(getattr(first, "contact", None), "scm_condition", False):
         notes.append("The default contact module reads the SCM beside the contact map (ContactModuleConfig."

@@ -208,15 +208,16 @@ def widget_generate_fn(model_or_checkpoint=None, *, steps: Optional[int] = None,
     :data:`clickdiff_lite.refine.CHOOSE_BEST_OF`, each refined with :meth:`~clickdiff_lite.refine.RefineConfig.strict`,
     the lowest-energy ones kept: :func:`clickdiff_lite.refine.choose_kwargs`), unless ``generate_kwargs``
     set ``refine`` / ``rank`` themselves; ``best_of=1``: one refined sample per grasp, :meth:`ClickDiff.generate`'s
-    defaults (about 4x faster; on the demo's mug 8 % of the hand's vertices end up inside its thin wall, against
-    1.4 %, and the hand often hooks over the rim: ``benchmarks/bench_click_to_grasp.py``).
+    defaults (about 4x faster; on the demo's mug about 4 % of the hand's vertices end up inside its thin wall,
+    against 0.4 %, and the hand often hooks over the rim: ``benchmarks/bench_click_to_grasp.py``).
 
     The result is :meth:`ClickDiff.generate`'s :class:`~clickdiff_lite.grasps.Grasps` (``vertices`` (S, 778, 3),
     ``joints``, ``mano`` (S, 61), ``contact_maps`` (S, N) or None for the unconditioned baseline, the hand's
     ``faces`` / ``finger_labels`` / ``scm_labels``, ``info``, ``seconds``) with ``label`` "ClickDiff (<folder>
     checkpoint)" ("in-memory" for a model not loaded from a folder). The function carries ``label`` and ``model``,
-    and takes an optional ``normals`` (N, 3) keyword (``accepts_normals``: the widget passes its points' normals, so
-    the refinement, on by default, has its penetration term).
+    and takes optional ``normals`` (N, 3) and ``sdf`` keywords (``accepts_normals`` / ``accepts_sdf``: the widget
+    passes its points' normals and its mesh's SDF grid, so the refinement, on by default, has its penetration term;
+    the grid when given, :mod:`clickdiff_lite.refine`).
     """
     from .refine import CHOOSE_BEST_OF, choose_kwargs
 
@@ -230,8 +231,10 @@ def widget_generate_fn(model_or_checkpoint=None, *, steps: Optional[int] = None,
     source = sources.get("semantic") or sources.get("contact")
     label = f"ClickDiff ({Path(source).parent.name if source else 'in-memory'} checkpoint)"
 
-    def generate(obj_points, scm, n_samples: int = 4, seed: int = 0, normals=None) -> Grasps:
+    def generate(obj_points, scm, n_samples: int = 4, seed: int = 0, normals=None, sdf=None) -> Grasps:
         kw = dict(generate_kwargs)
+        if sdf is not None:
+            kw.setdefault("sdf", sdf)
         if normals is not None and "sdf" not in kw:
             kw.setdefault("normals", np.asarray(normals, dtype=np.float32))
         g = model.generate(np.asarray(obj_points, dtype=np.float32), None if scm is None else np.asarray(scm),
@@ -241,6 +244,7 @@ def widget_generate_fn(model_or_checkpoint=None, *, steps: Optional[int] = None,
 
     generate.label = label
     generate.accepts_normals = True  # the widget passes the points' normals (the refinement's penetration term)
+    generate.accepts_sdf = True  # ... and its mesh's SDF grid, which the penetration term prefers
     generate.model = model
     return generate
 
@@ -263,8 +267,8 @@ def gallery(model, data: str = "synthetic", split: str = "test", *, n_samples: i
 
     For each object (default: every object of ``split``; for synthetic data the unseen test objects) the SCM of
     its first ``split`` grasp (``data.load_samples(data, split, n_points)``) conditions :meth:`ClickDiff.generate`
-    (defaults: refined; ``generate_kwargs`` go there, e.g. ``best_of=2`` or ``refine=False``), with the points'
-    normals. Returns ``[(object name, mesh, sample index, Grasps)]``; the mesh is in the samples' frame (for GRAB,
+    (defaults: refined; ``generate_kwargs`` go there, e.g. ``best_of=2`` or ``refine=False``), with the mesh's
+    SDF grid for the refinement's penetration term. Returns ``[(object name, mesh, sample index, Grasps)]``; the mesh is in the samples' frame (for GRAB,
     posed like the frame). Draw with :func:`clickdiff_lite.viz.gallery_figure` (each grasp's ``unrefined()``
     for the paper's raw samples).
     """
@@ -292,10 +296,14 @@ def gallery(model, data: str = "synthetic", split: str = "test", *, n_samples: i
             m = rec.mesh(name).copy()
             m.vertices = m.vertices @ sdfs.rotmat[i].numpy().astype(np.float64) + sdfs.transl[i].numpy()
             return m
+    from .objects import sdf_grid
+
     out = []
     for name in names:
         i = samples.object_names.index(name)
+        mesh = mesh_of(name, i)
+        kw = {"sdf": sdf_grid(mesh), **generate_kwargs}  # the refinement's penetration term reads the mesh
         g = model.generate(samples.obj_points[i], samples.scm[i], n_samples, seed=seed,
-                           normals=samples.obj_normals[i], progress=False, **generate_kwargs)
-        out.append((name, mesh_of(name, i), i, g))
+                           normals=samples.obj_normals[i], progress=False, **kw)
+        out.append((name, mesh, i, g))
     return out

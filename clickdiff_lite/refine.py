@@ -31,10 +31,19 @@ numbers; ``clickdiff-lite eval`` prints them): GRAB test (150 x 4) CDev 18.0 -> 
 SR IoU 19.4 -> 18.8 %; synthetic test (210 x 4) CDev 19.8 -> 19.5 mm, penetration 2.6 -> 2.4 mm (the old
 defaults, 30 steps, no cover or depth term -> these); 16 steps without them: synthetic CDev 20.4 mm. A stronger
 penetration term trades CDev for depth (synthetic, 20 steps: w_depth 60 gives 1.9 mm at CDev 20.3 mm; the
-settle phase, ``settle_steps``, lifts the fingers off: SR IoU 20 -> 9 %). The object's signed
-distance comes from an :class:`~clickdiff_lite.objects.SDFGrid` when one is given (a mesh's), else from the
-object points and their normals (:class:`PointPlaneSDF`: signed distance to the tangent plane of the nearest
-point, accurate to a fraction of the point spacing near the surface, which is where the term acts).
+settle phase, ``settle_steps``, lifts the fingers off: SR IoU 20 -> 9 %).
+
+The object's signed distance comes from an :class:`~clickdiff_lite.objects.SDFGrid` when one is given (the mesh's:
+``generate_from_clicks(mesh, ...)``, the demo, the widget, the gallery and ``clickdiff-lite eval`` pass it), else
+from the object points and their normals (:class:`PointPlaneSDF`: signed distance to the tangent plane of the nearest
+point). The mesh's grid is much the better one. On 2,048 points the point-plane SDF calls vertices deep inside that
+are not: at the refined synthetic test grasps it reads a mean deepest-vertex depth of 5.0 mm where the mesh has
+2.4 mm (the frying pan 7.1 against 2.6, the wine glass 8.5 against 1.3: thin rims and stems between sparse points),
+so its penetration term fought contacts that were fine. With the mesh's grid (2026-12-17; the same samples, the
+defaults of then -> now, ``w_pen`` 3 -> 4, ``w_depth`` 20 -> 40, ``pen_margin`` 0 -> 0.5 mm): synthetic test CDev
+19.5 -> 19.7 mm, penetration 2.4 -> 1.4 mm (the defaults of then on the grid: 19.1 / 1.95 mm); GRAB test
+17.7 -> 17.6 mm, 2.8 -> 1.3 mm, SR IoU 18.8 -> 16.5 % (contact traded for depth). The point-plane SDF stays for
+points without a mesh (it is accurate to a fraction of the point spacing near smooth surfaces).
 
 Why a touch term beside L_TGC: the pad centroid H_f of a curled finger lies off its skin (in front of the
 inner corner between the middle and distal segments), so pulling H_f onto the surface presses the segments into
@@ -102,12 +111,12 @@ class RefineConfig:
     w_touch: float = 20.0
     w_cover: float = 60.0
     cover_tol: float = 0.002
-    w_pen: float = 3.0
-    w_depth: float = 20.0
+    w_pen: float = 4.0
+    w_depth: float = 40.0
     w_limit: float = 10.0
     w_prior: float = 0.05
     w_stay: float = 0.01
-    pen_margin: float = 0.0
+    pen_margin: float = 0.0005
     pen_start: float = 0.05
     pen_ramp: float = 0.7
     pen_final: float = 1.0
@@ -141,9 +150,10 @@ class RefineConfig:
         distance. Meant with best-of-K on the refined candidates (``generate(best_of=4, rank="refined")``), which
         picks the samples whose grasp mode allows both; the demo's setting (``clickdiff_lite.demo.
         demo_generate_kwargs``). Measured (bundled synthetic checkpoint, mug, 3 default clicks, 8 grasps x seeds
-        0-2, rigid alignment on, 2026-12-17): clicked fingers 2.0 mm from their clicks, worst click 3.4 mm on
-        average over the grasps, 1.6 % of hand vertices inside (``w_pen`` 4: 1.9 / 3.4 mm / 1.9 %; 8: 3.0 / 6.6 mm /
-        1.1 %); the defaults with K = 1 put 6 % of the vertices inside (``benchmarks/bench_click_to_grasp.py``)."""
+        0-2, rigid alignment on, the mug's SDF grid as the demo passes it, 2026-12-17): clicked fingers 2.5 mm from
+        their clicks, worst click 3.6 mm on average over the grasps, 0.35 % of hand vertices inside (``w_pen`` 4:
+        2.3 / 3.6 mm / 0.6 %; with the point-plane SDF of the points: 2.4 / 5.7 mm / 1.35 %); the defaults with
+        K = 1 put 4 % of the vertices inside (``benchmarks/bench_click_to_grasp.py``)."""
         return replace(cls(w_pen=6.0, pen_margin=0.0015, steps=80), **overrides)
 
     @classmethod

@@ -174,7 +174,7 @@ def test_bundled_checkpoint_beats_the_mirrored_clicks(bundled_demo):
 def click_following():
     """Issue 12's acceptance run: the bundled synthetic checkpoint on the mug, the demo's 3 default clicks, 8 grasps
     for each of seeds 0, 1, 2 with the demo's defaults (best of 4 refined candidates with the strict refinement,
-    ``demo.demo_generate_kwargs``). Returns per seed (dev (8, 3) mm, inside %)."""
+    ``demo.demo_generate_kwargs``, against the mug's SDF grid). Returns per seed (dev (8, 3) mm, inside %)."""
     from clickdiff_lite.demo import default_clicks, demo_generate_kwargs, load_demo_model
     from clickdiff_lite.objects import load_object, sample_points, sdf_grid
 
@@ -186,8 +186,8 @@ def click_following():
     for seed in (0, 1, 2):
         pts, nrm = sample_points(mesh, 2048, seed=seed)
         clicks = default_clicks(pts)
-        g = model.generate_from_clicks(pts, clicks, 8, normals=nrm, seed=seed, progress=False,
-                                       **demo_generate_kwargs())
+        g = model.generate_from_clicks(pts, clicks, 8, normals=nrm, sdf=grid, seed=seed, progress=False,
+                                       **demo_generate_kwargs())  # as the demo: the mug's own SDF grid
         with torch.no_grad():
             inside = float((grid.query(g.vertices.float()) < 0).float().mean() * 100.0)
         runs.append((click_deviation(g.vertices, clicks, load_hand().scm_labels), inside))
@@ -203,15 +203,16 @@ def test_bundled_checkpoint_follows_the_clicks(click_following):
     mean = float(np.mean([d.mean() for d, _ in click_following]))
     worst_click = float(max(d.mean(0).max() for d, _ in click_following))
     print(f"\nmug, 3 clicks, 8 grasps x 3 seeds (demo: best of 4 refined, strict refinement): {mean:.1f} mm mean, "
-          f"worst click {worst_click:.1f} mm (2026-12-17, 16-step refinement with the cover and depth terms, strict "
-          "w_pen 6: 2.0 and 3.4; 2026-12-16, 30 steps: 3.6 and 12.4)")
+          f"worst click {worst_click:.1f} mm (2026-12-17, against the mug's SDF grid: 2.5 and 3.6; with the "
+          "point-plane SDF of the points: 2.0 and 3.4; 2026-12-16, 30 steps: 3.6 and 12.4)")
     assert mean <= FOLLOW_MEAN_MM and worst_click <= FOLLOW_CLICK_MM
 
 
 def test_bundled_checkpoint_grasps_stay_out_of_the_mug(click_following):
-    """Met with the demo's best-of-4 refined candidates and the strict refinement (1.6 %); generate's K = 1 default
-    gives 6 %: the fingertips on the clicks and other finger segments through the 3 mm wall."""
+    """Met with the demo's best-of-4 refined candidates and the strict refinement against the mug's SDF grid
+    (0.35 %); generate's K = 1 default gives about 4 % (``benchmarks/bench_click_to_grasp.py``): the fingertips on
+    the clicks and other finger segments through the 3 mm wall."""
     inside = float(np.mean([i for _, i in click_following]))
-    print(f"\n{inside:.2f} % of hand vertices inside the mug (2026-12-17: 1.60; 2026-12-16, 30-step refinement, "
-          "strict w_pen 4: 0.81)")
+    print(f"\n{inside:.2f} % of hand vertices inside the mug (2026-12-17, the mug's SDF grid: 0.35; the point-plane "
+          "SDF: 1.60; 2026-12-16, 30-step refinement, strict w_pen 4: 0.81)")
     assert inside <= INSIDE_PCT

@@ -215,7 +215,8 @@ def test_depth_term_reads_the_deepest_vertex(hand):
     v = hand(p).vertices.detach()[0]
     top = v[:, 1].max()
     sdf = lambda x: top - 0.004 - x[..., 1]  # noqa: E731 - a half-space: the hand's top 4 mm inside it
-    cfg = RefineConfig(w_tgc=0.0, w_touch=0.0, w_pen=0.0, w_depth=2.0, w_limit=0.0, w_prior=0.0, w_stay=0.0)
+    cfg = RefineConfig(w_tgc=0.0, w_touch=0.0, w_pen=0.0, w_depth=2.0, w_limit=0.0, w_prior=0.0, w_stay=0.0,
+                       pen_margin=0.0)
     energy = GraspEnergy(hand, torch.zeros(8, 3), torch.zeros(8, 5), sdf=sdf, config=cfg)
     assert float(energy.total(p)) == pytest.approx(2.0 * 0.4, rel=1e-4)
 
@@ -330,3 +331,48 @@ def test_starting_params_align_only_when_configured_and_forget_the_sdf_cache(han
     assert torch.equal(starting_params(start, on), rigid_align(start, on)) and sdf._idx is None
     off = GraspEnergy(hand, obj, scm, sdf=sdf, config=RefineConfig(align=False))
     assert starting_params(start, off) is start
+
+
+def test_generate_from_clicks_on_a_mesh_refines_against_its_sdf_grid(tiny_clickdiff, monkeypatch):
+    """Given a mesh, the penetration term reads the mesh's SDF grid (not the point-plane SDF of its samples); given
+    points and normals, the point-plane SDF; the raw samples build no grid."""
+    import trimesh
+
+    import clickdiff_lite.objects as objects
+
+    built = []
+    real = objects.sdf_grid
+    monkeypatch.setattr(objects, "sdf_grid", lambda mesh, *a, **k: built.append(mesh) or real(mesh, *a, **k))
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=0.04)
+    clicks = [(mesh.vertices[0], 1), (-mesh.vertices[0], 0)]
+    g = tiny_clickdiff.generate_from_clicks(mesh, clicks, 2, n_points=256, refine={"steps": 2}, progress=False)
+    assert g.info["refine_sdf"] == "given sdf" and built == [mesh]
+    raw = tiny_clickdiff.generate_from_clicks(mesh, clicks, 2, n_points=256, refine=False, progress=False)
+    assert raw.info["refine_sdf"] is None and len(built) == 1
+    pts, nrm = objects.sample_points(mesh, 256, seed=0)
+    pp = tiny_clickdiff.generate_from_clicks(pts, clicks, 2, normals=nrm, refine={"steps": 2}, progress=False)
+    assert pp.info["refine_sdf"] == "point-plane (normals)" and len(built) == 1
+
+
+def test_object_sdfs_for_row_is_the_posed_grid_and_differentiable():
+    """ObjectSDFs.for_row(r): the row's posed object (p @ R + t), the same values as for_rows' query, with
+    gradients; a point at the posed centre of a 4 cm sphere is 4 cm deep."""
+    import trimesh
+
+    from clickdiff_lite.evaluate import ObjectSDFs
+    from clickdiff_lite.hand.rotations import axis_angle_to_matrix
+
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=0.04)
+    R = axis_angle_to_matrix(torch.tensor([[0.3, -0.5, 0.8], [0.0, 0.0, 0.0]])).numpy()
+    t = np.array([[0.1, -0.2, 0.05], [0.0, 0.0, 0.0]])
+    sdfs = ObjectSDFs.from_meshes(["ball", "ball"], lambda n: mesh, R, t)
+    f = sdfs.for_row(0)
+    x = (torch.randn(3, 50, 3) * 0.015 + torch.as_tensor(t[0], dtype=torch.float32)).requires_grad_(True)
+    d = f(x)
+    assert d.shape == (3, 50)
+    ref = sdfs.for_rows(torch.tensor([0, 0, 0])).query(x.detach())
+    assert torch.allclose(d.detach(), ref, atol=1e-6)
+    assert torch.allclose(d.detach(), x.detach().sub(torch.as_tensor(t[0]).float()).norm(dim=-1) - 0.04, atol=1.5e-3)
+    d.sum().backward()
+    assert torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0
+    assert float(f(torch.as_tensor(t[0], dtype=torch.float32))) == pytest.approx(-0.04, abs=1.5e-3)

@@ -361,11 +361,15 @@ def test_widget_generate_fn_runs_the_model_behind_generate():
     assert out is not None and w.status_level == "ok" and "ClickDiff (in-memory checkpoint)" in w.status
     assert out.vertices.shape == (2, 778, 3) and out.mano.shape == (2, 61)
     assert out.contact_maps.shape == (2, 256) and out.info["steps"] == 2
-    # exactly the model's output, chosen as the demo does (best of 4 refined candidates) with the widget's normals
+    # exactly the model's output, chosen as the demo does (best of 4 refined candidates), refined against the
+    # widget's mesh (its SDF grid), not the point-plane SDF of its points
     from clickdiff_lite.demo import demo_generate_kwargs
+    from clickdiff_lite.objects import sdf_grid
 
-    ref = model.generate(w.obj_points, w.scm, 2, seed=3, steps=2, normals=w.obj_normals, **demo_generate_kwargs())
-    assert np.allclose(out.vertices, ref.vertices.numpy(), atol=1e-6)
+    ref = model.generate(w.obj_points, w.scm, 2, seed=3, steps=2, sdf=sdf_grid(mesh), **demo_generate_kwargs())
+    assert np.allclose(out.vertices, ref.vertices.numpy(), atol=1e-6) and out.info["refine_sdf"] == "given sdf"
+    pp = model.generate(w.obj_points, w.scm, 2, seed=3, steps=2, normals=w.obj_normals, **demo_generate_kwargs())
+    assert not np.allclose(out.vertices, pp.vertices.numpy(), atol=1e-6)
     assert "hands/0" in " ".join(w.scene.paths("set_object"))
     # the "raw sample" box shows the diffusion samples the refinement started from, and back
     assert out.refined and w.shown_grasps is out

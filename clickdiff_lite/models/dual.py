@@ -514,7 +514,9 @@ class ClickDiff(nn.Module):
                 (DEFAULT_DDIM_STEPS if sampler == "ddim" else self.T), "seed": seed, "mode": mode,
                 "n_points_model": int(len(subset)), "condition": self.condition, "centre": centre.tolist(),
                 "hand": "stand-in (not MANO)" if hand.is_standin else "MANO", "refined": rcfg is not None,
-                "refine": None if rcfg is None else dataclasses.asdict(rcfg), "best_of": K, "rank": rank}
+                "refine": None if rcfg is None else dataclasses.asdict(rcfg), "best_of": K, "rank": rank,
+                "refine_sdf": (None if energy_fn is None or surface_sdf is None else
+                               "given sdf" if sdf is not None else "point-plane (normals)")}
         if energy_fn is not None and energy_fn.sdf is None:
             info["refine_note"] = ("no object surface given (normals= or sdf=): the penetration term of the "
                                    "refinement is off")
@@ -589,7 +591,10 @@ class ClickDiff(nn.Module):
         made on these points by its index, any other by its location).
 
         mesh_or_points: a ``trimesh.Trimesh`` (``n_points`` surface points are sampled with normals, seeded by
-        ``sample_seed``) or object points (N, 3) (with optional ``normals``), metres. Other keyword arguments go to
+        ``sample_seed``; the refinement's penetration term reads the mesh's SDF grid, ``objects.sdf_grid``, built in
+        1-3 s and cached, unless ``sdf=`` is given) or object points (N, 3) (with optional ``normals``: then the
+        point-plane SDF of the points, coarser: pass ``sdf=sdf_grid(mesh)`` when the mesh is at hand), metres.
+        Other keyword arguments go to
         :meth:`generate`. The returned ``info`` holds the clicks as applied (``info["clicks"]``, each
         ``Click.to_dict()``: read back with ``Click.from_dict``) and their weights (``info["click_weights"]``).
         """
@@ -599,9 +604,11 @@ class ClickDiff(nn.Module):
         if isinstance(mesh_or_points, (str, bytes, os.PathLike)):
             mesh_or_points = _load_mesh_arg(mesh_or_points, kwargs.get("check_size", True))
         if hasattr(mesh_or_points, "vertices") and hasattr(mesh_or_points, "faces"):
-            from ..objects import sample_points
+            from ..objects import sample_points, sdf_grid
 
             pts, nrm = sample_points(mesh_or_points, n_points, seed=sample_seed)
+            if kwargs.get("sdf") is None and kwargs.get("refine", True) not in (False, None):
+                kwargs["sdf"] = sdf_grid(mesh_or_points)  # the mesh's own SDF for the penetration term
         else:
             pts, nrm = points_tensor("mesh_or_points", mesh_or_points).numpy(), normals
         if not clicks:

@@ -786,8 +786,15 @@ class ClickWidget(W.VBox):
         s = self.seed + self._n_generated if seed is None else int(seed)
         scm = self.bimanual_scm if self.two_handed else self.scm
         try:
+            extra = {}
             if getattr(self.generate_fn, "accepts_normals", False) and self.obj_normals is not None:
-                out = self.generate_fn(self.obj_points, scm, n, s, normals=self.obj_normals)
+                extra["normals"] = self.obj_normals
+            if getattr(self.generate_fn, "accepts_sdf", False) and self.obj is not None:
+                from ..objects import sdf_grid
+
+                extra["sdf"] = sdf_grid(self.obj)  # built once per mesh (cached): the refinement's object SDF
+            if extra:
+                out = self.generate_fn(self.obj_points, scm, n, s, **extra)
             else:
                 out = self.generate_fn(self.obj_points, scm, n, s)
             per_hand = _per_hand(out, sides)
