@@ -198,7 +198,7 @@ else:
 # the clicked fingers' pads best match their clicks (a closed-form rigid fit, `refine.rigid_align`), then takes 16
 # Adam steps on its MANO parameters that pull each clicked finger onto its click (the paper's L_TGC, Eq. 5, plus a
 # *touch* term on the fingertip's skin and a *cover* term that lays the fingertip over its whole SCM patch), push
-# the hand out of the object (through the object's signed distance, and its deepest vertex on its own) and keep
+# the hand out of the object (through the mesh's signed distance grid, and its deepest vertex on its own) and keep
 # the pose plausible and near the sample (`clickdiff_lite.refine`). **The raw diffusion sample** is `grasps.unrefined()`,
 # `generate(..., refine=False)`, and the widget's **raw sample** box (the paper's exact sampler, the interleaved
 # loop of Eq. 4, is `generate(..., mode="interleaved")`; the default feeds the contact chain the semantic module's
@@ -206,7 +206,7 @@ else:
 #
 # What refinement alone does not fix: it moves the fingertips onto the clicks, not the hand into a better posture;
 # with one sample per grasp the hand tends to come over the mug's rim and parts of the fingers pass through the
-# thin wall (about 6 % of the hand's vertices inside the mug). That is why the widget draws several candidates and
+# thin wall (about 4 % of the hand's vertices inside the mug). That is why the widget draws several candidates and
 # keeps the best (next section).
 
 # %%
@@ -233,16 +233,16 @@ compare
 # The widget, like `clickdiff-lite demo`, generates 4 candidates per grasp, refines every one with a firmer penetration term
 # (`RefineConfig.strict()`: the skin kept 1.5 mm off the surface, 80 steps) and keeps the lowest-energy ones
 # (`generate(best_of=4, rank="refined", ...)`, `clickdiff_lite.demo.demo_generate_kwargs`). Over 8 grasps x 3 seeds
-# that is 2.0 mm from the clicks and 1.6 % of the hand inside the mug (`tests/test_demo.py`), for about 6x the time
-# of one refined sample (`benchmarks/bench_click_to_grasp.py`: 1.14 s against 0.19 s). Against `ClickDiff.generate`'s
+# that is 2.5 mm from the clicks and 0.35 % of the hand inside the mug (`tests/test_demo.py`), for about 7x the time
+# of one refined sample (`benchmarks/bench_click_to_grasp.py`: 1.5 s against 0.20 s). Against `ClickDiff.generate`'s
 # own default (one refined sample per grasp), the same clicks, the same seed:
 
 # %%
 if TRAINED:
     best = out  # the widget's grasps: generate(..., **demo_generate_kwargs())
     assert best.info["best_of"] == demo_generate_kwargs()["best_of"] and best.info["rank"] == "refined"
-    one = generate_fn.model.generate(points, scm, 4, seed=0, normals=normals)  # one refined sample per grasp
-    grid = sdf_grid(mesh)
+    grid = sdf_grid(mesh)  # the mug's signed distance: the refinement's penetration term (as the widget passes it)
+    one = generate_fn.model.generate(points, scm, 4, seed=0, sdf=grid)  # one refined sample per grasp
     with torch.no_grad():
         inside = {name: float((grid.query(g.vertices.float()) < 0).float().mean() * 100)
                   for name, g in (("one sample (default)", one), ("best of 4, strict", best))}
