@@ -16,11 +16,13 @@ diffusion output; every table shows both, labelled). The energy, per grasp, with
 
 minimised over the global orientation, the finger pose and the translation (the shape ``betas`` stays fixed) for
 ``steps`` Adam steps (step sizes per group, cosine decay; the penetration weight ramped up over the first steps,
-``RefineConfig.pen_start``), all samples of a call in one batch, after a closed-form rigid alignment of each hand
-onto the SCM (``RefineConfig.align``, :func:`rigid_align`: Kabsch's rotation and translation that best map the
-touching fingers' pad centroids onto their SCM patches). The alignment does in one step what the Adam steps did
-slowly (turn the whole hand by tens of degrees), so 30 steps after it did better than 80 without it (GRAB test
-split, 150 conditions x 4 grasps, the map-only contact module: CDev 20.4 -> 19.1 mm, MPJPE 78.4 -> 67.1 mm).
+``RefineConfig.pen_start``), all samples of a call in one batch, after a rigid alignment of each hand onto the SCM
+(``RefineConfig.align``, :func:`rigid_align`: a three-round ICP, Kabsch's rotation and translation that best map
+each SCM point's nearest fingertip vertex of its finger onto it; until 2026-12-17 the touching fingers' pad
+centroids onto their patches' means, which moved even real grasps by 25 mm). The alignment does in one step what the
+Adam steps did slowly (turn the whole hand by tens of degrees), so 30 steps after it did better than 80 without it
+(GRAB test split, 150 conditions x 4 grasps, the map-only contact module: CDev 20.4 -> 19.1 mm, MPJPE 78.4 ->
+67.1 mm, with the pad-centroid alignment).
 
 The cover and depth terms (2026-12-17) let 16 steps do what 30 did: every point of a finger's SCM patch wants
 some vertex of that finger's fingertip within ``cover_tol`` (the SCM's own definition, paper Sec. 4.1: a point is
@@ -40,10 +42,16 @@ point). The mesh's grid is much the better one. On 2,048 points the point-plane 
 are not: at the refined synthetic test grasps it reads a mean deepest-vertex depth of 5.0 mm where the mesh has
 2.4 mm (the frying pan 7.1 against 2.6, the wine glass 8.5 against 1.3: thin rims and stems between sparse points),
 so its penetration term fought contacts that were fine. With the mesh's grid (2026-12-17; the same samples, the
-defaults of then -> now, ``w_pen`` 3 -> 4, ``w_depth`` 20 -> 40, ``pen_margin`` 0 -> 0.5 mm): synthetic test CDev
+defaults of then -> now, ``w_pen`` 3 -> 4, ``w_depth`` 20 -> 40, ``pen_margin`` 0 -> 0.5 mm; both with the
+pad-centroid alignment of then, :func:`rigid_align` says what its ICP adds): synthetic test CDev
 19.5 -> 19.7 mm, penetration 2.4 -> 1.4 mm (the defaults of then on the grid: 19.1 / 1.95 mm); GRAB test
 17.7 -> 17.6 mm, 2.8 -> 1.3 mm, SR IoU 18.8 -> 16.5 % (contact traded for depth). The point-plane SDF stays for
 points without a mesh (it is accurate to a fraction of the point spacing near smooth surfaces).
+
+With the ICP alignment (:func:`rigid_align`, 2026-12-17), which starts the steps nearer, 14 steps replace 16 for
+speed: GRAB test CDev 17.2 -> 17.5 mm, SR IoU 18.4 -> 17.8 %, penetration 1.15 -> 1.2 mm; synthetic test 19.0 ->
+19.4 mm, 1.31 -> 1.38 mm (``clickdiff-lite eval``; ``benchmarks/bench_click_to_grasp.py``: refined 1.75x-2.04x
+plain in two runs).
 
 Why a touch term beside L_TGC: the pad centroid H_f of a curled finger lies off its skin (in front of the
 inner corner between the middle and distal segments), so pulling H_f onto the surface presses the segments into
@@ -81,7 +89,7 @@ class RefineConfig:
     """The refinement's energy weights and optimiser (module docstring). Lengths in the energy are in cm.
 
     steps: Adam steps (0 = no refinement). align: first move each hand rigidly onto the SCM (:func:`rigid_align`:
-    the rotation and translation that best map the touching fingers' pad centroids onto their SCM patches), then
+    an ICP of ``align_iters`` rounds, each SCM point paired with its finger's nearest fingertip vertex), then
     take the Adam steps. lr_orient / lr_pose (rad), lr_transl (m): initial Adam step sizes,
     decayed by a cosine to 10 %. w_tgc (per cm), w_pen (per cm^2 summed over vertices), w_limit (per rad^2),
     w_prior (per unit of the mean squared Mahalanobis distance), w_stay (per rad^2 summed over the 45 pose values):
@@ -102,8 +110,9 @@ class RefineConfig:
     fresh Adam at ``settle_lr`` times the initial step sizes (the main phase decays them by a cosine to 10 %).
     """
 
-    steps: int = 16
+    steps: int = 14
     align: bool = True
+    align_iters: int = 3
     lr_orient: float = 0.035
     lr_pose: float = 0.05
     lr_transl: float = 0.004
@@ -127,7 +136,7 @@ class RefineConfig:
     settle_lr: float = 0.5
 
     def __post_init__(self):
-        for name in ("steps", "settle_steps"):
+        for name in ("steps", "settle_steps", "align_iters"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise InputError(f"RefineConfig.{name} must be an int >= 0 (steps 0 = no refinement), got {v!r}.")
@@ -140,7 +149,7 @@ class RefineConfig:
                 if not isinstance(v, bool):
                     raise InputError(f"RefineConfig.align must be True or False, got {v!r}.")
                 continue
-            if f.name not in ("steps", "settle_steps") and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            if f.name not in ("steps", "settle_steps", "align_iters") and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise InputError(f"RefineConfig.{f.name} must be a finite number >= 0, got {v!r}.")
 
     @classmethod
@@ -150,9 +159,10 @@ class RefineConfig:
         distance. Meant with best-of-K on the refined candidates (``generate(best_of=4, rank="refined")``), which
         picks the samples whose grasp mode allows both; the demo's setting (``clickdiff_lite.demo.
         demo_generate_kwargs``). Measured (bundled synthetic checkpoint, mug, 3 default clicks, 8 grasps x seeds
-        0-2, rigid alignment on, the mug's SDF grid as the demo passes it, 2026-12-17): clicked fingers 2.5 mm from
-        their clicks, worst click 3.6 mm on average over the grasps, 0.35 % of hand vertices inside (``w_pen`` 4:
-        2.3 / 3.6 mm / 0.6 %; with the point-plane SDF of the points: 2.4 / 5.7 mm / 1.35 %); the defaults with
+        0-2, rigid alignment on, the mug's SDF grid as the demo passes it, 2026-12-17): clicked fingers 2.8 mm from
+        their clicks, worst click 4.6 mm on average over the grasps, 0.21 % of hand vertices inside (with the
+        pad-centroid alignment: 2.5 / 3.6 mm / 0.35 %, ``w_pen`` 4: 2.3 / 3.6 mm / 0.6 %; that and the point-plane
+        SDF of the points: 2.4 / 5.7 mm / 1.35 %); the defaults with
         K = 1 put 4 % of the vertices inside (``benchmarks/bench_click_to_grasp.py``)."""
         return replace(cls(w_pen=6.0, pen_margin=0.0015, steps=80), **overrides)
 
@@ -387,26 +397,43 @@ class RefineResult:
     terms_after: dict
 
 
+def _kabsch(P: Tensor, Q: Tensor, w: Tensor) -> tuple[Tensor, Tensor]:
+    """The rotation R (S, 3, 3, no reflection) and translation s (S, 3) that minimise ``sum_i w_i |R P_i + s - Q_i|^2``
+    for point pairs P, Q (S, n, 3) with weights w (S, n) (Kabsch's SVD solution)."""
+    ws = w.sum(1, keepdim=True).clamp_min(1e-12)
+    cP, cQ = (w[..., None] * P).sum(1) / ws, (w[..., None] * Q).sum(1) / ws              # (S, 3)
+    U, _, Vh = torch.linalg.svd(((P - cP[:, None]) * w[..., None]).transpose(1, 2) @ (Q - cQ[:, None]))
+    d = torch.det(Vh.transpose(1, 2) @ U.transpose(1, 2)).sign()
+    D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], dim=-1))
+    R = Vh.transpose(1, 2) @ D @ U.transpose(1, 2)
+    return R, cQ - (R @ cP[..., None])[..., 0]
+
+
 def rigid_align(params: Tensor, energy: "GraspEnergy", posed=None) -> Tensor:
     """Move whole hands rigidly onto the SCM: MANO params (S, 61) -> (S, 61), the finger pose and shape unchanged.
 
-    For each hand, the rotation R and translation s that best map the pad centroids H_f of the SCM's touching
-    fingers (:func:`clickdiff_lite.tgc.finger_centroids`) onto the means T_f of their SCM points, in the
-    least-squares sense: ``min sum_f |R H_f + s - T_f|^2`` (Kabsch's SVD solution, no reflection) with three or
-    more touching fingers; with one or two (a rotation about their axis is free), the translation only. The
-    hand's vertices become ``R v + s``: the global orientation becomes ``R R_orient`` and the translation follows
-    from the root joint, about which MANO rotates (``transl' = R root + s - (root - transl)``).
+    An ICP on the SCM's own definition (paper Sec. 4.1: a point is touched by finger f when f's fingertip is near
+    it): each SCM point of a touching finger f is paired with the nearest vertex of f's fingertip region
+    (``HandModel.scm_labels``), and the rotation R and translation s that best map those vertices onto their points
+    (Kabsch's SVD solution, least squares, each finger weighted equally whatever its patch's size) move the hand;
+    pairing and moving are repeated ``RefineConfig.align_iters`` times. With one or two touching fingers (a rotation
+    about their axis is nearly free) only the translation moves. The hand's vertices become ``R v + s``: the global
+    orientation becomes ``R R_orient`` and the translation follows from the root joint, about which MANO rotates
+    (``transl' = R root + s - (root - transl)``).
 
     Why: the sampled finger pose is usually plausible while the whole hand sits centimetres and tens of degrees
-    off its clicks, which the Adam steps (at most ``lr_orient`` radians a step) undo only slowly. Measured on the
-    synthetic test split (bundled checkpoint, 42 conditions x 4 grasps, 80 steps): CDev 26.0 -> 22.0 mm and MPJPE
-    91.8 -> 77.8 mm with the alignment first (a smallest rotation for two fingers changed neither).
+    off its clicks, which the Adam steps (at most ``lr_orient`` radians a step) undo only slowly. Why pairs of
+    points and nearest vertices rather than the TGC pad centroids onto their patches' means (this function until
+    2026-12-17): a pad's centroid lies inside the finger, millimetres from where the skin touches, so that fit moved
+    even the ground-truth hand, by 25 mm mean joint error (GRAB test, 150 grasps; after the 16 Adam steps its SR IoU
+    with itself was 24 %), and every sample with it. This fit leaves a real grasp nearly where it is (6 mm; SR IoU
+    33 % after the steps). Measured on the bundled checkpoints' samples (16 Adam steps after it, 2026-12-17):
+    GRAB test CDev 17.6 -> 17.2 mm, MPJPE 55.9 -> 53.1 mm, SR IoU 16.5 -> 18.4 %, penetration 1.33 -> 1.15 mm;
+    synthetic test 19.7 -> 19.0 mm, 63.3 -> 61.4 mm, 18.7 -> 20.0 %, 1.38 -> 1.31 mm.
     """
     from .hand.rotations import axis_angle_to_matrix, matrix_to_axis_angle
-    from .tgc import finger_centroids
 
-    fingers = sorted(set(energy.pair_fingers.tolist()))
-    if not fingers:
+    if not len(energy.touch_fingers) or energy.config.align_iters == 0:
         return params
     with torch.no_grad():
         if posed is not None:  # a FixedShapeHand of these shapes: the same vertices; MANO's root is J_0 + transl
@@ -415,20 +442,27 @@ def rigid_align(params: Tensor, energy: "GraspEnergy", posed=None) -> Tensor:
         else:
             out = energy.hand(params)
             verts, root = out.vertices, out.joints[:, 0]                                # (S, V, 3), (S, 3)
-        H = finger_centroids(verts, energy.pads)[:, fingers]                            # (S, F, 3)
-        T = torch.stack([energy.pair_points[energy.pair_fingers == f].mean(0) for f in fingers]).to(H.dtype)
-        S = params.shape[0]
-        cH, cT = H.mean(1), T.mean(0).expand(S, 3)                                      # (S, 3)
-        R = torch.eye(3, dtype=H.dtype).expand(S, 3, 3)
-        if len(fingers) >= 3:  # Kabsch: R = V diag(1, 1, det) U^T of the SVD of the cross-covariance U S V^T
-            U, _, Vh = torch.linalg.svd((H - cH[:, None]).transpose(1, 2) @ (T - cT[:1])[None].expand(S, -1, -1))
-            d = torch.det(Vh.transpose(1, 2) @ U.transpose(1, 2)).sign()
-            D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], dim=-1))
-            R = Vh.transpose(1, 2) @ D @ U.transpose(1, 2)
-        s = cT - (R @ cH[..., None])[..., 0]                                            # (S, 3)
+        S, dt = params.shape[0], verts.dtype
+        Q = energy.cover_points.to(dt)                                                  # (F', P, 3) the SCM points
+        mask = energy.cover_mask
+        w = (mask.to(dt) / mask.sum(1, keepdim=True).clamp_min(1).to(dt)).reshape(1, -1).expand(S, -1)  # (S, F'P)
+        Qf = Q.reshape(1, -1, 3).expand(S, -1, -1)
+        R_all = torch.eye(3, dtype=dt).expand(S, 3, 3)
+        s_all = verts.new_zeros(S, 3)
+        for _ in range(energy.config.align_iters):
+            tip = (verts @ R_all.transpose(1, 2) + s_all[:, None])[:, energy.touch_ids]  # (S, F', M, 3)
+            d = (Q[None, :, :, None] - tip[:, :, None]).pow(2).sum(-1)                   # (S, F', P, M)
+            d = torch.where(energy.touch_mask[None, :, None], d, d.new_full((), float("inf")))
+            P = torch.gather(tip, 2, d.argmin(-1)[..., None].expand(-1, -1, -1, 3)).reshape(S, -1, 3)
+            if len(energy.touch_fingers) >= 3:
+                R, s = _kabsch(P, Qf, w)
+            else:
+                R = torch.eye(3, dtype=dt).expand(S, 3, 3)
+                s = (w[..., None] * (Qf - P)).sum(1) / w.sum(1, keepdim=True)
+            R_all, s_all = R @ R_all, (R @ s_all[..., None])[..., 0] + s
         out_params = params.clone()
-        out_params[:, GLOBAL_ORIENT] = matrix_to_axis_angle(R @ axis_angle_to_matrix(params[:, GLOBAL_ORIENT]))
-        out_params[:, TRANSL] = (R @ root[..., None])[..., 0] + s - (root - params[:, TRANSL])
+        out_params[:, GLOBAL_ORIENT] = matrix_to_axis_angle(R_all @ axis_angle_to_matrix(params[:, GLOBAL_ORIENT]))
+        out_params[:, TRANSL] = (R_all @ root[..., None])[..., 0] + s_all - (root - params[:, TRANSL])
     return out_params
 
 

@@ -22,7 +22,8 @@ def _sphere_sdf(r=0.04):
 
 # ------------------------------------------------------------------------------------------------ config
 @pytest.mark.parametrize("bad", [dict(steps=-1), dict(steps=2.5), dict(steps=True), dict(w_pen=-1.0),
-                                 dict(w_touch=float("nan")), dict(steps=10, settle_steps=11)])
+                                 dict(w_touch=float("nan")), dict(steps=10, settle_steps=11),
+                                 dict(align_iters=-1), dict(align_iters=1.5)])
 def test_config_refuses_bad_values(bad):
     with pytest.raises(InputError):
         RefineConfig(**bad)
@@ -149,13 +150,18 @@ def test_rigid_align_moves_the_hand_rigidly_onto_the_scm(hand):
         U, _, Vh = torch.linalg.svd((a - ca).T.double() @ (b - cb).double())
         R = (Vh.T @ U.T).float()
         assert float(((a - ca) @ R.T + cb - b).norm(dim=-1).max()) < 1e-5
-    # wherever the hand started, it ends where the hand the SCM was made from is aligned to (the pad centroids lie
-    # a few mm from the means of the SCM points, so that is 6.5 mm from it, not on it)
-    v_ref = hand(rigid_align(p_star, energy)).vertices.detach()[0]
+    # the hand the SCM was made from is a fixed point (its fingertips already cover their SCM points: the SCM's
+    # own definition); hands turned by 34 degrees and moved by 4 cm come back towards it, onto it given rounds
+    v_fixed = hand(rigid_align(p_star, energy)).vertices.detach()[0]
+    assert float((v_fixed - v_star[0]).norm(dim=-1).max()) < 1e-5
     before = (v0 - v_star).norm(dim=-1).mean(1)
-    after = (v1 - v_ref).norm(dim=-1).mean(1)
-    assert bool((before > 0.04).all()) and bool((after < 5e-4).all()), (before, after)
-    assert float((v_ref - v_star[0]).norm(dim=-1).mean()) < 0.01
+    after = (v1 - v_star).norm(dim=-1).mean(1)
+    assert bool((before > 0.04).all()) and bool((after < 0.25 * before).all()), (before, after)  # 3 rounds
+    many = GraspEnergy(hand, obj, scm, sdf=None, config=RefineConfig(align_iters=10))
+    v10 = hand(rigid_align(start, many)).vertices.detach()
+    assert float((v10 - v_star).norm(dim=-1).mean()) < 1e-4
+    off = GraspEnergy(hand, obj, scm, sdf=None, config=RefineConfig(align_iters=0))
+    assert torch.equal(rigid_align(start, off), start)
 
 
 def test_rigid_align_with_fewer_than_three_fingers_only_translates(hand):
@@ -164,12 +170,12 @@ def test_rigid_align_with_fewer_than_three_fingers_only_translates(hand):
     p_star, obj, scm = _targets(hand, fingers=(0, 1))
     start = p_star.clone()
     start[:, 48:51] += torch.tensor([0.02, 0.0, -0.03])
-    energy = GraspEnergy(hand, obj, scm, config=RefineConfig())
+    energy = GraspEnergy(hand, obj, scm, config=RefineConfig(align_iters=10))
     aligned = rigid_align(start, energy)
     assert torch.allclose(aligned[:, :3], start[:, :3], atol=1e-6)
-    # moved by the 3.6 cm it was shifted: onto where p_star itself is moved (the centroids' offset, 6.9 mm)
-    assert torch.allclose(aligned[:, 48:51], rigid_align(p_star, energy)[:, 48:51], atol=1e-5)
-    assert float((aligned[:, 48:51] - p_star[:, 48:51]).norm()) < 0.01
+    # moved back by the 3.6 cm it was shifted, onto p_star (a fixed point), which stays where it is
+    assert torch.allclose(aligned[:, 48:51], p_star[:, 48:51], atol=1e-5)
+    assert torch.allclose(rigid_align(p_star, energy), p_star, atol=1e-7)
 
 
 def test_penetration_term_pushes_the_hand_out(hand):

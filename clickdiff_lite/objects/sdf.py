@@ -421,7 +421,7 @@ class SDFGrid:
         hi = points.new_tensor([nx - 1, ny - 1, nz - 1])
         g = (points - self.origin.to(device=points.device, dtype=points.dtype)) / self.pitch  # continuous index
         gc = torch.minimum(g.clamp_min(0.0), hi)
-        d_out = torch.linalg.vector_norm(g - gc, dim=-1) * self.pitch  # distance to the box (0 inside it)
+        d_out = ((g - gc).pow(2).sum(-1) + 1e-30).sqrt() * self.pitch  # distance to the box (0 inside it)
         i0 = torch.minimum(gc.detach().floor(), hi - 1).long()
         tx, ty, tz = (gc - i0.to(points.dtype)).unbind(-1)
         flat = vals.reshape(-1)
