@@ -195,7 +195,7 @@ else:
 # %% [markdown]
 # ## Refinement: beyond the paper
 # `ClickDiff.generate` refines each diffusion sample by default: it first turns and moves the whole hand so that
-# the clicked fingers' pads best match their clicks (a closed-form rigid fit, `refine.rigid_align`), then takes 16
+# the clicked fingers' tips best cover their clicks (a rigid fit, `refine.rigid_align`), then takes 14
 # Adam steps on its MANO parameters that pull each clicked finger onto its click (the paper's L_TGC, Eq. 5, plus a
 # *touch* term on the fingertip's skin and a *cover* term that lays the fingertip over its whole SCM patch), push
 # the hand out of the object (through the mesh's signed distance grid, and its deepest vertex on its own) and keep
@@ -233,8 +233,8 @@ compare
 # The widget, like `clickdiff-lite demo`, generates 4 candidates per grasp, refines every one with a firmer penetration term
 # (`RefineConfig.strict()`: the skin kept 1.5 mm off the surface, 80 steps) and keeps the lowest-energy ones
 # (`generate(best_of=4, rank="refined", ...)`, `clickdiff_lite.demo.demo_generate_kwargs`). Over 8 grasps x 3 seeds
-# that is 2.5 mm from the clicks and 0.35 % of the hand inside the mug (`tests/test_demo.py`), for about 7x the time
-# of one refined sample (`benchmarks/bench_click_to_grasp.py`: 1.5 s against 0.20 s). Against `ClickDiff.generate`'s
+# that is 2.8 mm from the clicks and 0.2 % of the hand inside the mug (`tests/test_demo.py`), for about 6x the time
+# of one refined sample (`benchmarks/bench_click_to_grasp.py`: 1.05 s against 0.16 s). Against `ClickDiff.generate`'s
 # own default (one refined sample per grasp), the same clicks, the same seed:
 
 # %%
