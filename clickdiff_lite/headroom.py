@@ -51,12 +51,9 @@ def kabsch_rotation(pred: Tensor, gt: Tensor) -> Tensor:
     p, g = torch.as_tensor(pred), torch.as_tensor(gt)
     check_shape("pred", p, (None, None, 3))
     check_shape("gt", g, tuple(p.shape))
-    p, g = p.double(), g.double()
-    pc, gc = p - p.mean(1, keepdim=True), g - g.mean(1, keepdim=True)
-    U, _, Vh = torch.linalg.svd(gc.transpose(1, 2) @ pc)         # (B, 3, 3): sum_v g_v p_v^T = U S V^T
-    d = torch.sign(torch.linalg.det(U @ Vh))
-    D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], -1))
-    return U @ D @ Vh                                              # R = U diag(1, 1, det) V^T
+    from .hand.rotations import kabsch
+
+    return kabsch(p.double(), g.double())[0]
 
 
 def rotation_error_deg(pred_vertices: Tensor, gt_vertices: Tensor) -> Tensor:

@@ -274,6 +274,7 @@ def gallery(model, data: str = "synthetic", split: str = "test", *, n_samples: i
     """
     from .data import load_samples
     from .evaluate import ObjectSDFs
+    from .objects import sdf_grid
 
     samples = load_samples(data, split, n_points, root)
     names = list(dict.fromkeys(samples.object_names))
@@ -286,6 +287,7 @@ def gallery(model, data: str = "synthetic", split: str = "test", *, n_samples: i
         from .objects import load_object
 
         mesh_of = lambda name, i: load_object(name)  # noqa: E731 - the library mesh, the samples' frame
+        sdf_of = lambda mesh, i: sdf_grid(mesh)  # noqa: E731 - its SDF grid (built once, cached)
     else:
         from .data.features import grab_records
 
@@ -296,13 +298,13 @@ def gallery(model, data: str = "synthetic", split: str = "test", *, n_samples: i
             m = rec.mesh(name).copy()
             m.vertices = m.vertices @ sdfs.rotmat[i].numpy().astype(np.float64) + sdfs.transl[i].numpy()
             return m
-    from .objects import sdf_grid
 
+        sdf_of = lambda mesh, i: sdfs.for_row(i)  # noqa: E731 - the template's grid, posed: no grid per frame
     out = []
     for name in names:
         i = samples.object_names.index(name)
         mesh = mesh_of(name, i)
-        kw = {"sdf": sdf_grid(mesh), **generate_kwargs}  # the refinement's penetration term reads the mesh
+        kw = {"sdf": sdf_of(mesh, i), **generate_kwargs}  # the refinement's penetration term reads the mesh
         g = model.generate(samples.obj_points[i], samples.scm[i], n_samples, seed=seed,
                            normals=samples.obj_normals[i], progress=False, **kw)
         out.append((name, mesh, i, g))

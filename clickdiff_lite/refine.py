@@ -397,18 +397,6 @@ class RefineResult:
     terms_after: dict
 
 
-def _kabsch(P: Tensor, Q: Tensor, w: Tensor) -> tuple[Tensor, Tensor]:
-    """The rotation R (S, 3, 3, no reflection) and translation s (S, 3) that minimise ``sum_i w_i |R P_i + s - Q_i|^2``
-    for point pairs P, Q (S, n, 3) with weights w (S, n) (Kabsch's SVD solution)."""
-    ws = w.sum(1, keepdim=True).clamp_min(1e-12)
-    cP, cQ = (w[..., None] * P).sum(1) / ws, (w[..., None] * Q).sum(1) / ws              # (S, 3)
-    U, _, Vh = torch.linalg.svd(((P - cP[:, None]) * w[..., None]).transpose(1, 2) @ (Q - cQ[:, None]))
-    d = torch.det(Vh.transpose(1, 2) @ U.transpose(1, 2)).sign()
-    D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], dim=-1))
-    R = Vh.transpose(1, 2) @ D @ U.transpose(1, 2)
-    return R, cQ - (R @ cP[..., None])[..., 0]
-
-
 def rigid_align(params: Tensor, energy: "GraspEnergy", posed=None) -> Tensor:
     """Move whole hands rigidly onto the SCM: MANO params (S, 61) -> (S, 61), the finger pose and shape unchanged.
 
@@ -431,7 +419,7 @@ def rigid_align(params: Tensor, energy: "GraspEnergy", posed=None) -> Tensor:
     GRAB test CDev 17.6 -> 17.2 mm, MPJPE 55.9 -> 53.1 mm, SR IoU 16.5 -> 18.4 %, penetration 1.33 -> 1.15 mm;
     synthetic test 19.7 -> 19.0 mm, 63.3 -> 61.4 mm, 18.7 -> 20.0 %, 1.38 -> 1.31 mm.
     """
-    from .hand.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+    from .hand.rotations import axis_angle_to_matrix, kabsch, matrix_to_axis_angle
 
     if not len(energy.touch_fingers) or energy.config.align_iters == 0:
         return params
@@ -455,7 +443,7 @@ def rigid_align(params: Tensor, energy: "GraspEnergy", posed=None) -> Tensor:
             d = torch.where(energy.touch_mask[None, :, None], d, d.new_full((), float("inf")))
             P = torch.gather(tip, 2, d.argmin(-1)[..., None].expand(-1, -1, -1, 3)).reshape(S, -1, 3)
             if len(energy.touch_fingers) >= 3:
-                R, s = _kabsch(P, Qf, w)
+                R, s = kabsch(P, Qf, w)
             else:
                 R = torch.eye(3, dtype=dt).expand(S, 3, 3)
                 s = (w[..., None] * (Qf - P)).sum(1) / w.sum(1, keepdim=True)

@@ -72,6 +72,20 @@ def matrix_to_axis_angle(R: torch.Tensor) -> torch.Tensor:
     return torch.where(sin_half > 1e-8, vec / sin_half.clamp_min(1e-12) * angle, 2 * vec)
 
 
+def kabsch(P: torch.Tensor, Q: torch.Tensor, w: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """The rotations R (B, 3, 3), no reflection, and translations s (B, 3) that best map the points P onto Q
+    (B, n, 3) each, in the weighted least-squares sense ``min sum_i w_i |R P_i + s - Q_i|^2`` (Kabsch's SVD solution;
+    ``w`` (B, n), default all 1)."""
+    w = torch.ones(P.shape[:2], dtype=P.dtype, device=P.device) if w is None else w
+    ws = w.sum(1, keepdim=True).clamp_min(1e-12)
+    cP, cQ = (w[..., None] * P).sum(1) / ws, (w[..., None] * Q).sum(1) / ws              # (B, 3)
+    U, _, Vh = torch.linalg.svd(((P - cP[:, None]) * w[..., None]).transpose(1, 2) @ (Q - cQ[:, None]))
+    d = torch.det(Vh.transpose(1, 2) @ U.transpose(1, 2)).sign()
+    D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], dim=-1))
+    R = Vh.transpose(1, 2) @ D @ U.transpose(1, 2)                                        # V diag(1, 1, det) U^T
+    return R, cQ - (R @ cP[..., None])[..., 0]
+
+
 def rotation_z(angle: torch.Tensor) -> torch.Tensor:
     """Rotation matrices about +z: ``(...,)`` radians -> ``(..., 3, 3)``."""
     c, s = torch.cos(angle), torch.sin(angle)

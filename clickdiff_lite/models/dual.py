@@ -607,8 +607,9 @@ class ClickDiff(nn.Module):
             from ..objects import sample_points, sdf_grid
 
             pts, nrm = sample_points(mesh_or_points, n_points, seed=sample_seed)
-            if kwargs.get("sdf") is None and kwargs.get("refine", True) not in (False, None):
-                kwargs["sdf"] = sdf_grid(mesh_or_points)  # the mesh's own SDF for the penetration term
+            ranks = kwargs.get("refine", True) not in (False, None) or kwargs.get("best_of", 1) != 1
+            if kwargs.get("sdf") is None and ranks:  # the refinement's (or best-of-K's) penetration term: the mesh
+                kwargs["sdf"] = sdf_grid(mesh_or_points)
         else:
             pts, nrm = points_tensor("mesh_or_points", mesh_or_points).numpy(), normals
         if not clicks:
