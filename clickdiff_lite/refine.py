@@ -325,8 +325,18 @@ class GraspEnergy:
         self.cover_mask = torch.zeros(len(patches), width, dtype=torch.bool)
         for r, q in enumerate(patches):
             self.cover_points[r, :len(q)], self.cover_mask[r, :len(q)] = q, True
+        self.cover_count = max(1.0, float(self.cover_mask.sum()))
         if sdf is not None and config.tgc_offset > 0 and len(pairs) and config.w_tgc > 0:
             self.pair_points = self.pair_points + config.tgc_offset * surface_normals(sdf, self.pair_points)
+        # the same targets coordinate-major, as terms_of reads them from the vertices (B, 3, V): torch's sums over a
+        # length-3 last axis are several times slower than over a leading one. Padded fingertip entries get a
+        # huge squared distance added, so a minimum over a finger's vertices never picks them
+        ids = torch.as_tensor(self.pads.ids)
+        self._pad_ids, self._pad_w = ids.reshape(-1), torch.as_tensor(self.pads.weights).float()  # (5 K,), (5, K)
+        self._pair_points_t = self.pair_points.T.contiguous()                                      # (3, P)
+        self._touch_targets_t = self.touch_targets.T.contiguous()[..., None]                       # (3, F', 1)
+        self._cover_t = self.cover_points.permute(2, 0, 1).contiguous()[..., None]                 # (3, F', P, 1)
+        self._tip_pad = (~self.touch_mask).float() * 1e6                                           # (F', M) m^2
 
     def terms(self, params: Tensor, pose0: Tensor, pen_scale: float = 1.0,
               tgc_scale: float = 1.0) -> tuple[dict[str, Tensor], Tensor]:
@@ -340,35 +350,39 @@ class GraspEnergy:
                  tgc_scale: float = 1.0) -> dict[str, Tensor]:
         """:meth:`terms` of params (B, 61) whose hand vertices v (B, 778, 3) are already posed (the refinement
         poses them with :class:`~clickdiff_lite.hand.fixed_shape.FixedShapeHand`, the same vertices, faster)."""
-        from .tgc import finger_centroids
-
         c = self.config
         t: dict[str, Tensor] = {}
+        B, dt = v.shape[0], v.dtype
+        vt = v.transpose(1, 2)  # (B, 3, V): contiguous when v comes from FixedShapeHand (a view of its layout)
         if c.w_tgc > 0 and len(self.pair_fingers):  # paper Eq. 5, the mean over the touched pairs
-            H = finger_centroids(v, self.pads)[:, self.pair_fingers]  # (B, P, 3)
-            d = (self.pair_points[None].to(v.dtype) - H).pow(2).sum(-1).clamp_min(1e-12).sqrt()
-            t["tgc"] = tgc_scale * c.w_tgc * d.mean(1) / UNIT
-        tip = v[:, self.touch_ids] if len(self.touch_fingers) else None  # (B, F', M, 3) the touching fingertips
+            picked = vt.index_select(2, self._pad_ids).reshape(B, 3, *self._pad_w.shape)         # (B, 3, 5, K)
+            H = (picked * self._pad_w.to(dt)).sum(-1).index_select(2, self.pair_fingers)        # (B, 3, P) H_f
+            diff = self._pair_points_t.to(dt) - H
+            d = (diff * diff).sum(1).clamp_min(1e-12).sqrt()                                     # (B, P)
+            t["tgc"] = d.mean(1) * (tgc_scale * c.w_tgc / UNIT)
+        tip = None  # (B, 3, F', M) the touching fingertips (index_select: its backward is much cheaper than [])
+        if len(self.touch_fingers):
+            tip = vt.index_select(2, self.touch_ids.reshape(-1)).reshape(B, 3, *self.touch_ids.shape)
         if c.w_touch > 0 and tip is not None:
-            d = (tip - self.touch_targets[None, :, None].to(v.dtype)).pow(2).sum(-1)
-            d = torch.where(self.touch_mask[None], d, d.new_full((), 1.0)).amin(-1).clamp_min(1e-12).sqrt()
-            t["touch"] = tgc_scale * c.w_touch * d.mean(1) / UNIT
+            diff = tip - self._touch_targets_t.to(dt)
+            d = ((diff * diff).sum(1) + self._tip_pad.to(dt)).amin(-1).clamp_min(1e-12).sqrt()  # (B, F')
+            t["touch"] = d.mean(1) * (tgc_scale * c.w_touch / UNIT)
         if c.w_cover > 0 and tip is not None:  # every SCM point of finger f near some fingertip-f vertex
-            d = (self.cover_points[None, :, :, None].to(v.dtype) - tip[:, :, None]).pow(2).sum(-1)  # (B, F', P, M)
-            d = torch.where(self.touch_mask[None, :, None], d, d.new_full((), 1.0)).amin(-1)
-            d = torch.relu(d.clamp_min(1e-12).sqrt() - c.cover_tol)                             # (B, F', P)
-            m = self.cover_mask[None].to(v.dtype)
-            t["cover"] = tgc_scale * c.w_cover * (d * m).sum((1, 2)) / m.sum() / UNIT
+            diff = self._cover_t.to(dt) - tip[:, :, :, None, :]                                  # (B, 3, F', P, M)
+            d = ((diff * diff).sum(1) + self._tip_pad[:, None].to(dt)).amin(-1)                  # (B, F', P)
+            d = torch.relu(d.clamp_min(1e-12).sqrt() - c.cover_tol)
+            t["cover"] = (d * self.cover_mask.to(dt)).sum((1, 2)) * (tgc_scale * c.w_cover / UNIT / self.cover_count)
         if (c.w_pen > 0 or c.w_depth > 0) and self.sdf is not None:
-            inside = torch.relu(c.pen_margin - self.sdf(v)) / UNIT  # (B, V) cm
+            inside = torch.relu(c.pen_margin - self.sdf(v)) * (1.0 / UNIT)  # (B, V) cm
             if c.w_pen > 0:
-                t["pen"] = pen_scale * c.w_pen * (inside + inside ** 2).sum(-1)
+                t["pen"] = (inside + inside * inside).sum(-1) * (pen_scale * c.w_pen)
             if c.w_depth > 0:  # the deepest vertex: what the penetration depth metric reads
-                t["depth"] = pen_scale * c.w_depth * inside.amax(-1)
+                t["depth"] = inside.amax(-1) * (pen_scale * c.w_depth)
         pose = params[:, HAND_POSE]
         p = self.prior
         if c.w_limit > 0:
-            t["limit"] = c.w_limit * (torch.relu(pose - p.upper) ** 2 + torch.relu(p.lower - pose) ** 2).sum(-1)
+            # relu(pose - upper)^2 + relu(lower - pose)^2, as the distance to the clamped pose (the same numbers)
+            t["limit"] = c.w_limit * (pose - torch.maximum(torch.minimum(pose, p.upper), p.lower)).pow(2).sum(-1)
         if c.w_prior > 0:
             z = ((pose - p.mean) @ p.comps.T) / p.sigma
             t["prior"] = c.w_prior * (z ** 2).mean(-1)
@@ -469,6 +483,14 @@ def starting_params(params: Tensor, energy: "GraspEnergy", posed=None) -> Tensor
     return out
 
 
+def _adam(params, lr: float) -> torch.optim.Adam:
+    """Adam, fused (one kernel a step instead of about fifteen small operations) where this torch has it."""
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, TypeError, ValueError):  # an older torch, or a device without the fused kernel
+        return torch.optim.Adam(params, lr=lr)
+
+
 def _pen_scale(c: RefineConfig, step: int) -> float:
     """The penetration weight's factor at ``step``: pen_start -> 1 over the first pen_ramp of the steps, then
     1 -> pen_final at the last step before the settle steps (which keep pen_final)."""
@@ -505,8 +527,14 @@ def refine_grasps(params: Tensor, energy: GraspEnergy) -> RefineResult:
             before = energy.total(p0, pose0, vertices(p0))
         return RefineResult(p0.clone(), before, before.clone(), {})
     p0 = starting_params(p0, energy, posed)
-    with torch.no_grad():  # where the Adam steps start (the SDF's search here serves the first step too)
-        before = energy.total(p0, pose0, vertices(p0))
+    main = c.steps - c.settle_steps
+    # the energy where the Adam steps start: the first step evaluates it (u = 0, the stay term 0) with the
+    # penetration terms weighted by pen_scale(0); read off there (rescaled) rather than evaluated once more
+    reuse = main > 0 and _pen_scale(c, 0) > 0
+    before = None
+    if not reuse:
+        with torch.no_grad():
+            before = energy.total(p0, pose0, vertices(p0))
     # one Adam over the moved parameters (S, 51) = [orient | pose | transl], as offsets u from the start scaled
     # per column by its group's step size: x = x_0 + lr_group * u. Adam's steps are invariant to the gradient's
     # scale, so a step of size 1 on u is a step of lr_group on x (per-group step sizes, one optimiser tensor)
@@ -514,17 +542,19 @@ def refine_grasps(params: Tensor, energy: GraspEnergy) -> RefineResult:
     scale = torch.cat([torch.full((3,), c.lr_orient), torch.full((45,), c.lr_pose),
                        torch.full((3,), c.lr_transl)]).to(moved)
     u = torch.zeros_like(moved, requires_grad=True)
-    main = c.steps - c.settle_steps
-    opt = torch.optim.Adam([u], lr=1.0)
+    opt = _adam([u], 1.0)
     for step in range(c.steps):
         if step == main:  # the settle phase: a fresh optimiser (no momentum toward the SCM points), smaller steps
-            opt = torch.optim.Adam([u], lr=c.settle_lr)
+            opt = _adam([u], c.settle_lr)
         elif step < main:  # cosine decay to 10 % over the main phase
             opt.param_groups[0]["lr"] = 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * step / max(1, main)))
         x = moved + scale * u
         cur = torch.cat([x, betas], dim=1)
         terms = energy.terms_of(cur, vertices(x), pose0, _pen_scale(c, step), c.settle_tgc if step >= main else 1.0)
         total = sum(terms.values())
+        if before is None:  # step 0 (reuse): the start's energy, the penetration terms at their full weight
+            ps = _pen_scale(c, 0)
+            before = sum((v / ps if k in ("pen", "depth") else v) for k, v in terms.items()).detach()
         opt.zero_grad(set_to_none=True)
         total.sum().backward()
         opt.step()

@@ -266,7 +266,8 @@ def finger_centroids(vertices, pads: FingerPads | None = None, *, hand=None) -> 
                          "build the pads from the same hand model (compute_pads(hand)).")
     ids = p.ids.to(vertices.device)
     w = p.weights.to(device=vertices.device, dtype=vertices.dtype)
-    return (vertices[:, ids] * w[None, :, :, None]).sum(2)
+    picked = vertices.index_select(1, ids.reshape(-1)).reshape(vertices.shape[0], *ids.shape, 3)  # (B, 5, K, 3)
+    return (picked * w[None, :, :, None]).sum(2)
 
 
 def _safe_norm(x: torch.Tensor) -> torch.Tensor:

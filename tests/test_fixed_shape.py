@@ -41,3 +41,20 @@ def test_the_shape_is_fixed_per_hand_and_checked():
     assert not torch.allclose(size[0], size[1])
     with pytest.raises(InputError, match="betas"):
         FixedShapeHand(hand, torch.zeros(2, 7))
+
+
+def test_rodrigues_and_its_closed_form_gradient_match_autograd_at_all_angles():
+    """FixedShapeHand's own Rodrigues' formula and its gradient (through SO(3)'s right Jacobian) against
+    rotations.axis_angle_to_matrix and autograd: large angles, angles below the Taylor branch's 1e-2 rad, and 0."""
+    from clickdiff_lite.hand.fixed_shape import _rodrigues, _rodrigues_grad
+    from clickdiff_lite.hand.rotations import axis_angle_to_matrix
+
+    g = torch.Generator().manual_seed(0)
+    axes = torch.nn.functional.normalize(torch.randn(5, 3, generator=g, dtype=torch.float64), dim=-1)
+    angles = torch.tensor([3.0, 1.2, 0.3, 5e-3, 1e-5], dtype=torch.float64)[:, None]
+    aa = torch.cat([axes * angles, torch.zeros(1, 3, dtype=torch.float64)])
+    torch.testing.assert_close(_rodrigues(aa), axis_angle_to_matrix(aa), atol=1e-12, rtol=0)
+    G = torch.randn(6, 3, 3, generator=g, dtype=torch.float64)
+    x = aa.clone().requires_grad_(True)
+    (ref,) = torch.autograd.grad((axis_angle_to_matrix(x) * G).sum(), x)
+    torch.testing.assert_close(_rodrigues_grad(aa, _rodrigues(aa), G), ref, atol=1e-9, rtol=1e-7)

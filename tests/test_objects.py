@@ -295,6 +295,23 @@ def test_sdf_query_api_dtype_device_and_gradients_outside():
         assert torch.allclose(gpu.query(torch.zeros(1, 3, device="cuda")).cpu(), grid.query(torch.zeros(1, 3)))
 
 
+def test_sdf_closed_form_gradient_equals_finite_differences_inside_and_outside_the_box():
+    """SDFGrid.query's gradient is written out (objects.sdf._GridQuery): it must be the derivative of its values,
+    inside the grid box (the trilinear lerps) and outside it (the distance to the box), in float64."""
+    grid = sdf_grid(load_object("mug"), resolution=48)
+    lo, hi = grid.bounds
+    rng = np.random.default_rng(0)
+    inside = rng.uniform(lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo), size=(3, 7, 3))
+    outside = hi + rng.uniform(0.01, 0.05, size=(5, 3)) * rng.choice([-1, 1], size=(5, 3))
+    for pts in (inside, outside):
+        x = torch.tensor(pts, dtype=torch.float64, requires_grad=True)
+        assert torch.autograd.gradcheck(grid.query, (x,), eps=1e-8, atol=1e-5, rtol=1e-4)
+    x = torch.tensor(inside, dtype=torch.float32, requires_grad=True)
+    with torch.no_grad():
+        plain = grid.query(x)
+    assert torch.equal(grid.query(x), plain)                  # the same values with and without the gradient
+
+
 def test_sdf_save_load_and_cache(tmp_path):
     mesh = load_object("torus_small")
     grid = sdf_grid(mesh, resolution=48)

@@ -122,6 +122,31 @@ def test_refinement_brings_the_fingers_to_their_scm_points(hand):
     assert torch.equal(res.params[:, 51:], start[:, 51:])  # betas fixed
 
 
+def test_energy_before_is_the_energy_where_the_adam_steps_start(hand):
+    """refine_grasps reads energy_before off its first step (the penetration terms rescaled from their ramped
+    weight); it must equal the energy of the aligned start evaluated directly, as it is when the first step is a
+    settle step (not reused)."""
+    from clickdiff_lite.objects import sdf_grid
+    from clickdiff_lite.refine import starting_params
+
+    import trimesh
+
+    p_star, obj, scm = _targets(hand)
+    start = p_star.repeat(2, 1)
+    start[:, 48:51] += torch.tensor([[0.01, 0.0, -0.005], [0.0, 0.008, 0.004]])
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.012)
+    ball.apply_translation(obj[scm[:, 0] > 0].mean(0).numpy())  # around the thumb's patch: the thumb is inside
+    grid = sdf_grid(ball, resolution=48)
+    for cfg in (RefineConfig(steps=4), RefineConfig(steps=4, settle_steps=4)):
+        energy = GraspEnergy(hand, obj, scm, sdf=grid, config=cfg)
+        with torch.enable_grad():
+            res = refine_grasps(start, energy)
+        with torch.no_grad():
+            direct = energy.total(starting_params(start, energy))
+        assert float(energy.terms(starting_params(start, energy), start[:, 3:48])[0]["pen"].min()) > 0  # inside
+        torch.testing.assert_close(res.energy_before, direct, rtol=1e-5, atol=1e-5)
+
+
 def _rotate_hands(hand, params, axis_angle, shift):
     """params (S, 61) with the whole hand turned by axis_angle (3,) about the origin and moved by shift (3,)."""
     from clickdiff_lite.hand.rotations import axis_angle_to_matrix, matrix_to_axis_angle

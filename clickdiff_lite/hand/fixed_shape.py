@@ -11,10 +11,13 @@ only the pose-dependent part of linear blend skinning:
     v       = sum_j w_vj (G_j v_posed - G_j J_j) + transl
 
 The chain is walked level by level (MANO's tree is 1 root + 5 fingers x 3 joints: 3 levels below the root), which
-is 3 small batched products instead of smplx's 15 one-joint products, and the skinning blends each vertex's
-rotation and shift in one matrix product and applies them elementwise (no 4 x 4 matrices, no batched 3 x 3
-products). It gives the same vertices as :class:`~clickdiff_lite.hand.mano.HandModel` (``tests/test_fixed_shape.py``:
-to 1e-6 m, and the same gradients), about twice as fast forward + backward.
+is 3 small batched products instead of smplx's 15 one-joint products. The skinning blends each vertex's rotation
+(one (B 9, J) @ (J, V) product) and shift (one (B 3, J) @ (J, V) product) in a coordinate-major layout (B, 3, V), so
+applying them is element-wise (no batched 3 x 3 products, no sums over a length-3 axis, which are slow in torch).
+The backward pass is written out (:meth:`FixedShapeHand._backward`: the same steps in reverse, the chain rule by
+hand; Rodrigues' formula through SO(3)'s right Jacobian, :func:`_rodrigues_grad`), where autograd's graph had a node for every small operation
+of the forward pass. It gives the same vertices as :class:`~clickdiff_lite.hand.mano.HandModel`
+(``tests/test_fixed_shape.py``: to 1e-6 m, and the same gradients).
 """
 from __future__ import annotations
 
@@ -23,7 +26,6 @@ import torch
 from torch import Tensor
 
 from ..errors import check_shape
-from .rotations import axis_angle_to_matrix
 
 __all__ = ["FixedShapeHand"]
 
@@ -34,6 +36,43 @@ def _levels(parents: np.ndarray) -> list[np.ndarray]:
     for j in range(1, len(parents)):
         depth[j] = depth[parents[j]] + 1
     return [np.nonzero(depth == d)[0] for d in range(1, int(depth.max()) + 1)]
+
+
+#: K = [k]x as (k @ _CROSS).reshape(3, 3): K_ij = -eps_ijk k_k (the cross-product matrix of k)
+_CROSS = torch.tensor([[0, 0, 0, 0, 0, -1, 0, 1, 0],
+                       [0, 0, 1, 0, 0, 0, -1, 0, 0],
+                       [0, -1, 0, 1, 0, 0, 0, 0, 0]], dtype=torch.float32)
+
+
+def _rodrigues(aa: Tensor) -> Tensor:
+    """Axis-angle (..., 3) (radians) -> rotations (..., 3, 3): ``R = cos(t) I + sin(t) [k]x + (1 - cos(t)) k k^T``
+    with ``t = |aa|`` (clamped at 1e-12) and ``k = aa / t``. Rodrigues' formula, as
+    :func:`~clickdiff_lite.hand.rotations.axis_angle_to_matrix` (the same rotations to float rounding), in fewer
+    operations; no autograd graph is needed (:func:`_rodrigues_grad` is its gradient)."""
+    theta = (aa * aa).sum(-1, keepdim=True).sqrt().clamp_min(1e-12)             # (..., 1)
+    k = aa / theta
+    c, s = theta.cos(), theta.sin()
+    K = k @ _CROSS.to(aa)                                                        # (..., 9)
+    kk = (k[..., :, None] * k[..., None, :]).flatten(-2)                         # (..., 9)
+    eye = torch.eye(3, dtype=aa.dtype, device=aa.device).reshape(9)
+    return (c * eye + s * K + (1.0 - c) * kk).reshape(*aa.shape[:-1], 3, 3)
+
+
+def _rodrigues_grad(aa: Tensor, R: Tensor, G: Tensor) -> Tensor:
+    """The gradient (..., 3) with respect to aa (..., 3) of a loss whose gradient with respect to R = exp([aa]x)
+    (..., 3, 3) is G. A change d of aa turns R into R exp([J_r d]x), J_r the right Jacobian of SO(3), so
+    dL = <G, R [J_r d]x> = (J_r d) . m with m = vee(R^T G - G^T R); the gradient is J_r^T m =
+    m + a (aa x m) + b (aa x (aa x m)), a = (1 - cos t) / t^2, b = (t - sin t) / t^3 (Taylor series below 1e-2 rad)."""
+    M = R.transpose(-1, -2) @ G
+    m = torch.stack([M[..., 2, 1] - M[..., 1, 2], M[..., 0, 2] - M[..., 2, 0], M[..., 1, 0] - M[..., 0, 1]], -1)
+    t2 = (aa * aa).sum(-1, keepdim=True)
+    t = t2.sqrt()
+    small = t < 1e-2
+    ts = torch.where(small, torch.ones_like(t), t)
+    a = torch.where(small, 0.5 - t2 / 24.0, (1.0 - ts.cos()) / (ts * ts))
+    b = torch.where(small, 1.0 / 6.0 - t2 / 120.0, (ts - ts.sin()) / (ts * ts * ts))
+    am = torch.linalg.cross(aa, m, dim=-1)
+    return m + a * am + b * torch.linalg.cross(aa, am, dim=-1)
 
 
 class FixedShapeHand:
@@ -68,9 +107,18 @@ class FixedShapeHand:
         self.offsets[:, 1:] = self.joints[:, 1:] - self.joints[:, torch.as_tensor(parents[1:], device=device)]
 
     def __call__(self, orient: Tensor, pose: Tensor, transl: Tensor) -> Tensor:
+        """Posed vertices (B, V, 3), metres, of orient (B, 3), pose (B, 45) (axis-angle, radians) and transl (B, 3)
+        (metres). Differentiable in the three: the backward pass is written out (:class:`_PosedVertices`), one
+        pass over the chain instead of autograd's graph of every small operation."""
+        if torch.is_grad_enabled() and (orient.requires_grad or pose.requires_grad or transl.requires_grad):
+            return _PosedVertices.apply(orient, pose, transl, self)
+        return self._forward(orient, pose, transl)[0].transpose(1, 2)
+
+    def _forward(self, orient: Tensor, pose: Tensor, transl: Tensor):
+        """The forward pass: vertices (B, 3, V) coordinate-major, and what the backward pass reads."""
         B, J = orient.shape[0], self.n_joints
         full = torch.cat([orient, pose], dim=1) + self.pose_mean                          # (B, 3 J)
-        R_loc = axis_angle_to_matrix(full.reshape(B, J, 3))                               # (B, J, 3, 3)
+        R_loc = _rodrigues(full.reshape(B, J, 3))                                         # (B, J, 3, 3)
         eye = torch.eye(3, dtype=R_loc.dtype, device=R_loc.device)
         feat = (R_loc[:, 1:] - eye).reshape(B, -1)                                        # (B, 9 (J-1))
         v_posed = self.v_shaped_t + (feat @ self.posedirs_t).reshape(B, 3, -1)            # (B, 3, V)
@@ -78,14 +126,63 @@ class FixedShapeHand:
         R_all = torch.cat([R_loc[:, :1], R_loc.new_zeros(B, J - 1, 3, 3)], 1)              # the root's, then
         t_all = torch.cat([self.offsets[:, :1], R_loc.new_zeros(B, J - 1, 3)], 1)          # filled level by level
         for ids, par in self.levels:
-            Rp, tp = R_all[:, par], t_all[:, par]                                         # (B, n, 3, 3), (B, n, 3)
+            Rp, tp = R_all.index_select(1, par), t_all.index_select(1, par)               # (B, n, 3, 3), (B, n, 3)
             R_all = R_all.index_copy(1, ids, Rp @ R_loc[:, ids])
             t_all = t_all.index_copy(1, ids, tp + (Rp @ self.offsets[:, ids, :, None])[..., 0])
         # skinning: the transform of joint j maps a rest point x to R_j (x - J_j) + t_j. Each vertex's blend of the
-        # joints' rotations and shifts is one (B 12, J) @ (J, V) product; it is applied elementwise in a
-        # coordinate-major layout (B, 3, V) (no batched 3 x 3 products over the vertices)
+        # joints' rotations and of their shifts is a (B 9, J) @ (J, V) and a (B 3, J) @ (J, V) product; the rotations
+        # are laid out column-major ([k][i]: Rv[:, k] is column k of every vertex's blended rotation, (B, 3, V)
+        # contiguous), so applying them is three element-wise products on (B, 3, V) (no 3 x 3 products over the
+        # vertices, no reductions over a length-3 axis, which are slow in torch)
         shift = t_all - (R_all * self.joints[:, :, None, :]).sum(-1)                      # (B, J, 3)
-        A = torch.cat([R_all.reshape(B, J, 9), shift], dim=-1)                             # (B, J, 12)
-        Av = (A.transpose(1, 2).reshape(B * 12, J) @ self.weights_t).reshape(B, 12, -1)   # (B, 12, V)
-        v = (Av[:, :9].reshape(B, 3, 3, -1) * v_posed[:, None]).sum(2) + Av[:, 9:]        # (B, 3, V)
-        return v.transpose(1, 2) + transl[:, None]
+        Rc = R_all.transpose(2, 3).reshape(B, J, 9).transpose(1, 2).reshape(B * 9, J)     # (B 9, J) [k][i]
+        Rv = (Rc @ self.weights_t).reshape(B, 3, 3, -1)                                    # (B, k, i, V)
+        sv = (shift.transpose(1, 2).reshape(B * 3, J) @ self.weights_t).reshape(B, 3, -1)  # (B, 3, V)
+        r0, r1, r2 = Rv.unbind(1)
+        p0, p1, p2 = v_posed.unsqueeze(2).unbind(1)                                        # (B, 1, V) each
+        v = r0 * p0 + r1 * p1 + r2 * p2 + (sv + transl[:, :, None])                         # (B, 3, V)
+        return v, (full, R_loc, R_all, Rv, v_posed)
+
+    def _backward(self, gv: Tensor, saved) -> tuple[Tensor, Tensor, Tensor]:
+        """The gradients (orient (B, 3), pose (B, 45), transl (B, 3)) of a loss whose gradient with respect to the
+        vertices is gv (B, 3, V): the forward pass's steps in reverse (the chain rule written out)."""
+        full, R_loc, R_all, Rv, v_posed = saved
+        B, J = full.shape[0], self.n_joints
+        g_transl = gv.sum(-1)                                                              # (B, 3)
+        # skinning: v_i = sum_k Rv[k, i] vp_k + sv_i
+        g_shift = (gv.reshape(B * 3, -1) @ self.weights).reshape(B, 3, J).transpose(1, 2)  # (B, J, 3)
+        g_Rv = v_posed[:, :, None, :] * gv[:, None, :, :]                                  # (B, k, i, V)
+        g_R = (g_Rv.reshape(B * 9, -1) @ self.weights).reshape(B, 3, 3, J).permute(0, 3, 2, 1)  # (B, J, i, k)
+        g_vp = (Rv * gv[:, None]).sum(2)                                                   # (B, 3, V)
+        g_feat = (g_vp.reshape(B, -1) @ self.posedirs_t.T).reshape(B, J - 1, 3, 3)
+        # shift_j = t_j - R_j J_j
+        g_t = g_shift.clone()
+        g_R = g_R - g_shift[..., :, None] * self.joints[:, :, None, :]
+        g_loc = torch.cat([g_R.new_zeros(B, 1, 3, 3), g_feat], 1)                          # (B, J, 3, 3)
+        # the chain, deepest level first: R_j = R_p R_loc_j, t_j = t_p + R_p offset_j
+        for ids, par in reversed(self.levels):
+            gR_j, gt_j = g_R[:, ids], g_t[:, ids]
+            Rp, Rl = R_all.index_select(1, par), R_loc[:, ids]
+            g_loc = g_loc.index_add(1, ids, Rp.transpose(-1, -2) @ gR_j)
+            g_Rp = gR_j @ Rl.transpose(-1, -2) + gt_j[..., :, None] * self.offsets[:, ids, None, :]
+            g_R = g_R.index_add(1, par, g_Rp)
+            g_t = g_t.index_add(1, par, gt_j)
+        g_loc = g_loc.index_add(1, g_loc.new_zeros(1, dtype=torch.long), g_R[:, :1])      # the root: R_0 = R_loc_0
+        g_full = _rodrigues_grad(full.reshape(B, J, 3), R_loc, g_loc).reshape(B, -1)      # Rodrigues' formula
+        return g_full[:, :3], g_full[:, 3:], g_transl
+
+
+class _PosedVertices(torch.autograd.Function):
+    """:meth:`FixedShapeHand.__call__` with its backward pass written out (:meth:`FixedShapeHand._backward`)."""
+
+    @staticmethod
+    def forward(ctx, orient, pose, transl, layer):
+        v, saved = layer._forward(orient, pose, transl)
+        ctx.layer, ctx.saved = layer, saved
+        return v.transpose(1, 2)
+
+    @staticmethod
+    def backward(ctx, grad):
+        g_orient, g_pose, g_transl = ctx.layer._backward(grad.transpose(1, 2).contiguous(), ctx.saved)
+        ctx.saved = None
+        return g_orient, g_pose, g_transl, None

@@ -45,6 +45,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import torch
@@ -353,6 +354,72 @@ def _closest_over_candidates(points, vertices, faces, cand, vn, en, fn, edge_id,
 
 
 # --------------------------------------------------------------------------------------------------
+# the grid query: trilinear interpolation, its gradient in closed form
+# --------------------------------------------------------------------------------------------------
+def _grid_query(points: torch.Tensor, vals: torch.Tensor, origin: torch.Tensor, pitch: float,
+                with_grad: bool) -> tuple[torch.Tensor, Optional[torch.Tensor]]:
+    """:meth:`SDFGrid.query`'s arithmetic, with no autograd graph: the values (...,) at points (..., 3) (metres, the
+    grid's frame; ``vals`` (X, Y, Z) in the points' dtype, ``origin`` (3,)) and, when ``with_grad``, their gradient
+    with respect to the points, (3, ...) (d/dx, d/dy, d/dz; unitless).
+
+    Inside the grid box: trilinear interpolation of the 8 corners around each point, as nested lerps (along z, then
+    y, then x); its gradient is the lerps' derivatives, divided by the pitch (the continuous index is
+    (p - origin) / pitch). Outside: the value at the point clamped onto the box plus the distance to the box, whose
+    gradient is the unit vector from the clamped point; a coordinate that is clamped contributes no interpolation
+    gradient. At a point exactly on a cell face the one-sided derivative of the upper cell is used.
+
+    Laid out coordinate-major, (3, n) and (8, n): torch's element-wise operations that broadcast a length-3 vector
+    over a (..., 3) tensor, and its sums over a length-3 last axis, are several times slower than the same work
+    along a long contiguous axis."""
+    shape = points.shape[:-1]
+    P = points.movedim(-1, 0).reshape(3, -1).contiguous()                        # (3, n), rows contiguous
+    size = torch.tensor(vals.shape, dtype=points.dtype, device=points.device)[:, None]
+    g = (P - origin[:, None]) / pitch                                            # continuous index (3, n)
+    gc = torch.minimum(g.clamp_min(0.0), size - 1)
+    off = g - gc
+    norm = ((off * off).sum(0) + 1e-30).sqrt()                                   # (n,) index units
+    i0 = torch.minimum(gc.floor(), size - 2)
+    t = gc - i0                                                                  # (3, n) in [0, 1]
+    i0 = i0.to(torch.int32)                                                      # int32: several times faster
+    ny, nz = vals.shape[1], vals.shape[2]
+    base = (i0[0] * ny + i0[1]) * nz + i0[2]
+    corners = torch.tensor([0, 1, nz, nz + 1, ny * nz, ny * nz + 1, (ny + 1) * nz, (ny + 1) * nz + 1],
+                           dtype=torch.int32, device=points.device)
+    c = vals.reshape(-1).index_select(0, (corners[:, None] + base[None]).reshape(-1)).reshape(2, 2, 2, -1)
+    tx, ty, tz = t[0], t[1], t[2]
+    dzc = c[:, :, 1] - c[:, :, 0]                                                # (2, 2, n)
+    cz = c[:, :, 0] + tz * dzc                                                   # along z
+    dyc = cz[:, 1] - cz[:, 0]                                                    # (2, n)
+    cy = cz[:, 0] + ty * dyc                                                     # along y
+    dxc = cy[1] - cy[0]
+    value = (cy[0] + tx * dxc + norm * pitch).reshape(shape)                     # + the distance to the box
+    if not with_grad:
+        return value, None
+    dz_y = dzc[:, 0] + ty * (dzc[:, 1] - dzc[:, 0])                              # d/dtz, lerped along y: (2, n)
+    d = torch.stack([dxc, dyc[0] + tx * (dyc[1] - dyc[0]), dz_y[0] + tx * (dz_y[1] - dz_y[0])])  # d value / d t
+    grad = torch.where(off == 0, d * (1.0 / pitch), off / norm)                  # (3, n)
+    return value, grad.reshape(3, *shape)
+
+
+class _GridQuery(torch.autograd.Function):
+    """:func:`_grid_query` as a differentiable function of the points: the forward pass computes the gradient with
+    the values (a few more element-wise operations), the backward pass only scales it. Autograd through the
+    interpolation's ~40 operations (gathers, lerps) cost twice the forward pass; the refinement queries the grid at
+    every hand vertex in every step."""
+
+    @staticmethod
+    def forward(ctx, points, vals, origin, pitch):
+        value, grad = _grid_query(points, vals, origin, pitch, True)
+        ctx.save_for_backward(grad)
+        return value
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        (grad,) = ctx.saved_tensors                                              # (3, ...)
+        return torch.movedim(grad * grad_out[None], 0, -1), None, None, None
+
+
+# --------------------------------------------------------------------------------------------------
 # the grid
 # --------------------------------------------------------------------------------------------------
 @dataclass
@@ -417,21 +484,10 @@ class SDFGrid:
             raise InputError(f"points are on {points.device} but the SDF grid is on {self.values.device}: "
                              f"move the grid once with grid = grid.to(points.device).")
         vals = self.values if self.values.dtype == points.dtype else self.values.to(points.dtype)
-        nx, ny, nz = self.shape
-        hi = points.new_tensor([nx - 1, ny - 1, nz - 1])
-        g = (points - self.origin.to(device=points.device, dtype=points.dtype)) / self.pitch  # continuous index
-        gc = torch.minimum(g.clamp_min(0.0), hi)
-        d_out = ((g - gc).pow(2).sum(-1) + 1e-30).sqrt() * self.pitch  # distance to the box (0 inside it)
-        i0 = torch.minimum(gc.detach().floor(), hi - 1).long()
-        tx, ty, tz = (gc - i0.to(points.dtype)).unbind(-1)
-        flat = vals.reshape(-1)
-        base = (i0[..., 0] * ny + i0[..., 1]) * nz + i0[..., 2]
-        c = [flat[base + o] for o in (0, 1, nz, nz + 1, ny * nz, ny * nz + 1, (ny + 1) * nz, (ny + 1) * nz + 1)]
-        # trilinear interpolation as nested lerps: along z, then y, then x
-        c00, c01 = c[0] + tz * (c[1] - c[0]), c[2] + tz * (c[3] - c[2])
-        c10, c11 = c[4] + tz * (c[5] - c[4]), c[6] + tz * (c[7] - c[6])
-        c0, c1 = c00 + ty * (c01 - c00), c10 + ty * (c11 - c10)
-        return c0 + tx * (c1 - c0) + d_out
+        origin = self.origin.to(device=points.device, dtype=points.dtype)
+        if points.requires_grad and torch.is_grad_enabled():
+            return _GridQuery.apply(points, vals, origin, self.pitch)
+        return _grid_query(points, vals, origin, self.pitch, False)[0]
 
     __call__ = query
 
