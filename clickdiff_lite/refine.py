@@ -53,6 +53,16 @@ speed: GRAB test CDev 17.2 -> 17.5 mm, SR IoU 18.4 -> 17.8 %, penetration 1.15 -
 19.4 mm, 1.31 -> 1.38 mm (``clickdiff-lite eval``; ``benchmarks/bench_click_to_grasp.py``: refined 1.75x-2.04x
 plain in two runs).
 
+Each step costs about a quarter less since 2026-12-17 with the same energy (the metrics agree to float rounding):
+the SDF grid's gradient is written out (:class:`~clickdiff_lite.objects.SDFGrid`), so is the fixed-shape hand's
+backward pass (:class:`~clickdiff_lite.hand.fixed_shape.FixedShapeHand`), and the distance terms read the vertices
+coordinate-major. Stronger cover and touch terms were measured then and not kept: with ``w_cover`` 150, ``w_touch``
+50, ``w_pen`` 6, ``w_depth`` 60 and 12 steps, GRAB test SR IoU rises 17.8 -> 19.3 % (CDev 17.5 -> 17.1 mm), but
+synthetic penetration rises 1.38 -> 1.82 mm, over its 1.5 mm bar. A stronger penetration term (``w_pen`` 8,
+``w_depth`` 80) still leaves 1.58 mm there and brings GRAB SR IoU back to 17.5 %: pressing the fingers onto their
+patches and keeping them out of the object pull against each other (GRAB's real hands are 5.3 mm inside on the
+stand-in hand).
+
 Why a touch term beside L_TGC: the pad centroid H_f of a curled finger lies off its skin (in front of the
 inner corner between the middle and distal segments), so pulling H_f onto the surface presses the segments into
 the object by a millimetre or two, and the penetration term then fights the contact. ``w_touch`` pulls the
