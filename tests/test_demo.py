@@ -203,7 +203,8 @@ def test_bundled_checkpoint_follows_the_clicks(click_following):
     mean = float(np.mean([d.mean() for d, _ in click_following]))
     worst_click = float(max(d.mean(0).max() for d, _ in click_following))
     print(f"\nmug, 3 clicks, 8 grasps x 3 seeds (demo: best of 4 refined, strict refinement): {mean:.1f} mm mean, "
-          f"worst click {worst_click:.1f} mm (2026-12-17, the ICP alignment and the mug's SDF grid: 2.8 and 4.6; "
+          f"worst click {worst_click:.1f} mm (2026-12-17, after the refinement's speed-up: 2.5 and 3.6; before it, "
+          "the ICP alignment and the mug's SDF grid: 2.8 and 4.6; "
           "the pad-centroid alignment: 2.5 and 3.6; with the point-plane SDF of the points too: 2.0 and 3.4; "
           "2026-12-16, 30 steps: 3.6 and 12.4)")
     assert mean <= FOLLOW_MEAN_MM and worst_click <= FOLLOW_CLICK_MM
@@ -211,10 +212,10 @@ def test_bundled_checkpoint_follows_the_clicks(click_following):
 
 def test_bundled_checkpoint_grasps_stay_out_of_the_mug(click_following):
     """Met with the demo's best-of-4 refined candidates and the strict refinement against the mug's SDF grid
-    (0.21 %); generate's K = 1 default gives about 4 % (``benchmarks/bench_click_to_grasp.py``): the fingertips on
+    (0.33 %); generate's K = 1 default gives about 4 % (``benchmarks/bench_click_to_grasp.py``): the fingertips on
     the clicks and other finger segments through the 3 mm wall."""
     inside = float(np.mean([i for _, i in click_following]))
-    print(f"\n{inside:.2f} % of hand vertices inside the mug (2026-12-17, the ICP alignment and the mug's SDF grid: "
-          "0.21; the pad-centroid alignment: 0.35; the point-plane SDF too: 1.60; 2026-12-16, 30-step refinement, "
-          "strict w_pen 4: 0.81)")
+    print(f"\n{inside:.2f} % of hand vertices inside the mug (2026-12-17, after the refinement's speed-up: 0.33; "
+          "before it, the ICP alignment and the mug's SDF grid: 0.21; the pad-centroid alignment: 0.35; "
+          "the point-plane SDF too: 1.60; 2026-12-16, 30-step refinement, strict w_pen 4: 0.81)")
     assert inside <= INSIDE_PCT

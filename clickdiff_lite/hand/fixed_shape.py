@@ -15,8 +15,8 @@ is 3 small batched products instead of smplx's 15 one-joint products. The skinni
 (one (B 9, J) @ (J, V) product) and shift (one (B 3, J) @ (J, V) product) in a coordinate-major layout (B, 3, V), so
 applying them is element-wise (no batched 3 x 3 products, no sums over a length-3 axis, which are slow in torch).
 The backward pass is written out (:meth:`FixedShapeHand._backward`: the same steps in reverse, the chain rule by
-hand; Rodrigues' formula through SO(3)'s right Jacobian, :func:`_rodrigues_grad`), where autograd's graph had a node for every small operation
-of the forward pass. It gives the same vertices as :class:`~clickdiff_lite.hand.mano.HandModel`
+hand; Rodrigues' formula through SO(3)'s right Jacobian, :func:`_rodrigues_grad`), where autograd's graph had a
+node for every small operation of the forward pass. It gives the same vertices as :class:`~clickdiff_lite.hand.mano.HandModel`
 (``tests/test_fixed_shape.py``: to 1e-6 m, and the same gradients).
 """
 from __future__ import annotations
