@@ -13,8 +13,9 @@ After the last cell one more item, ``notebooks/NAME.py::figures``, checks what a
   ``CLICKDIFF_GRAB_DIR`` are not expected without it).
 
 A line per notebook (start, then cells, seconds and images) goes to the terminal, so a slow machine is never
-silent for minutes. With ``CLICKDIFF_NOTEBOOK_IMAGES=DIR`` every picture is also written to
-``DIR/NAME_cellN_K.png``, to look at them without a browser. Relies on nbval 0.11's ``IPyNbFile`` / ``IPyNbCell`` (pinned in pyproject.toml).
+silent for minutes (under ``pytest -n``, pytest-xdist, each worker writes its lines to stderr, prefixed ``[gwN]``).
+With ``CLICKDIFF_NOTEBOOK_IMAGES=DIR`` every picture is also written to ``DIR/NAME_cellN_K.png``, to look at them
+without a browser. Relies on nbval 0.11's ``IPyNbFile`` / ``IPyNbCell`` (pinned in pyproject.toml).
 Without those flags the notebooks are plain files and nothing here runs.
 """
 from __future__ import annotations
@@ -29,6 +30,24 @@ _NOTEBOOK = re.compile(r"^\d\d_.*\.py$")
 _FIGURE_REPR = re.compile(r"<(matplotlib\.figure\.)?Figure size [\d.]+x[\d.]+ with \d+ Axes>")
 
 
+def pytest_configure(config):
+    """A worker of ``pytest -n`` (pytest-xdist) runs beside the others: one torch / OpenMP thread in it and in every
+    kernel or process it starts (two threads per process on a busy 2-core machine spin-wait and run 8x slower)."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        os.environ["OMP_NUM_THREADS"] = os.environ["MKL_NUM_THREADS"] = "1"
+        import torch
+
+        torch.set_num_threads(1)
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_auto_num_workers(config):
+    """``pytest -n auto``: one worker per CPU this process may use, at most 4 (the suite has about 20 heavy files;
+    each worker holds a few GB)."""
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(4, n))
+
+
 def pytest_collect_file(file_path, parent):
     opt = parent.config.option
     if not (getattr(opt, "nbval", False) or getattr(opt, "nbval_lax", False)):
@@ -39,8 +58,18 @@ def pytest_collect_file(file_path, parent):
 
 
 def _say(config, line: str) -> None:
-    tr = config.pluginmanager.get_plugin("terminalreporter")
     capman = config.pluginmanager.get_plugin("capturemanager")
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    if worker:  # a worker of pytest -n: its stderr is the controller's (its stdout carries the workers' protocol)
+        import sys
+
+        if capman is None:
+            print(f"[{worker}] {line}", file=sys.__stderr__, flush=True)
+            return
+        with capman.global_and_fixture_disabled():
+            print(f"[{worker}] {line}", file=sys.__stderr__, flush=True)
+        return
+    tr = config.pluginmanager.get_plugin("terminalreporter")
     if tr is None:
         return
     if capman is None:

@@ -12,7 +12,9 @@ from .errors import DataError
 
 
 def notebook_setup(sizes: dict[str, dict], threads: int = 2) -> tuple[str, dict, str]:
-    """``(preset, sizes[preset], data source)`` for a notebook, with torch limited to ``threads`` CPU threads.
+    """``(preset, sizes[preset], data source)`` for a notebook, with torch limited to ``threads`` CPU threads, or to
+    ``$OMP_NUM_THREADS`` when that is set (a parallel test run, ``pytest -n``, sets it to 1 for every kernel: two
+    threads per process on a busy 2-core machine spin-wait and run several times slower).
 
     sizes: ``{"quick": {...}, "paper": {...}}``, the notebook's own sizes per preset. Raises :class:`DataError`
     (with the command that makes data) when there are no training data at all.
@@ -21,6 +23,9 @@ def notebook_setup(sizes: dict[str, dict], threads: int = 2) -> tuple[str, dict,
 
     from .evaluate import available_data
 
+    env = os.environ.get("OMP_NUM_THREADS", "")
+    if env.strip().isdigit() and int(env) > 0:
+        threads = int(env)
     torch.set_num_threads(min(threads, os.cpu_count() or 1))
     preset = "paper" if os.environ.get("CLICKDIFF_PRESET", "quick") == "paper" else "quick"
     size = sizes[preset]
