@@ -60,7 +60,7 @@ from clickdiff_lite.train import TrainConfig, batch_indices, learning_rate, step
 from clickdiff_lite.viz import Figure, grasp_figure
 
 PRESET, SIZE, SOURCE = notebook_setup({
-    "quick": dict(n_points=64, sub_steps=150, sem_steps=200, subsets=(6, 25, 100, 400, 1600), seeds=(0, 1)),
+    "quick": dict(n_points=64, sub_steps=100, sem_steps=200, subsets=(6, 50, 400, 1600), seeds=(0, 1)),
     "paper": dict(n_points=512, sub_steps=3000, sem_steps=3000, subsets=(25, 100, 400, 1600), seeds=(0, 1, 2))},
     threads=1)  # one thread: small tensors, and a shared machine (raise it on your own)
 hand = load_hand()
@@ -220,7 +220,7 @@ assert np.mean(curve[SIZES[0]]) > max(np.mean(curve[n]) for n in SIZES[1:])  # t
 
 # %% [markdown]
 # The curve: the mean over the seeds, the bars their range. A handful of grasps is memorised (at batch 8 the model
-# sees each of 6 grasps ~200 times) and does worst on the unseen objects; from a few dozen grasps on, at this number
+# sees each of 6 grasps ~130 times) and does worst on the unseen objects; from a few dozen grasps on, at this number
 # of steps, the steps and not the data limit the model, so the curve flattens (measured, seed 0: at 400 steps the 50-,
 # 300- and 2,000-grasp models still land within 2 of each other). `CLICKDIFF_PRESET=paper` trains long enough for
 # the larger subsets to separate.

@@ -1,6 +1,7 @@
 """tools/full_run.sh, the paper-size GRAB run, at a tiny size on the CPU (SMOKE=1): the same commands (train the
 three modules resumably, export, evaluate), so the script a GPU user launches is the one CI runs. A second run
-trains nothing (it resumes at the last step) and re-exports; an ARCTIC run says what is missing."""
+(EVAL=0: train and export only) trains nothing (it resumes at the last step) and re-exports; an ARCTIC run says what
+is missing."""
 from __future__ import annotations
 
 import json
@@ -26,9 +27,11 @@ def test_full_run_smoke(tmp_path, grab_subset):
         assert (tmp_path / "ck" / f"{name}.pt").stat().st_size > 10_000
     rep = json.loads((tmp_path / "ck" / "eval_test.json").read_text())
     assert "ClickDiff (SCM, dual)" in rep["methods"] and "penetration_cm" in rep["methods"]["ClickDiff (SCM, dual)"]
-    again = subprocess.run(["bash", "tools/full_run.sh", "grab"], cwd=ROOT, env=env, capture_output=True, text=True,
-                           timeout=900)
+    (tmp_path / "ck" / "eval_test.json").unlink()
+    again = subprocess.run(["bash", "tools/full_run.sh", "grab"], cwd=ROOT, env=dict(env, EVAL="0"),
+                           capture_output=True, text=True, timeout=900)
     assert again.returncode == 0 and again.stdout.count("nothing to train:") == 3, again.stdout[-2000:]
+    assert "EVAL=0: not evaluated" in again.stdout and not (tmp_path / "ck" / "eval_test.json").exists()
 
 
 def test_full_run_arctic_says_what_is_missing(tmp_path):

@@ -6,6 +6,7 @@
 #   bash tools/full_run.sh grab                  # one GPU (--device cuda), or the CPU if there is none (slow)
 #   GPUS=4 bash tools/full_run.sh grab           # torchrun --standalone --nproc_per_node=4 (DDP, same global batch)
 #   SMOKE=1 bash tools/full_run.sh grab          # the same script at a tiny size on the CPU (tests/test_full_run.py)
+#   EVAL=0 bash tools/full_run.sh grab           # train and export only (resume a run; evaluate later)
 #
 # Data: $CLICKDIFF_GRAB_DIR (GrabNet-format GRAB: train/val/test frames + object meshes; licensed, not here), else
 # ../shared/data/grab_subset. Hand: $CLICKDIFF_MANO_DIR (real MANO, licensed) or the built-in stand-in.
@@ -25,6 +26,7 @@ DATA=${1:-grab}
 PY=${PY:-.venv/bin/python}
 GPUS=${GPUS:-1}
 SMOKE=${SMOKE:-0}
+EVAL=${EVAL:-1}
 OUT=${OUT:-runs/full_$DATA/checkpoints}
 RUNS=${RUNS:-runs/full_$DATA}
 case "$DATA" in
@@ -69,6 +71,10 @@ echo "full $DATA run: preset $PRESET, N = $NPTS, batch $BATCH, $STEPS steps, $GP
 train semantic_scm --module semantic --condition scm
 train contact --module contact --condition scm
 [ "$DATA" = "grab" ] && train contact_none --module contact --condition none  # ARCTIC's baseline: independent hands
+if [ "$EVAL" = "0" ]; then
+  echo "done: $OUT (EVAL=0: not evaluated; run again without EVAL=0 to evaluate)"
+  exit 0
+fi
 echo "[$(date +%H:%M:%S)] eval"
 "$PY" -m clickdiff_lite.cli eval --data "$DATA" --split test --checkpoint "$OUT" $EVAL_ARGS $THREADS \
   --json "$OUT/eval_test.json" | tee "$RUNS/eval_test.txt" | grep -v "it/s"
