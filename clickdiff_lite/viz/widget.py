@@ -43,6 +43,7 @@ from __future__ import annotations
 import html
 import json
 import logging
+import operator
 from collections.abc import Mapping
 from dataclasses import replace
 from functools import lru_cache
@@ -569,6 +570,7 @@ class ClickWidget(W.VBox):
 
     def _reset_click_cache(self) -> None:
         self._wcache: list[tuple[object, int, np.ndarray]] = []  # (click, finger, (N,) float32 weights) per click
+        self._wclicks: list = []  # the same clicks alone (what the builder's click list is compared with)
         self._wmax: np.ndarray | None = None  # (N, 5) float32: per finger, the maximum of the cached weights
         self._markers: list = []  # the clicks whose markers are drawn, in order
         self._click_hands: list[tuple[object, str]] = []  # (the builder's click, its hand): the builder has no hand
@@ -601,9 +603,9 @@ class ClickWidget(W.VBox):
         if per_click is None:
             return _np(self.clicker.weights).astype(np.float32)
         raw = self._raw_clicks()
-        keep = _common_prefix([e[0] for e in self._wcache], raw)
+        keep = _common_prefix(self._wclicks, raw)
         if keep < len(self._wcache) or self._wmax is None:
-            del self._wcache[keep:]
+            del self._wcache[keep:], self._wclicks[keep:]
             w = np.zeros((int(self.obj_points.shape[0]), N_FINGERS), np.float32)
             for _, f, wc in self._wcache:
                 np.maximum(w[:, f], wc, out=w[:, f])
@@ -612,6 +614,7 @@ class ClickWidget(W.VBox):
             f = Click.coerce(c).finger
             wc = np.asarray(per_click(c), dtype=np.float64).astype(np.float32).reshape(-1)
             self._wcache.append((c, f, wc))
+            self._wclicks.append(c)
             np.maximum(self._wmax[:, f], wc, out=self._wmax[:, f])
         return self._wmax
 
@@ -1178,6 +1181,8 @@ def _np(x) -> np.ndarray:
 
 def _common_prefix(a: list, b: list) -> int:
     """Length of the longest common prefix of two lists, items compared by identity."""
+    if all(map(operator.is_, a, b)):  # the usual case (clicks only added): one pass in C, ~10x the loop's speed
+        return min(len(a), len(b))
     n = 0
     for x, y in zip(a, b):
         if x is not y:
