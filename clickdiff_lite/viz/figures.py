@@ -198,9 +198,13 @@ def plot_grasp(ax, obj=None, hand_vertices=None, hand_faces=None, scm=None, weig
         extent.append(cp)
     if polys:
         order = np.argsort(np.concatenate(depth), kind="stable")
-        allp = [q for group in polys for q in group]
         allc = np.concatenate(cols)[order]
-        coll = PolyCollection([allp[i] for i in order], facecolors=allc, edgecolors=allc, linewidths=0.25)
+        if len({g.shape[1] for g in polys}) == 1:  # all triangles (or all discs): one (M, k, 2) array, which
+            verts = np.concatenate(polys)[order]   # matplotlib turns into paths ~2x faster than a list
+        else:
+            allp = [q for group in polys for q in group]
+            verts = [allp[i] for i in order]
+        coll = PolyCollection(verts, facecolors=allc, edgecolors=allc, linewidths=0.25)
         ax.add_collection(coll)
     if on_top is not None:
         p, pc, radius = on_top
