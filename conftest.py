@@ -58,25 +58,25 @@ def pytest_collect_file(file_path, parent):
 
 
 def _say(config, line: str) -> None:
-    capman = config.pluginmanager.get_plugin("capturemanager")
     worker = os.environ.get("PYTEST_XDIST_WORKER")
     if worker:  # a worker of pytest -n: its stderr is the controller's (its stdout carries the workers' protocol)
         import sys
 
-        if capman is None:
+        def write():
             print(f"[{worker}] {line}", file=sys.__stderr__, flush=True)
+    else:
+        tr = config.pluginmanager.get_plugin("terminalreporter")
+        if tr is None:
             return
-        with capman.global_and_fixture_disabled():
-            print(f"[{worker}] {line}", file=sys.__stderr__, flush=True)
-        return
-    tr = config.pluginmanager.get_plugin("terminalreporter")
-    if tr is None:
-        return
+
+        def write():
+            tr.write_line(line)
+    capman = config.pluginmanager.get_plugin("capturemanager")
     if capman is None:
-        tr.write_line(line)
+        write()
         return
     with capman.global_and_fixture_disabled():  # past pytest's output capture, straight to the terminal
-        tr.write_line(line)
+        write()
 
 
 def expected_images(metadata: dict, have_grab: bool) -> int:
