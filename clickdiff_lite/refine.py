@@ -106,7 +106,9 @@ class RefineConfig:
     the energy weights. w_cover (per cm, the mean over the SCM's touched points of the distance beyond cover_tol
     (m) to the nearest fingertip vertex of their finger), w_depth (per cm of the deepest vertex's depth): the
     cover and depth terms (module docstring). pen_margin: a vertex counts as inside below this signed distance (m; slightly > 0 keeps
-    the skin off the surface by a hair instead of in it). pen_start, pen_ramp: the penetration weight starts at
+    the skin off the surface by a hair instead of in it; < 0 lets the skin press that far into the object unpenalised,
+    as soft fingertips do: GRAB's real grasps sit about 5 mm in on the stand-in hand; ``tools/refine_frontier.py``
+    measures what that buys and costs, ``docs/headroom.md`` part 3). pen_start, pen_ramp: the penetration weight starts at
     ``pen_start * w_pen`` and grows linearly to ``w_pen`` over the first ``pen_ramp`` of the steps (then on to
     ``pen_final * w_pen`` at the last step), so the
     fingers first reach their SCM points (through the object if need be) and are then pushed out to its surface:
@@ -159,7 +161,15 @@ class RefineConfig:
                 if not isinstance(v, bool):
                     raise InputError(f"RefineConfig.align must be True or False, got {v!r}.")
                 continue
-            if f.name not in ("steps", "settle_steps", "align_iters") and not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            if f.name in ("steps", "settle_steps", "align_iters"):
+                continue
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
+                raise InputError(f"RefineConfig.{f.name} must be a finite number, got {v!r}.")
+            if f.name == "pen_margin":
+                if v <= -0.02:
+                    raise InputError(f"RefineConfig.pen_margin is a skin depth in metres (about -0.005 to 0.002), got "
+                                     f"{v!r}: was it given in mm?")
+            elif v < 0:
                 raise InputError(f"RefineConfig.{f.name} must be a finite number >= 0, got {v!r}.")
 
     @classmethod
