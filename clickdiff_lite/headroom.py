@@ -10,6 +10,8 @@ given kind could take it, by letting an oracle (the ground truth) do that change
                                         finger articulation's share of an error
 :func:`map_headroom`                    for a contact map that must beat the SCM-derived one: which ground-truth
                                         contacts the SCM misses, and how precise the added points must be to help
+:func:`scm_rules`                       points a geometric rule on the SCM alone would add (a dilation, filled
+                                        holes), to score against that bar
 ======================================  ==============================================================================
 
 The contact maps are those of paper Sec. 4.1 (:mod:`clickdiff_lite.contact.maps`: heat 0.75 = within 5 mm of the
@@ -25,7 +27,7 @@ from torch import Tensor
 
 from .errors import InputError, check_shape
 
-__all__ = ["oracle_best_of", "kabsch_rotation", "rotation_error_deg", "rigid_oracle", "map_headroom"]
+__all__ = ["oracle_best_of", "kabsch_rotation", "rotation_error_deg", "rigid_oracle", "map_headroom", "scm_rules"]
 
 
 def oracle_best_of(per_sample: Tensor, ks: Sequence[int]) -> dict[int, float]:
@@ -116,4 +118,31 @@ def map_headroom(pred: Tensor, gt: Tensor, scm_set: Tensor, threshold: float = 0
         n = int(extra.sum())
         out[f"precision_at_{t:g}"] = float(G[extra].double().mean()) if n else float("nan")
         out[f"points_at_{t:g}"] = float(n)
+    return out
+
+
+def scm_rules(points: Tensor, scm_set: Tensor, radii: Sequence[float] = (0.002, 0.003, 0.004),
+              k: int = 10, fill: float = 0.7) -> dict[str, Tensor]:
+    """Points outside the SCM that a geometric rule on the SCM alone would mark as contacts too.
+
+    points (R, n, 3) metres, scm_set (R, n) bool (the points a fingertip touches). Returns name -> (R, n) bool, each
+    disjoint from ``scm_set``:
+
+    - ``"dilate <r> mm"`` for each r of ``radii``: within r of an SCM point;
+    - ``"filled holes (k, fill)"``: at least ``fill`` of the point's ``k`` nearest other points are SCM points.
+
+    Scored with :func:`map_headroom`'s break-even precision: a rule helps only where its points are contacts more
+    often than that.
+    """
+    P, s = torch.as_tensor(points), torch.as_tensor(scm_set).bool()
+    check_shape("points", P, (None, None, 3))
+    check_shape("scm_set", s, tuple(P.shape[:2]))
+    if not 1 <= k < P.shape[1]:
+        raise InputError(f"k must be in 1..{P.shape[1] - 1} (the points per map minus one), got {k}.")
+    D = torch.cdist(P.double(), P.double())                                              # (R, n, n)
+    to_scm = D.masked_fill(~s[:, None, :], float("inf")).amin(-1)                        # (R, n)
+    out = {f"dilate {r * 1e3:g} mm": (to_scm < r) & ~s for r in radii}
+    nn = D.topk(k + 1, largest=False).indices[..., 1:]                                   # (R, n, k) without itself
+    share = torch.gather(s[:, None, :].expand(-1, s.shape[1], -1).double(), 2, nn).mean(-1)
+    out[f"filled holes ({k}, {fill:g})"] = (share >= fill) & ~s
     return out

@@ -8,7 +8,7 @@ import torch
 
 from clickdiff_lite.errors import InputError
 from clickdiff_lite.hand.rotations import axis_angle_to_matrix
-from clickdiff_lite.headroom import kabsch_rotation, map_headroom, oracle_best_of, rigid_oracle, rotation_error_deg
+from clickdiff_lite.headroom import kabsch_rotation, map_headroom, oracle_best_of, rigid_oracle, rotation_error_deg, scm_rules
 
 
 def test_oracle_best_of_takes_the_smallest_of_the_first_k_and_skips_nan():
@@ -71,3 +71,18 @@ def test_map_headroom_break_even_precision_and_the_added_points():
     # at exactly the break-even precision the IoU does not change: (2 + 1) / (4 + 2) = 0.5
     with pytest.raises(InputError, match="scm_set must have shape"):
         map_headroom(pred, gt, scm[:, :5])
+
+
+def test_scm_rules_dilate_and_fill_holes_outside_the_scm():
+    # a row of points 1.5 mm apart on x; the SCM marks 0, 1, 3, 4: point 2 is a hole, 5 is 1.5 mm beyond the end
+    pts = torch.zeros(1, 10, 3)
+    pts[0, :, 0] = torch.arange(10) * 0.0015
+    scm = torch.zeros(1, 10, dtype=torch.bool)
+    scm[0, [0, 1, 3, 4]] = True
+    r = scm_rules(pts, scm, radii=(0.002, 0.0035), k=2, fill=1.0)
+    assert r["dilate 2 mm"][0].nonzero().flatten().tolist() == [2, 5]      # 1.5 mm from an SCM point
+    assert r["dilate 3.5 mm"][0].nonzero().flatten().tolist() == [2, 5, 6]  # 6 is 3 mm beyond the end
+    assert r["filled holes (2, 1)"][0].nonzero().flatten().tolist() == [2]  # both neighbours touched
+    assert not any(bool((m & scm).any()) for m in r.values())
+    with pytest.raises(InputError, match="k must be in"):
+        scm_rules(pts, scm, k=10)

@@ -15,7 +15,8 @@
 2. The semantic module's map against the SCM-derived map (``clickdiff-lite eval``'s contact-map table) on the test
    and the train split: which ground-truth contacts the SCM misses and how precise the semantic module's own added
    points are, against the precision they must have to raise the IoU
-   (:func:`~clickdiff_lite.headroom.map_headroom`).
+   (:func:`~clickdiff_lite.headroom.map_headroom`), and how precise the points are that a geometric rule on the
+   SCM alone adds (:func:`~clickdiff_lite.headroom.scm_rules`: a dilation, filled holes).
 
 CDev here is on the metrics' 2048 surface samples (``clickdiff-lite eval``'s "CDev on surface samples" row; within
 0.1 mm of the mesh-vertex row). About 3 min on one thread for GRAB. Figures of the bundled checkpoints:
@@ -71,7 +72,7 @@ def map_rows(model, data: str, split: str, per_object: int) -> dict[str, float]:
     from clickdiff_lite import evaluate as E
     from clickdiff_lite.contact import scm_heatmap
     from clickdiff_lite.data import load_samples
-    from clickdiff_lite.headroom import map_headroom
+    from clickdiff_lite.headroom import map_headroom, scm_rules
 
     cond = load_samples(data, split, model.n_points)
     rows = E.select_conditions(cond.object_names, per_object)
@@ -92,6 +93,13 @@ def map_rows(model, data: str, split: str, per_object: int) -> dict[str, float]:
         kind, t = key.rsplit("_at_", 1)
         label = "precision of" if kind == "precision" else "count of"
         out[f"{label} the module's points above {t} outside the SCM"] = val
+    scm_set = cond.scm[rows].amax(-1) > 0.5
+    G = gt > 0.75
+    out["IoU, the SCM set itself (the touched points, no 5 mm ramp)"] = E.map_quality(scm_set.float(), gt)["iou"]
+    for name, added in scm_rules(cond.obj_points[rows], scm_set).items():   # no model: the SCM's geometry alone
+        n_added = int(added.sum())
+        out[f"precision of a rule's added points: {name}"] = float(G[added].double().mean()) if n_added else float("nan")
+        out[f"IoU, the SCM set and {name}"] = E.map_quality((scm_set | added).float(), gt)["iou"]
     return out
 
 
