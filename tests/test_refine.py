@@ -23,7 +23,8 @@ def _sphere_sdf(r=0.04):
 # ------------------------------------------------------------------------------------------------ config
 @pytest.mark.parametrize("bad", [dict(steps=-1), dict(steps=2.5), dict(steps=True), dict(w_pen=-1.0),
                                  dict(w_touch=float("nan")), dict(steps=10, settle_steps=11),
-                                 dict(align_iters=-1), dict(align_iters=1.5)])
+                                 dict(align_iters=-1), dict(align_iters=1.5), dict(pen_margin=-3.0),
+                                 dict(pen_margin=float("inf")), dict(w_cover=True)])
 def test_config_refuses_bad_values(bad):
     with pytest.raises(InputError):
         RefineConfig(**bad)
@@ -252,6 +253,20 @@ def test_depth_term_reads_the_deepest_vertex(hand):
     assert float(energy.total(p)) == pytest.approx(2.0 * 0.4, rel=1e-4)
 
 
+def test_negative_pen_margin_lets_the_skin_press_in_that_far(hand):
+    """pen_margin < 0: a vertex counts as inside only deeper than |pen_margin|. The hand's top 4 mm inside a
+    half-space: the depth term reads 4 - 3 = 1 mm with a -3 mm margin, nothing with -5 mm, 4 mm with 0."""
+    p = torch.zeros(1, 61)
+    v = hand(p).vertices.detach()[0]
+    top = v[:, 1].max()
+    sdf = lambda x: top - 0.004 - x[..., 1]  # noqa: E731
+    for margin, depth_cm in ((0.0, 0.4), (-0.003, 0.1), (-0.005, 0.0)):
+        cfg = RefineConfig(w_tgc=0.0, w_touch=0.0, w_pen=0.0, w_depth=1.0, w_limit=0.0, w_prior=0.0, w_stay=0.0,
+                           pen_margin=margin)
+        energy = GraspEnergy(hand, torch.zeros(8, 3), torch.zeros(8, 5), sdf=sdf, config=cfg)
+        assert float(energy.total(p)) == pytest.approx(depth_cm, abs=1e-5), margin
+
+
 def test_zero_steps_returns_the_input(hand):
     p_star, obj, scm = _targets(hand)
     res = refine_grasps(p_star, GraspEnergy(hand, obj, scm, config=RefineConfig(steps=0)))
@@ -407,3 +422,24 @@ def test_object_sdfs_for_row_is_the_posed_grid_and_differentiable():
     d.sum().backward()
     assert torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0
     assert float(f(torch.as_tensor(t[0], dtype=torch.float32))) == pytest.approx(-0.04, abs=1.5e-3)
+
+
+def test_refine_frontier_variants_parse_and_refuse_bad_pairs():
+    """tools/refine_frontier.py's --variant: RefineConfig overrides, ints for the int fields, clear refusals; its
+    default frontier rows are valid configs (docs/headroom.md part 3)."""
+    import importlib.util
+    from dataclasses import replace
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "tools" / "refine_frontier.py"
+    spec = importlib.util.spec_from_file_location("refine_frontier", path)
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    v = tool.parse_variant("pen_margin=-0.002, steps=20,align=false")
+    assert v == {"pen_margin": -0.002, "steps": 20, "align": False} and isinstance(v["steps"], int)
+    for text in tool.DEFAULT_VARIANTS:
+        replace(RefineConfig(), **tool.parse_variant(text))
+    for bad, says in (("stepz=3", "RefineConfig field"), ("steps=2.5", "an integer"), ("w_pen", "name=value")):
+        with pytest.raises(InputError, match=says):
+            tool.parse_variant(bad)
+    assert tool.main(["--variant", "pen_margin=-3"]) == 2  # refused (mm given for metres) before any work
