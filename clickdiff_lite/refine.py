@@ -166,7 +166,7 @@ class RefineConfig:
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
                 raise InputError(f"RefineConfig.{f.name} must be a finite number, got {v!r}.")
             if f.name == "pen_margin":
-                if v <= -0.02:
+                if abs(v) >= 0.02:
                     raise InputError(f"RefineConfig.pen_margin is a skin depth in metres (about -0.005 to 0.002), got "
                                      f"{v!r}: was it given in mm?")
             elif v < 0:

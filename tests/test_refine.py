@@ -23,7 +23,7 @@ def _sphere_sdf(r=0.04):
 # ------------------------------------------------------------------------------------------------ config
 @pytest.mark.parametrize("bad", [dict(steps=-1), dict(steps=2.5), dict(steps=True), dict(w_pen=-1.0),
                                  dict(w_touch=float("nan")), dict(steps=10, settle_steps=11),
-                                 dict(align_iters=-1), dict(align_iters=1.5), dict(pen_margin=-3.0),
+                                 dict(align_iters=-1), dict(align_iters=1.5), dict(pen_margin=-3.0), dict(pen_margin=1.5),
                                  dict(pen_margin=float("inf")), dict(w_cover=True)])
 def test_config_refuses_bad_values(bad):
     with pytest.raises(InputError):
