@@ -139,10 +139,13 @@ def scm_rules(points: Tensor, scm_set: Tensor, radii: Sequence[float] = (0.002, 
     check_shape("scm_set", s, tuple(P.shape[:2]))
     if not 1 <= k < P.shape[1]:
         raise InputError(f"k must be in 1..{P.shape[1] - 1} (the points per map minus one), got {k}.")
-    D = torch.cdist(P.double(), P.double())                                              # (R, n, n)
-    to_scm = D.masked_fill(~s[:, None, :], float("inf")).amin(-1)                        # (R, n)
+    to_scm = torch.empty(s.shape, dtype=torch.float32)
+    share = torch.empty(s.shape, dtype=torch.float32)
+    for i in range(P.shape[0]):  # one map at a time: (n, n) distances, not (R, n, n)
+        D = torch.cdist(P[i].float(), P[i].float())                                      # (n, n) metres
+        to_scm[i] = D[:, s[i]].amin(-1) if bool(s[i].any()) else float("inf")
+        nn = D.topk(k + 1, largest=False).indices[:, 1:]                                 # (n, k) without itself
+        share[i] = s[i][nn].float().mean(-1)
     out = {f"dilate {r * 1e3:g} mm": (to_scm < r) & ~s for r in radii}
-    nn = D.topk(k + 1, largest=False).indices[..., 1:]                                   # (R, n, k) without itself
-    share = torch.gather(s[:, None, :].expand(-1, s.shape[1], -1).double(), 2, nn).mean(-1)
     out[f"filled holes ({k}, {fill:g})"] = (share >= fill) & ~s
     return out

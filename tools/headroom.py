@@ -84,8 +84,9 @@ def map_rows(model, data: str, split: str, per_object: int) -> dict[str, float]:
     out = {"conditions": float(R),
            "IoU, semantic module's map": E.map_quality(heats, gt[:, None])["iou"],
            "IoU, SCM-derived map": E.map_quality(scm_map, gt)["iou"]}
-    rep = lambda x: x[:, None].expand(-1, K, -1).reshape(R * K, n)  # noqa: E731 - one line, used thrice
-    h = map_headroom(heats.reshape(R * K, n), rep(gt), rep(cond.scm[rows].amax(-1) > 0.5))
+    scm_set = cond.scm[rows].amax(-1) > 0.5                                            # (R, n) touched points
+    rep = lambda x: x[:, None].expand(-1, K, -1).reshape(R * K, n)  # noqa: E731 - one line, used twice
+    h = map_headroom(heats.reshape(R * K, n), rep(gt), rep(scm_set))
     out["SCM points that are ground-truth contacts (%)"] = h.pop("scm_in_gt_pct")
     out["ground-truth contacts the SCM does not mark (%)"] = h.pop("gt_outside_scm_pct")
     out["break-even precision of added points"] = h.pop("break_even_precision")
@@ -93,7 +94,6 @@ def map_rows(model, data: str, split: str, per_object: int) -> dict[str, float]:
         kind, t = key.rsplit("_at_", 1)
         label = "precision of" if kind == "precision" else "count of"
         out[f"{label} the module's points above {t} outside the SCM"] = val
-    scm_set = cond.scm[rows].amax(-1) > 0.5
     G = gt > 0.75
     out["IoU, the SCM set itself (the touched points, no 5 mm ramp)"] = E.map_quality(scm_set.float(), gt)["iou"]
     for name, added in scm_rules(cond.obj_points[rows], scm_set).items():   # no model: the SCM's geometry alone
